@@ -1,0 +1,1 @@
+"""Robot and object models: the Panda, the built-in object library, object folders."""

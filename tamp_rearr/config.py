@@ -1,0 +1,279 @@
+"""Scenario schema and strict YAML loading.
+
+A scenario says which world to build, which objects to use, how to generate episodes and
+which policy runs them. Loading is strict: an unknown key, a wrong type or an impossible
+combination raises one `ScenarioError` that names the file, the field path, the value and
+what would be accepted. Nothing here touches Drake.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+import yaml
+
+from tamp_rearr.errors import ScenarioError
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A RealSense D415 colour stream at 640x480, mounted above the workspace looking down.
+
+    Intrinsics: fx = fy = 616, principal point at the image centre; these are the typical
+    factory calibration values of a D415 colour stream at 640x480 (Intel RealSense D400
+    datasheet: 69 x 42 degree field of view at 16:9, i.e. fx ~ 616 px at 640 px width after
+    the 4:3 crop). Depth is clipped to the D415's usable range for a table-top view.
+    """
+
+    width: int = 640
+    height: int = 480
+    fx: float = 616.0
+    fy: float = 616.0
+    cx: float = 319.5
+    cy: float = 239.5
+    depth_range: tuple[float, float] = (0.3, 1.5)
+    # Camera centre in world coordinates; it looks straight down (image right = world +y).
+    position: tuple[float, float, float] = (0.475, 0.0, 0.85)
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Everything about contact simulation, in one place (fed to MultibodyPlantConfig)."""
+
+    time_step: float = 0.001
+    # Point contact: every geometry here is rigid, and point contact is the fastest stable choice.
+    contact_model: Literal["point", "hydroelastic_with_fallback"] = "point"
+    discrete_contact_approximation: Literal["lagged", "similar", "sap", "tamsi"] = "lagged"
+    penetration_allowance: float = 0.001
+    # Coulomb friction of the table and bin (objects carry their own, 0.8, in their SDF).
+    table_friction: float = 0.6
+    settle_time: float = 0.6
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    # Workspace on the table, world metres; the robot base is at the origin.
+    workspace_x: tuple[float, float] = (0.25, 0.70)
+    workspace_y: tuple[float, float] = (-0.30, 0.30)
+    heightmap_resolution: float = 0.002
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    # Inner size and wall height of the side bin, and its centre (world x, y).
+    bin_size: tuple[float, float, float] = (0.30, 0.24, 0.10)
+    bin_center: tuple[float, float] = (0.45, -0.50)
+
+
+@dataclass(frozen=True)
+class ObjectsConfig:
+    source: Literal["builtin", "folder"] = "builtin"
+    # With source: folder, a folder of SDF/URDF model files (relative to the scenario file).
+    folder: Optional[str] = None
+    split: Literal["train", "test", "all"] = "all"
+    # Optional allow-list of object names drawn from; empty means every object of the split.
+    include: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    initial_objects: tuple[int, int] = (3, 7)
+    goal_objects: tuple[int, int] = (3, 7)
+    rotation: bool = True
+    swap: bool = False
+    clutter: bool = False
+    selective: bool = False
+    # Minimum gap between objects when they are posed, metres.
+    min_gap: float = 0.003
+    # Length unit (metres) of positions in the clutter coefficient; see sim/clutter.py.
+    clutter_length_unit: float = 0.6
+    # Attempts at sampling an episode before giving up with an error.
+    max_attempts: int = 200
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "scenario"
+    seed: int = 0
+    episodes: int = 1
+    step_budget: int = 40
+    policy: Literal["oracle", "agent"] = "oracle"
+    output_dir: str = "runs/scenario"
+    world: WorldConfig = field(default_factory=WorldConfig)
+    objects: ObjectsConfig = field(default_factory=ObjectsConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    # Where the scenario was read from (not a YAML key).
+    source_file: Optional[str] = field(default=None, compare=False)
+
+    def resolve(self, relative: str) -> Path:
+        """A path from the YAML, taken relative to the scenario file."""
+        p = Path(relative)
+        if p.is_absolute() or self.source_file is None:
+            return p
+        return Path(self.source_file).parent / p
+
+
+# ---------------------------------------------------------------------------------------
+# Strict loading
+
+def _describe(tp) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_describe(args[0])}"
+        return "a list of " + str(len(args)) + " values (" + ", ".join(_describe(a) for a in args) + ")"
+    if origin is typing.Union:
+        return " or ".join(_describe(a) if a is not type(None) else "null" for a in typing.get_args(tp))
+    if dataclasses.is_dataclass(tp):
+        return "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(tp) if f.name != "source_file")
+    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(tp, str(tp))
+
+
+def _fail(file, path, value, tp_or_text) -> ScenarioError:
+    expected = tp_or_text if isinstance(tp_or_text, str) else _describe(tp_or_text)
+    return ScenarioError(f"{file}: field '{path}': got {value!r}; expected {expected}")
+
+
+def _convert(tp, value, path: str, file: str):
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise _fail(file, path, value, tp)
+        names = {f.name: f for f in dataclasses.fields(tp) if f.name != "source_file"}
+        hints = typing.get_type_hints(tp)
+        unknown = [k for k in value if k not in names]
+        if unknown:
+            raise ScenarioError(
+                f"{file}: field '{path + '.' if path else ''}{unknown[0]}': unknown key; "
+                f"accepted keys{' of ' + path if path else ''}: {', '.join(names)}")
+        kwargs = {k: _convert(hints[k], v, f"{path}.{k}" if path else k, file) for k, v in value.items()}
+        return tp(**kwargs)
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise _fail(file, path, value, tp)
+        return value
+    if origin is typing.Union:
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _convert(inner, value, path, file)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise _fail(file, path, value, tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}[{i}]", file) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise _fail(file, path, value, tp)
+        return tuple(_convert(a, v, f"{path}[{i}]", file) for i, (a, v) in enumerate(zip(args, value)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(file, path, value, tp)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _fail(file, path, value, tp)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise _fail(file, path, value, tp)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise _fail(file, path, value, tp)
+        return value
+    raise TypeError(f"schema type {tp} not handled")  # a bug in this module, not in the YAML
+
+
+def _check_range(file, path, lo_hi, minimum, what):
+    lo, hi = lo_hi
+    if lo < minimum or hi < lo:
+        raise _fail(file, path, list(lo_hi), f"[min, max] {what} with {minimum} <= min <= max")
+
+
+def validate(s: Scenario, file: str) -> None:
+    """Checks across fields that types alone cannot express."""
+    for key in ("episodes", "step_budget"):
+        if getattr(s, key) < 1:
+            raise _fail(file, key, getattr(s, key), "an integer >= 1")
+    if s.seed < 0:
+        raise _fail(file, "seed", s.seed, "an integer >= 0")
+    w = s.world
+    for key in ("workspace_x", "workspace_y"):
+        lo, hi = getattr(w, key)
+        if not hi - lo >= 0.1:
+            raise _fail(file, f"world.{key}", [lo, hi], "[min, max] metres with max - min >= 0.1")
+    if not 0.0005 <= w.heightmap_resolution <= 0.02:
+        raise _fail(file, "world.heightmap_resolution", w.heightmap_resolution, "metres in [0.0005, 0.02]")
+    cam = w.camera
+    if cam.width < 16 or cam.height < 16:
+        raise _fail(file, "world.camera.width", [cam.width, cam.height], "image sizes of at least 16 pixels")
+    near, far = cam.depth_range
+    if not 0 < near < far:
+        raise _fail(file, "world.camera.depth_range", [near, far], "[near, far] metres with 0 < near < far")
+    if not near < cam.position[2] < far:
+        raise _fail(file, "world.camera.position", list(cam.position),
+                    f"a height above the table inside world.camera.depth_range {[near, far]}")
+    if not 0 < w.physics.time_step <= 0.01:
+        raise _fail(file, "world.physics.time_step", w.physics.time_step, "seconds in (0, 0.01]")
+    e = s.episode
+    _check_range(file, "episode.initial_objects", e.initial_objects, 1, "object counts")
+    _check_range(file, "episode.goal_objects", e.goal_objects, 1, "object counts")
+    ilo, ihi = e.initial_objects
+    glo, ghi = e.goal_objects
+    if not e.selective and (glo, ghi) != (ilo, ihi):
+        raise _fail(file, "episode.goal_objects", [glo, ghi],
+                    f"{[ilo, ihi]} (without selectivity every object is a target) or selective: true")
+    if e.selective and glo > ilo - 1:
+        raise _fail(file, "episode.goal_objects", [glo, ghi],
+                    f"a minimum of at most {ilo - 1}: a selective episode keeps fewer objects than the "
+                    f"{ilo} it may start with (episode.initial_objects)")
+    if e.selective and ghi > ihi - 1:
+        raise _fail(file, "episode.goal_objects", [glo, ghi],
+                    f"a maximum of at most {ihi - 1}: a selective goal keeps a proper subset of the "
+                    f"at most {ihi} initial objects (episode.initial_objects)")
+    if e.swap and ilo < 2:
+        raise _fail(file, "episode.initial_objects", [ilo, ihi], "at least 2 objects when swap is on")
+    if not e.clutter_length_unit > 0:
+        raise _fail(file, "episode.clutter_length_unit", e.clutter_length_unit, "a length in metres > 0")
+    if e.max_attempts < 1:
+        raise _fail(file, "episode.max_attempts", e.max_attempts, "an integer >= 1")
+    if s.objects.source == "folder" and not s.objects.folder:
+        raise _fail(file, "objects.folder", s.objects.folder, "a folder path when objects.source is 'folder'")
+
+
+def scenario_from_dict(data, file: str = "<scenario>") -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{file}: the top level must be a mapping of keys to values; got {type(data).__name__}")
+    scenario = _convert(Scenario, data, "", file)
+    scenario = dataclasses.replace(scenario, source_file=file)
+    validate(scenario, file)
+    return scenario
+
+
+def load_scenario(path) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the scenario file: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from exc
+    return scenario_from_dict(data if data is not None else {}, str(path))
+
+
+def scenario_to_dict(s: Scenario) -> dict:
+    d = dataclasses.asdict(s)
+    d.pop("source_file", None)
+    return d

@@ -1,0 +1,1 @@
+"""Planned in DESIGN.md; built by a later issue."""

@@ -1,0 +1,35 @@
+"""Object footprints on the table: convex polygons placed at a planar pose, and overlap."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def place(footprint: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """The model-frame footprint (K x 2) moved to (x, y) and turned by yaw."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return footprint @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+
+
+def _axes(poly: np.ndarray) -> np.ndarray:
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+    lengths = np.linalg.norm(normals, axis=1, keepdims=True)
+    return normals[lengths[:, 0] > 1e-12] / lengths[lengths[:, 0] > 1e-12]
+
+
+def overlap(a: np.ndarray, b: np.ndarray, gap: float = 0.0) -> bool:
+    """True when convex polygons a and b come closer than `gap` along every separating axis
+    (the separating-axis test; with gap > 0 it is conservative near corners, which is the
+    safe side for sampling collision-free poses)."""
+    for axis in np.vstack([_axes(a), _axes(b)]):
+        pa, pb = a @ axis, b @ axis
+        if pa.max() + gap <= pb.min() or pb.max() + gap <= pa.min():
+            return False
+    return True
+
+
+def inside(poly: np.ndarray, x_range, y_range, margin: float = 0.0) -> bool:
+    """True when the polygon lies within the axis-aligned bounds, `margin` inside them."""
+    return bool(poly[:, 0].min() >= x_range[0] + margin and poly[:, 0].max() <= x_range[1] - margin
+                and poly[:, 1].min() >= y_range[0] + margin and poly[:, 1].max() <= y_range[1] - margin)

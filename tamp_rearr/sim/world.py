@@ -1,0 +1,264 @@
+"""The simulated workcell: table, side bin, Panda, objects and an overhead RGB-D camera.
+
+One `World` is one Drake diagram (MultibodyPlant + SceneGraph + RgbdSensor, optionally
+Meshcat) with its simulator. It knows nothing about episodes or policies: callers pose
+objects, advance time and render.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tamp_rearr.assets.object_folder import make_parser
+from tamp_rearr.assets.object_model import ObjectModel
+from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, add_panda, filter_self_collisions
+from tamp_rearr.config import WorldConfig
+from tamp_rearr.types import Observation, PlanarPose
+
+TABLE_THICKNESS = 0.05
+TABLE_X = (-0.25, 1.0)
+TABLE_Y = (-0.8, 0.8)
+BIN_WALL = 0.01
+RENDERER = "vtk"
+# Parked objects (not in the current scene) wait below the table, out of the camera's view.
+PARK_Z = -1.0
+
+
+def camera_pose(config: WorldConfig):
+    """Camera at `config.camera.position`, optical axis straight down, image right = world +y."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    R_WC = RotationMatrix(np.array([[0.0, 1.0, 0.0],
+                                    [1.0, 0.0, 0.0],
+                                    [0.0, 0.0, -1.0]]))
+    return RigidTransform(R_WC, np.array(config.camera.position))
+
+
+def intrinsics_matrix(config: WorldConfig) -> np.ndarray:
+    c = config.camera
+    return np.array([[c.fx, 0.0, c.cx], [0.0, c.fy, c.cy], [0.0, 0.0, 1.0]])
+
+
+def _add_box(plant, name, size, xyz, rgba, friction=None, collide=True):
+    from pydrake.geometry import Box
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+
+    X = RigidTransform(np.asarray(xyz, dtype=float))
+    body = plant.world_body()
+    plant.RegisterVisualGeometry(body, X, Box(*size), f"{name}_visual", np.asarray(rgba))
+    if collide:
+        plant.RegisterCollisionGeometry(body, X, Box(*size), f"{name}_collision",
+                                        CoulombFriction(friction, friction))
+
+
+def _add_table_and_bin(plant, config: WorldConfig):
+    mu = config.physics.table_friction
+    tx, ty = TABLE_X, TABLE_Y
+    _add_box(plant, "table", (tx[1] - tx[0], ty[1] - ty[0], TABLE_THICKNESS),
+             ((tx[0] + tx[1]) / 2, (ty[0] + ty[1]) / 2, -TABLE_THICKNESS / 2), (0.78, 0.66, 0.50, 1), mu)
+    # Workspace border: visual-only tape lines 6 mm wide on the table top.
+    (x0, x1), (y0, y1) = config.workspace_x, config.workspace_y
+    tape, z = 0.006, 0.0003
+    for name, size, xyz in (
+        ("tape_near", (tape, y1 - y0 + tape, 0.0005), (x0 - tape / 2, (y0 + y1) / 2, z)),
+        ("tape_far", (tape, y1 - y0 + tape, 0.0005), (x1 + tape / 2, (y0 + y1) / 2, z)),
+        ("tape_left", (x1 - x0 + 2 * tape, tape, 0.0005), ((x0 + x1) / 2, y1 + tape / 2, z)),
+        ("tape_right", (x1 - x0 + 2 * tape, tape, 0.0005), ((x0 + x1) / 2, y0 - tape / 2, z)),
+    ):
+        _add_box(plant, name, size, xyz, (0.15, 0.15, 0.15, 1), collide=False)
+    # The bin: a floor and four walls standing on the table.
+    (bx, by), (lx, ly, h) = config.bin_center, config.bin_size
+    colour, w = (0.25, 0.45, 0.30, 1), BIN_WALL
+    _add_box(plant, "bin_floor", (lx + 2 * w, ly + 2 * w, w), (bx, by, w / 2), colour, mu)
+    for name, size, xyz in (
+        ("bin_wall_near", (w, ly + 2 * w, h), (bx - lx / 2 - w / 2, by, h / 2)),
+        ("bin_wall_far", (w, ly + 2 * w, h), (bx + lx / 2 + w / 2, by, h / 2)),
+        ("bin_wall_left", (lx, w, h), (bx, by + ly / 2 + w / 2, h / 2)),
+        ("bin_wall_right", (lx, w, h), (bx, by - ly / 2 - w / 2, h / 2)),
+    ):
+        _add_box(plant, name, size, xyz, colour, mu)
+
+
+def _add_camera(builder, scene_graph, config: WorldConfig):
+    from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera,
+                                  LightParameter, MakeRenderEngineVtk, RenderCameraCore,
+                                  RenderEngineVtkParams, SceneGraph)
+    from pydrake.systems.sensors import CameraInfo, RgbdSensor
+
+    c = config.camera
+    params = RenderEngineVtkParams()
+    # The default single head light is dim; a key light from above-front and a fill light
+    # from the side give evenly exposed colours without blown-out tops.
+    params.lights = [
+        LightParameter(type="directional", frame="world", direction=[0.3, 0.2, -1.0], intensity=0.55),
+        LightParameter(type="directional", frame="world", direction=[-0.4, -0.5, -0.8], intensity=0.25),
+        LightParameter(type="directional", frame="camera", direction=[0.0, 0.0, 1.0], intensity=0.2),
+    ]
+    scene_graph.AddRenderer(RENDERER, MakeRenderEngineVtk(params))
+    info = CameraInfo(c.width, c.height, c.fx, c.fy, c.cx, c.cy)
+    near, far = c.depth_range
+    core = RenderCameraCore(RENDERER, info, ClippingRange(0.05, far + 0.5), _identity())
+    sensor = builder.AddSystem(RgbdSensor(
+        SceneGraph.world_frame_id(),
+        camera_pose(config), ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(near, far))))
+    sensor.set_name("camera")
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    return sensor
+
+
+def _identity():
+    from pydrake.math import RigidTransform
+
+    return RigidTransform()
+
+
+@dataclass
+class ObjectHandle:
+    model: ObjectModel
+    instance: object  # ModelInstanceIndex
+    body: object  # RigidBody
+    label: int
+
+
+class World:
+    """A built workcell with a live simulator. Objects are addressed by model name."""
+
+    def __init__(self, config: WorldConfig, objects: list[ObjectModel], meshcat=None):
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+        from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.framework import DiagramBuilder
+
+        self.config = config
+        p = config.physics
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
+            time_step=p.time_step, contact_model=p.contact_model,
+            discrete_contact_approximation=p.discrete_contact_approximation,
+            penetration_allowance=p.penetration_allowance), builder)
+        self.plant, self.scene_graph = plant, scene_graph
+        _add_table_and_bin(plant, config)
+        self.panda = add_panda(plant)
+        handles = {}
+        for model in objects:
+            if model.name in handles:
+                raise ValueError(f"object {model.name!r} listed twice")
+            (instance,) = make_parser(plant, model.packages).AddModels(str(model.sdf))
+            (body_index,) = plant.GetBodyIndices(instance)
+            handles[model.name] = ObjectHandle(model, instance, plant.get_body(body_index), -1)
+        plant.Finalize()
+        filter_self_collisions(plant, scene_graph, self.panda)
+        for h in handles.values():
+            h.label = int(h.body.index())  # MultibodyPlant labels each body's geometry by index
+        self.objects = handles
+        builder.ExportInput(plant.get_desired_state_input_port(self.panda), "panda_desired_state")
+        self.camera = _add_camera(builder, scene_graph, config)
+        self.meshcat = meshcat
+        if meshcat is not None:
+            MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                           MeshcatVisualizerParams(role=Role.kIllustration))
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        # A second context for planning queries (IK, distances) that leaves the simulation alone.
+        self._scratch_root = self.diagram.CreateDefaultContext()
+        self.scratch_plant_context = plant.GetMyMutableContextFromRoot(self._scratch_root)
+        self._filter_scene_pairs_in_scratch()
+        self.hold_arm(Q_OBSERVE, FINGERS_OPEN)
+        self.park(self.objects)  # nothing is in the scene until it is posed
+        self.simulator.Initialize()
+
+    def _filter_scene_pairs_in_scratch(self) -> None:
+        """In the planning context only the robot's distance to things matters: objects rest
+        on the table and against each other, which would violate every minimum-distance
+        constraint. Pairs among non-robot geometries are filtered there (not in simulation)."""
+        from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
+        robot_bodies = {int(i) for i in self.plant.GetBodyIndices(self.panda)}
+        scene = [gid for i in range(self.plant.num_bodies()) if i not in robot_bodies
+                 for gid in self.plant.GetCollisionGeometriesForBody(self.plant.get_body(_body_index(i)))]
+        sg_context = self.scene_graph.GetMyMutableContextFromRoot(self._scratch_root)
+        self.scene_graph.collision_filter_manager(sg_context).Apply(
+            CollisionFilterDeclaration().ExcludeWithin(GeometrySet(scene)))
+
+    # -- robot ---------------------------------------------------------------------------
+    def hold_arm(self, q_arm, finger: float) -> None:
+        """Put the arm at q_arm (fingers at `finger` each) and hold it there by PD."""
+        q = np.r_[q_arm, finger, finger]
+        self.plant.SetPositions(self.plant_context, self.panda, q)
+        self.plant.SetVelocities(self.plant_context, self.panda, np.zeros(9))
+        self.diagram.get_input_port(0).FixValue(self.context, np.r_[q, np.zeros(9)])
+
+    # -- objects -------------------------------------------------------------------------
+    def set_pose(self, name: str, pose: PlanarPose) -> None:
+        from pydrake.math import RigidTransform, RollPitchYaw
+
+        h = self.objects[name]
+        X = RigidTransform(RollPitchYaw(0.0, 0.0, pose.yaw), [pose.x, pose.y, pose.z])
+        self.plant.SetFreeBodyPose(self.plant_context, h.body, X)
+        self.plant.SetFreeBodySpatialVelocity(self.plant_context, h.body, _zero_velocity())
+
+    def park(self, names) -> None:
+        """Move objects out of the scene: below the table, apart, in free fall (no contacts)."""
+        for i, name in enumerate(sorted(names)):
+            self.set_pose(name, PlanarPose(-5.0 + 0.5 * i, 5.0, PARK_Z, 0.0))
+
+    def pose(self, name: str):
+        """The object's RigidTransform in the world (unit quaternion)."""
+        return self.plant.EvalBodyPoseInWorld(self.plant_context, self.objects[name].body)
+
+    def planar_pose(self, name: str) -> PlanarPose:
+        X = self.pose(name)
+        R = X.rotation().matrix()
+        p = X.translation()
+        return PlanarPose(float(p[0]), float(p[1]), float(p[2]), float(np.arctan2(R[1, 0], R[0, 0])))
+
+    def tilt(self, name: str) -> float:
+        """Angle (rad) between the object's z axis and world z: 0 when resting upright."""
+        R = self.pose(name).rotation().matrix()
+        return float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+
+    # -- time ----------------------------------------------------------------------------
+    def advance(self, duration: float) -> None:
+        self.simulator.AdvanceTo(self.context.get_time() + duration)
+
+    def max_speed(self, names) -> float:
+        speeds = [np.linalg.norm(self.plant.EvalBodySpatialVelocityInWorld(
+            self.plant_context, self.objects[n].body).translational()) for n in names]
+        return float(max(speeds, default=0.0))
+
+    # -- contact -------------------------------------------------------------------------
+    def deepest_penetration(self) -> float:
+        """Depth (m) of the deepest contact between any two geometries."""
+        query = self.scene_graph.get_query_output_port().Eval(
+            self.scene_graph.GetMyContextFromRoot(self.context))
+        pairs = query.ComputePointPairPenetration()
+        return float(max((pp.depth for pp in pairs), default=0.0))
+
+    # -- camera --------------------------------------------------------------------------
+    def render(self) -> Observation:
+        cam_context = self.camera.GetMyContextFromRoot(self.context)
+        rgba = self.camera.color_image_output_port().Eval(cam_context).data
+        depth = np.array(self.camera.depth_image_32F_output_port().Eval(cam_context).data[:, :, 0])
+        label = np.array(self.camera.label_image_output_port().Eval(cam_context).data[:, :, 0], dtype=np.int32)
+        # Drake writes +inf beyond the far clip and 0 nearer than the near clip: both "no data".
+        depth[~np.isfinite(depth)] = 0.0
+        return Observation(rgb=np.array(rgba[:, :, :3], dtype=np.uint8), depth=depth.astype(np.float32),
+                           label=label, K=intrinsics_matrix(self.config),
+                           X_WC=camera_pose(self.config).GetAsMatrix4(), time=self.context.get_time())
+
+
+def _body_index(i: int):
+    from pydrake.multibody.tree import BodyIndex
+
+    return BodyIndex(i)
+
+
+def _zero_velocity():
+    from pydrake.multibody.math import SpatialVelocity
+
+    return SpatialVelocity(np.zeros(3), np.zeros(3))

@@ -1,0 +1,20 @@
+import numpy as np
+
+from tamp_rearr.sim.footprint import inside, overlap, place
+
+SQUARE = np.array([(-0.05, -0.05), (0.05, -0.05), (0.05, 0.05), (-0.05, 0.05)])
+
+
+def test_overlap_and_gap():
+    a = place(SQUARE, 0.0, 0.0, 0.0)
+    assert overlap(a, place(SQUARE, 0.09, 0.0, 0.0))
+    assert not overlap(a, place(SQUARE, 0.11, 0.0, 0.0))
+    assert overlap(a, place(SQUARE, 0.105, 0.0, 0.0), gap=0.01)  # closer than the gap
+    # Turned 45 degrees, a square's corner reaches 0.0707 from its centre.
+    assert overlap(a, place(SQUARE, 0.115, 0.0, np.pi / 4))
+    assert not overlap(a, place(SQUARE, 0.125, 0.0, np.pi / 4))
+
+
+def test_inside_bounds():
+    assert inside(place(SQUARE, 0.5, 0.0, 0.3), (0.25, 0.7), (-0.3, 0.3))
+    assert not inside(place(SQUARE, 0.68, 0.0, 0.0), (0.25, 0.7), (-0.3, 0.3))
