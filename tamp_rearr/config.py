@@ -89,9 +89,33 @@ class EpisodeConfig:
     # Minimum gap between objects when they are posed, metres.
     min_gap: float = 0.003
     # Length unit (metres) of positions in the clutter coefficient; see sim/clutter.py.
-    clutter_length_unit: float = 0.6
+    clutter_length_unit: float = 0.7
     # Attempts at sampling an episode before giving up with an error.
     max_attempts: int = 200
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Primitive geometry and the paper's success signals (section 3.1)."""
+
+    # GRASP succeeded if, after lifting, the jaw is held open wider than this by an object
+    # (closed on nothing it reaches 0); metres.
+    grasp_width_threshold: float = 0.004
+    # PUSH succeeded if at least this many depth pixels changed by more than
+    # push_depth_change metres (300 px at the camera's ~1.4 mm/px is about 6 cm^2).
+    push_depth_change: float = 0.01
+    push_changed_pixels: int = 300
+    push_length: float = 0.10
+    # Height of the closed fingertips' centre (the TCP) above the table while pushing.
+    push_height: float = 0.025
+    # Approach and retreat: straight down / up this far from pre-grasp and pre-place poses.
+    approach_height: float = 0.12
+    # The held object is released this far above where it was picked up.
+    release_height: float = 0.01
+    # Carrying height used when direct optimisation fails, and for the bin drop.
+    safe_height: float = 0.32
+    # Minimum robot (and held object) clearance along planned transfers, metres.
+    min_distance: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -105,6 +129,7 @@ class Scenario:
     world: WorldConfig = field(default_factory=WorldConfig)
     objects: ObjectsConfig = field(default_factory=ObjectsConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
     # Where the scenario was read from (not a YAML key).
     source_file: Optional[str] = field(default=None, compare=False)
 

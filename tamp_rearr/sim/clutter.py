@@ -8,13 +8,14 @@ not. c >= 1.0 counts as cluttered.
 
 The paper gives neither k nor the length unit. We use k = 3 (fewer when fewer other objects
 exist) and positions in units of `length_unit` metres (scenario key
-`episode.clutter_length_unit`, default 0.6). Why 0.6: in our workspace (0.45 x 0.6 m) with
-YCB-sized objects, a heap of 16-20 objects and a spread of 3-7 objects have mean kNN
-residuals of the same order (the coefficient measures spatial spread, and twenty objects
-cover much of the table), so no unit separates them cleanly; 0.6 m puts the paper's
-threshold of 1.0 near the median of both, and the generator's rejection sampling keeps
-cluttered episodes at c >= 1 and uncluttered ones below. The measured distributions are
-printed by `benchmarks/bench_generation.py`.
+`episode.clutter_length_unit`, default 0.7). Why 0.7: the coefficient measures spatial
+spread, and in our 0.45 x 0.6 m workspace a heap of 20 YCB-sized objects is nearly as wide
+as a spread of 3-7 objects (in metres, heaps of 20 give c of 1.3-1.7, spreads of 3-7 about
+1.6 on average), so no unit separates the two cleanly. With 0.7 m the paper's threshold of
+1.0 passes about 80 % of 20-object heaps and 5-20 % of 3-7-object spreads (the most spread
+ones); the generator's rejection sampling (cheap: geometry only) then keeps cluttered
+episodes at c >= 1 and uncluttered ones below. `benchmarks/bench_generation.py` prints the
+measured values per setting.
 """
 
 from __future__ import annotations

@@ -193,6 +193,29 @@ class World:
         self.plant.SetVelocities(self.plant_context, self.panda, np.zeros(9))
         self.diagram.get_input_port(0).FixValue(self.context, np.r_[q, np.zeros(9)])
 
+    def command(self, q_arm, v_arm, finger: float) -> None:
+        """Set the PD targets: arm joint positions and velocities, both fingers at `finger`."""
+        self.diagram.get_input_port(0).FixValue(
+            self.context, np.r_[q_arm, finger, finger, v_arm, 0.0, 0.0])
+
+    def arm_positions(self) -> np.ndarray:
+        return self.plant.GetPositions(self.plant_context, self.panda)[:7].copy()
+
+    def finger_width(self) -> float:
+        """Distance between the finger pads (m): the sum of the two finger joints."""
+        q = self.plant.GetPositions(self.plant_context, self.panda)
+        return float(q[7] + q[8])
+
+    def hand_pose(self):
+        return self.plant.EvalBodyPoseInWorld(self.plant_context, self.plant.GetBodyByName("panda_hand", self.panda))
+
+    def tcp_pose(self):
+        return self.plant.GetFrameByName("panda_hand_tcp", self.panda).CalcPoseInWorld(self.plant_context)
+
+    def in_scene(self) -> list[str]:
+        """Objects that are in the scene (not parked below the table)."""
+        return [n for n in self.objects if self.pose(n).translation()[2] > PARK_Z / 2]
+
     # -- objects -------------------------------------------------------------------------
     def set_pose(self, name: str, pose: PlanarPose) -> None:
         from pydrake.math import RigidTransform, RollPitchYaw

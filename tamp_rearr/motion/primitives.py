@@ -1,0 +1,325 @@
+"""GRASP, PUSH, PLACE and DISCARD on the simulated Panda.
+
+Each primitive takes world coordinates, plans with the kinematic planning scene (IK,
+trajectory optimisation with the held object in the collision checks), executes by joint PD
+tracking in the physics simulation (objects move only by contact) and returns a
+`MotionOutcome`. An infeasible plan is an outcome with its reason, never an exception;
+after any primitive the arm is back at the observation pose, out of the camera's view.
+
+This is the robot driver, so it reads the simulated robot's state (joint angles, finger
+width) and, to model what it carries for collision checking, the held object's pose. It
+never looks at images: success signals that need the camera are the environment's job.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, Q_READY
+from tamp_rearr.config import MotionConfig, WorldConfig
+from tamp_rearr.motion.ik import solve_top_down_ik
+from tamp_rearr.motion.planner import Plan, concatenate, plan_transfer, timed_line
+from tamp_rearr.motion.planning_scene import build_planning_scene
+
+CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
+CLOSE_TIME = 0.5  # s given to the fingers to close
+OPEN_TIME = 0.4
+FINGERS_CLOSED = 0.0
+
+
+@dataclass
+class MotionOutcome:
+    primitive: str
+    executed: bool  # the arm moved (False: planning failed, nothing happened)
+    reason: str
+    finger_width: float
+    plan_times: list = field(default_factory=list)  # seconds per IK/trajectory solve
+    sim_time: float = 0.0  # simulated seconds spent
+    held: str | None = None  # name of the object in the hand afterwards (simulator truth)
+    trajectories: list = field(default_factory=list)  # executed arm trajectories, for replay
+
+
+class PandaPrimitives:
+    def __init__(self, world, models: dict, world_config: WorldConfig, motion: MotionConfig):
+        self.world = world
+        self.models = models
+        self.wcfg = world_config
+        self.cfg = motion
+        self.held: str | None = None
+        self.grasp_tcp_height: float | None = None  # TCP height above the table at pick-up
+        self.grasp_yaw_offset: float = 0.0
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _scene(self, exclude=(), with_held=True):
+        world = self.world
+        obstacles = [(self.models[n], world.pose(n)) for n in world.in_scene()
+                     if n not in exclude and n != self.held]
+        held = None
+        if with_held and self.held is not None:
+            held = (self.models[self.held], world.hand_pose().inverse() @ world.pose(self.held))
+        return build_planning_scene(self.wcfg, obstacles, held)
+
+    def _ik(self, scene, position, yaw, seed, min_distance, finger, outcome):
+        result = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda, position, yaw,
+                                   q_seed=seed, min_distance=min_distance, finger=finger)
+        outcome.plan_times.append(result.solve_time)
+        return result
+
+    def _follow(self, trajectory, finger: float, outcome: MotionOutcome) -> None:
+        world = self.world
+        start = world.context.get_time()
+        T = trajectory.end_time()
+        t = 0.0
+        while t < T:
+            t = min(T, t + CONTROL_DT)
+            world.command(trajectory.value(t)[:, 0], trajectory.EvalDerivative(t, 1)[:, 0], finger)
+            world.advance(CONTROL_DT)
+        world.command(trajectory.value(T)[:, 0], np.zeros(7), finger)
+        world.advance(0.1)
+        outcome.trajectories.append(trajectory)
+        outcome.sim_time += world.context.get_time() - start
+
+    def _fingers(self, finger: float, duration: float, outcome: MotionOutcome) -> None:
+        q = self.world.arm_positions()
+        self.world.command(q, np.zeros(7), finger)
+        self.world.advance(duration)
+        outcome.sim_time += duration
+
+    def _transfer(self, scene, q_goal, finger, outcome, yaw_goal=None) -> Plan:
+        q0 = self.world.arm_positions()
+        plan = plan_transfer(scene, q0, q_goal, finger, self.cfg.min_distance, self.cfg.safe_height, yaw1=yaw_goal)
+        outcome.plan_times.append(plan.solve_time)
+        if plan.success:
+            self._follow(plan.trajectory, finger, outcome)
+        return plan
+
+    def _line(self, q_goal, finger, outcome) -> None:
+        self._follow(timed_line(self.world.arm_positions(), q_goal), finger, outcome)
+
+    def _current_finger_target(self) -> float:
+        return FINGERS_CLOSED if self.held is not None else FINGERS_OPEN
+
+    def go_observe(self, outcome: MotionOutcome) -> None:
+        """Back to the observation pose (out of the camera's view), collision-free."""
+        finger = self._current_finger_target()
+        scene = self._scene()
+        plan = self._transfer(scene, Q_OBSERVE, finger, outcome)
+        if not plan.success:  # last resort: straight up first, then a joint-space line
+            self._line(Q_OBSERVE, finger, outcome)
+
+    def _finish(self, outcome: MotionOutcome) -> MotionOutcome:
+        outcome.finger_width = self.world.finger_width()
+        outcome.held = self.held
+        return outcome
+
+    def _object_at(self, x: float, y: float) -> str | None:
+        """The object whose footprint holds (x, y), the topmost if several (simulator truth,
+        used only to leave the grasped object out of the hand's clearance check)."""
+        from tamp_rearr.sim.footprint import place
+
+        best, top = None, -1.0
+        for name in self.world.in_scene():
+            p = self.world.planar_pose(name)
+            poly = place(self.models[name].footprint, p.x, p.y, p.yaw)
+            if _contains(poly, x, y) and p.z + self.models[name].height > top:
+                best, top = name, p.z + self.models[name].height
+        return best
+
+    def _which_is_held(self) -> str | None:
+        """The object between the fingers (simulator truth), if the jaw is held open."""
+        if self.world.finger_width() < self.cfg.grasp_width_threshold:
+            return None
+        tcp = self.world.tcp_pose().translation()
+        best, dist = None, 0.08
+        for name in self.world.in_scene():
+            d = np.linalg.norm(self.world.pose(name).translation()[:2] - tcp[:2])
+            z = self.world.pose(name).translation()[2]
+            if d < dist and z > 0.02:
+                best, dist = name, d
+        return best
+
+    # -- grasp yaw ---------------------------------------------------------------------------
+    def choose_grasp_yaw(self, x, y, z, theta, then=None) -> tuple[float | None, str]:
+        """theta or theta + pi (the same parallel-jaw grasp), whichever keeps both the grasp and
+        what follows reachable. `then`: None, ("bin",) or ("place", x, y, yaw) where yaw is the
+        hand yaw at release for grasp yaw `theta`."""
+        scene = self._scene()
+        # The fingers may touch the object they grasp, but the hand must clear its neighbours.
+        around = self._scene(exclude=[self._object_at(x, y)])
+        dummy = MotionOutcome("choose", False, "", 0.0)
+        reasons = []
+        for yaw in (theta, theta + np.pi):
+            yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+            pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, Q_READY, 0.005, FINGERS_OPEN, dummy)
+            if not pre.success:
+                reasons.append(f"yaw {yaw:.2f}: pre-grasp unreachable")
+                continue
+            grasp = self._ik(around, (x, y, z), yaw, pre.q_arm, 0.002, FINGERS_OPEN, dummy)
+            if not grasp.success:
+                reasons.append(f"yaw {yaw:.2f}: grasp pose beyond the joint limits or against a neighbour")
+                continue
+            if then is not None and then[0] == "place":
+                _, px, py, pyaw = then
+                pyaw = pyaw + (yaw - theta)
+                place = self._ik(scene, (px, py, z + self.cfg.approach_height), pyaw, Q_READY, None,
+                                 FINGERS_CLOSED, dummy)
+                if not place.success:
+                    reasons.append(f"yaw {yaw:.2f}: the placement that follows is beyond the joint limits")
+                    continue
+            return yaw, "ok"
+        return None, "; ".join(reasons) or "no yaw"
+
+    # -- primitives --------------------------------------------------------------------------
+    def grasp(self, x: float, y: float, z: float, theta: float, then=None) -> MotionOutcome:
+        """Approach above, descend, close, lift; the jaw closes along the hand's y axis, at yaw
+        theta (or theta + pi, see choose_grasp_yaw)."""
+        out = MotionOutcome("GRASP", False, "", self.world.finger_width())
+        if self.held is not None:
+            out.reason = "already holding an object"
+            return self._finish(out)
+        z = max(z, 0.012)
+        yaw, why = self.choose_grasp_yaw(x, y, z, theta, then)
+        if yaw is None:
+            out.reason = f"no reachable grasp: {why}"
+            return self._finish(out)
+        scene = self._scene()
+        pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, Q_READY, 0.005, FINGERS_OPEN, out)
+        grasp = self._ik(self._scene(exclude=[self._object_at(x, y)]), (x, y, z), yaw, pre.q_arm, 0.002,
+                         FINGERS_OPEN, out)
+        self._fingers(FINGERS_OPEN, 0.05, out)
+        plan = self._transfer(scene, pre.q_arm, FINGERS_OPEN, out, yaw)
+        if not plan.success:
+            out.reason = plan.reason
+            return self._finish(out)
+        out.executed = True
+        self._line(grasp.q_arm, FINGERS_OPEN, out)
+        self._fingers(FINGERS_CLOSED, CLOSE_TIME, out)
+        self._line(pre.q_arm, FINGERS_CLOSED, out)
+        self._fingers(FINGERS_CLOSED, 0.2, out)
+        self.held = self._which_is_held()
+        if self.held is not None:
+            self.grasp_tcp_height = z
+            self.grasp_yaw_offset = yaw - theta
+            out.reason = "holding"
+        else:
+            out.reason = "closed on nothing"
+            self._fingers(FINGERS_OPEN, OPEN_TIME, out)
+            self.go_observe(out)
+        return self._finish(out)
+
+    def place(self, x: float, y: float, yaw: float) -> MotionOutcome:
+        """Carry the held object so the TCP comes down at (x, y) with jaw yaw `yaw` (plus the
+        half-turn chosen at the grasp), release just above the table, retreat."""
+        out = MotionOutcome("PLACE", False, "", self.world.finger_width())
+        if self.held is None:
+            out.reason = "nothing held"
+            return self._finish(out)
+        yaw = float(np.arctan2(np.sin(yaw + self.grasp_yaw_offset), np.cos(yaw + self.grasp_yaw_offset)))
+        z = self.grasp_tcp_height + self.cfg.release_height
+        scene = self._scene()
+        pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, self.world.arm_positions(), 0.005,
+                       FINGERS_CLOSED, out)
+        if not pre.success:
+            out.reason = f"place unreachable: {pre.reason}"
+            return self._finish(out)
+        down = self._ik(scene, (x, y, z), yaw, pre.q_arm, None, FINGERS_CLOSED, out)
+        if not down.success:
+            out.reason = f"place pose beyond the joint limits: {down.reason}"
+            return self._finish(out)
+        plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, yaw)
+        if not plan.success:
+            out.reason = plan.reason
+            return self._finish(out)
+        out.executed = True
+        self._line(down.q_arm, FINGERS_CLOSED, out)
+        self._release(out)
+        self._line(pre.q_arm, FINGERS_OPEN, out)
+        self.go_observe(out)
+        out.reason = "released"
+        return self._finish(out)
+
+    def discard(self) -> MotionOutcome:
+        """Carry the held object above the bin and let go."""
+        out = MotionOutcome("DISCARD", False, "", self.world.finger_width())
+        if self.held is None:
+            out.reason = "nothing held"
+            return self._finish(out)
+        (bx, by), (lx, ly, h) = self.wcfg.bin_center, self.wcfg.bin_size
+        scene = self._scene()
+        yaw_now = float(np.arctan2(self.world.tcp_pose().rotation().matrix()[1, 0],
+                                   self.world.tcp_pose().rotation().matrix()[0, 0]))
+        target = None
+        for yaw in (yaw_now, 0.0, np.pi / 2, -np.pi / 2):
+            target = self._ik(scene, (bx, by, max(self.cfg.safe_height, h + 0.2)), yaw, self.world.arm_positions(),
+                              0.005, FINGERS_CLOSED, out)
+            if target.success:
+                break
+        if not target.success:
+            out.reason = f"bin unreachable: {target.reason}"
+            return self._finish(out)
+        plan = self._transfer(scene, target.q_arm, FINGERS_CLOSED, out)
+        if not plan.success:
+            out.reason = plan.reason
+            return self._finish(out)
+        out.executed = True
+        self._release(out, extra=0.4)
+        self.go_observe(out)
+        out.reason = "dropped into the bin"
+        return self._finish(out)
+
+    def _release(self, out, extra: float = 0.0) -> None:
+        self._fingers(FINGERS_OPEN, OPEN_TIME + extra, out)
+        self.held = None
+        self.grasp_tcp_height = None
+        self.grasp_yaw_offset = 0.0
+
+    def push(self, x: float, y: float, theta: float) -> MotionOutcome:
+        """A straight push of `push_length` from (x, y) along theta with closed fingers, the
+        jaw across the push direction, at `push_height`."""
+        out = MotionOutcome("PUSH", False, "", self.world.finger_width())
+        if self.held is not None:
+            out.reason = "holding an object"
+            return self._finish(out)
+        c = self.cfg
+        z = c.push_height
+        end = (x + c.push_length * np.cos(theta), y + c.push_length * np.sin(theta))
+        scene = self._scene()
+        pre = self._ik(scene, (x, y, z + c.approach_height), theta, Q_READY, 0.005, FINGERS_CLOSED, out)
+        if not pre.success:
+            out.reason = f"push start unreachable: {pre.reason}"
+            return self._finish(out)
+        line = [pre]
+        seed = pre.q_arm
+        for s in np.linspace(0.0, 1.0, 5):  # waypoints keep the push straight in Cartesian space
+            px, py = x + s * (end[0] - x), y + s * (end[1] - y)
+            r = self._ik(scene, (px, py, z), theta, seed, None, FINGERS_CLOSED, out)
+            if not r.success:
+                out.reason = f"push path beyond the joint limits: {r.reason}"
+                return self._finish(out)
+            line.append(r)
+            seed = r.q_arm
+        self._fingers(FINGERS_CLOSED, 0.3, out)
+        plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, theta)
+        if not plan.success:
+            out.reason = plan.reason
+            return self._finish(out)
+        out.executed = True
+        self._line(line[1].q_arm, FINGERS_CLOSED, out)
+        self._follow(concatenate([timed_line(a.q_arm, b.q_arm, fraction=0.25)
+                                  for a, b in zip(line[1:-1], line[2:])]), FINGERS_CLOSED, out)
+        lift = self._ik(scene, (end[0], end[1], z + c.approach_height), theta, line[-1].q_arm, None, FINGERS_CLOSED, out)
+        self._line(lift.q_arm if lift.success else pre.q_arm, FINGERS_CLOSED, out)
+        self._fingers(FINGERS_OPEN, 0.2, out)
+        self.go_observe(out)
+        out.reason = "pushed"
+        return self._finish(out)
+
+
+def _contains(poly: np.ndarray, x: float, y: float) -> bool:
+    """Point in a counter-clockwise convex polygon."""
+    edges = np.roll(poly, -1, axis=0) - poly
+    rel = np.array([x, y]) - poly
+    return bool(np.all(edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0] >= 0))
