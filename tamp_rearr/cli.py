@@ -47,6 +47,50 @@ def _generate(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    from tqdm import tqdm
+
+    from tamp_rearr.config import load_scenario
+    from tamp_rearr.eval.runner import run_scenario
+
+    scenario = load_scenario(args.scenario)
+    count = args.episodes if args.episodes is not None else scenario.episodes
+    out = Path(args.out) if args.out else Path(scenario.output_dir)
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+        print(f"Meshcat is at {meshcat.web_url()}", flush=True)
+    bar = tqdm(total=count, desc=f"{args.policy or scenario.policy} on {scenario.name}", unit="episode",
+               file=sys.stderr)
+
+    def progress(row):
+        bar.update(1)
+        tqdm.write(f"episode {row['index']}: {'completed' if row['completed'] else 'not completed'}, "
+                   f"{row['planning_steps']} actions, position error "
+                   f"{_fmt(row['position_error_cm'])} cm, rotation error {_fmt(row['rotation_error_deg'])} deg, "
+                   f"grasps {row['grasp_successes']}/{row['grasps']}, {row['wall_s']:.0f} s"
+                   + (f", ERROR {row['error'].splitlines()[-1]}" if row.get("error") else ""), file=sys.stderr)
+
+    try:
+        summary = run_scenario(scenario, count, out, args.policy, meshcat, progress)
+    finally:
+        bar.close()
+    s = summary["summary"]
+    print(f"{scenario.name} ({summary['policy']}): {s['episodes']} episode(s); completion "
+          f"{_fmt(100 * s['completion'] if s['completion'] is not None else None)} %; position error "
+          f"{_fmt(s['position_error_cm'])} cm, rotation error {_fmt(s['rotation_error_deg'])} deg, "
+          f"planning steps {_fmt(s['planning_steps'])} (completed episodes); grasp success "
+          f"{_fmt(100 * s['grasp_success'] if s['grasp_success'] is not None else None)} %")
+    print(f"results: {out / 'results.json'}")
+    return 0
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="tamp-rearr", description="Selective object rearrangement in clutter.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -55,6 +99,13 @@ def main(argv=None) -> int:
     gen.add_argument("--episodes", type=int, default=None, help="number of episodes (default: the scenario's)")
     gen.add_argument("--out", default=None, help="output folder (default: the scenario's output_dir)")
     gen.set_defaults(func=_generate)
+    run = sub.add_parser("run", help="run a scenario's episodes with a policy and report the metrics")
+    run.add_argument("scenario", help="scenario YAML file")
+    run.add_argument("--episodes", type=int, default=None, help="number of episodes (default: the scenario's)")
+    run.add_argument("--out", default=None, help="output folder (default: the scenario's output_dir)")
+    run.add_argument("--policy", choices=["oracle", "agent"], default=None, help="override the scenario's policy")
+    run.add_argument("--meshcat", action="store_true", help="serve Drake's Meshcat on localhost and animate the run")
+    run.set_defaults(func=_run)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
@@ -62,7 +113,8 @@ def main(argv=None) -> int:
         print(f"tamp-rearr: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("tamp-rearr: interrupted; finished episodes are kept and a rerun resumes after them",
+        print("tamp-rearr: interrupted; finished episodes and the steps taken so far are written, "
+              "and a rerun resumes after the finished ones",
               file=sys.stderr)
         return 130
 

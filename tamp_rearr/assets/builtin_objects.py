@@ -51,6 +51,7 @@ class ObjectDef:
     parts: tuple
     symmetry: int
     split: str
+    hollow: bool = False
 
 
 def _box(lx, ly, lz, rgba, z0=0.0, **kw):
@@ -138,10 +139,10 @@ BUILTIN: tuple[ObjectDef, ...] = (
     ObjectDef("mug", "025", 0.118, tuple(
         _ring(0.080, 0.082, 0.006, (0.20, 0.45, 0.85, 1))
         + [_upright_cylinder(0.074, 0.006, (0.20, 0.45, 0.85, 1)),
-           _box(0.025, 0.012, 0.055, (0.15, 0.35, 0.70, 1), x=0.050, z0=0.015)]), 1, "test"),
+           _box(0.025, 0.012, 0.055, (0.15, 0.35, 0.70, 1), x=0.050, z0=0.015)]), 1, "test", hollow=True),
     ObjectDef("bowl", "024", 0.147, tuple(
         _ring(0.159, 0.053, 0.006, (0.85, 0.20, 0.20, 1), segments=16, flare=0.35)
-        + [_upright_cylinder(0.100, 0.006, (0.85, 0.20, 0.20, 1))]), 0, "train"),
+        + [_upright_cylinder(0.100, 0.006, (0.85, 0.20, 0.20, 1))]), 0, "train", hollow=True),
 )
 
 
@@ -274,6 +275,7 @@ def builtin_library(cache: Path | None = None) -> dict[str, ObjectModel]:
         o.name: ObjectModel(name=o.name, sdf=folder / f"{o.name}.sdf", mass=o.mass,
                             footprint=np.array(index[o.name]["footprint"]),
                             bottom_z=index[o.name]["bottom_z"], height=index[o.name]["height"],
-                            symmetry=o.symmetry, split=o.split, source=f"builtin (YCB {o.ycb_id})")
+                            symmetry=o.symmetry, split=o.split, source=f"builtin (YCB {o.ycb_id})",
+                            hollow=o.hollow)
         for o in BUILTIN
     }

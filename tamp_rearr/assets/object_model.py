@@ -28,6 +28,8 @@ class ObjectModel:
     symmetry: int = 1
     split: str = "all"
     source: str = "builtin"
+    # Hollow (a mug, a bowl): grasped at the rim rather than across the body.
+    hollow: bool = False
     # Extra (name, folder) pairs the parser's PackageMap needs to resolve the file.
     packages: tuple[tuple[str, str], ...] = ()
 

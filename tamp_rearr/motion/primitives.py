@@ -40,6 +40,7 @@ class MotionOutcome:
     sim_time: float = 0.0  # simulated seconds spent
     held: str | None = None  # name of the object in the hand afterwards (simulator truth)
     trajectories: list = field(default_factory=list)  # executed arm trajectories, for replay
+    grasp_yaw: float | None = None  # GRASP: the jaw yaw used (theta or theta + pi)
 
 
 class PandaPrimitives:
@@ -50,7 +51,6 @@ class PandaPrimitives:
         self.cfg = motion
         self.held: str | None = None
         self.grasp_tcp_height: float | None = None  # TCP height above the table at pick-up
-        self.grasp_yaw_offset: float = 0.0
 
     # -- helpers -----------------------------------------------------------------------------
     def _scene(self, exclude=(), with_held=True):
@@ -200,9 +200,9 @@ class PandaPrimitives:
         self._line(pre.q_arm, FINGERS_CLOSED, out)
         self._fingers(FINGERS_CLOSED, 0.2, out)
         self.held = self._which_is_held()
+        out.grasp_yaw = yaw
         if self.held is not None:
             self.grasp_tcp_height = z
-            self.grasp_yaw_offset = yaw - theta
             out.reason = "holding"
         else:
             out.reason = "closed on nothing"
@@ -210,14 +210,21 @@ class PandaPrimitives:
             self.go_observe(out)
         return self._finish(out)
 
+    def _still_holding(self, out: MotionOutcome) -> bool:
+        if self.held is not None and self._which_is_held() is None:
+            out.reason = f"dropped {self.held} while carrying"
+            self.held = None
+            self._fingers(FINGERS_OPEN, 0.1, out)
+        return self.held is not None
+
     def place(self, x: float, y: float, yaw: float) -> MotionOutcome:
-        """Carry the held object so the TCP comes down at (x, y) with jaw yaw `yaw` (plus the
-        half-turn chosen at the grasp), release just above the table, retreat."""
+        """Carry the held object so the TCP comes down at (x, y) with jaw yaw `yaw` (the TCP's
+        own yaw, as `grasp_yaw` of the grasp outcome is), release just above the table, retreat."""
         out = MotionOutcome("PLACE", False, "", self.world.finger_width())
-        if self.held is None:
-            out.reason = "nothing held"
+        if not self._still_holding(out):
+            out.reason = out.reason or "nothing held"
             return self._finish(out)
-        yaw = float(np.arctan2(np.sin(yaw + self.grasp_yaw_offset), np.cos(yaw + self.grasp_yaw_offset)))
+        yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
         z = self.grasp_tcp_height + self.cfg.release_height
         scene = self._scene()
         pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, self.world.arm_positions(), 0.005,
@@ -244,8 +251,8 @@ class PandaPrimitives:
     def discard(self) -> MotionOutcome:
         """Carry the held object above the bin and let go."""
         out = MotionOutcome("DISCARD", False, "", self.world.finger_width())
-        if self.held is None:
-            out.reason = "nothing held"
+        if not self._still_holding(out):
+            out.reason = out.reason or "nothing held"
             return self._finish(out)
         (bx, by), (lx, ly, h) = self.wcfg.bin_center, self.wcfg.bin_size
         scene = self._scene()
@@ -274,7 +281,6 @@ class PandaPrimitives:
         self._fingers(FINGERS_OPEN, OPEN_TIME + extra, out)
         self.held = None
         self.grasp_tcp_height = None
-        self.grasp_yaw_offset = 0.0
 
     def push(self, x: float, y: float, theta: float) -> MotionOutcome:
         """A straight push of `push_length` from (x, y) along theta with closed fingers, the

@@ -1,0 +1,273 @@
+"""The privileged oracle policy: the upper bound the learned agent is measured against.
+
+It reads simulator truth through `SimEnv.privileged_state()` (the one place in the policy
+package allowed to) and acts through the same primitives as the learned agent:
+
+1. non-targets still on the table go to the bin, easiest first (fewest close neighbours);
+2. targets whose goal spot is free go to their goal, placed with the measured in-hand pose
+   so the object (not just the hand) lands on the goal;
+3. when every remaining target's goal is occupied by another target (a swap cycle), one
+   target goes to a buffer spot (free, clear of every goal footprint), which frees a goal,
+   and it is brought home later;
+4. an object no grasp can reach is pushed away from its neighbours to singulate it.
+
+A failure (a grasp that closes on nothing, an unreachable placement) is recorded by the
+environment; the oracle re-reads the state and goes on until every target is home and
+every other object is in the bin, or the step budget is spent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tamp_rearr.sim.env import Action, SimEnv
+from tamp_rearr.sim.footprint import inside, overlap, place
+from tamp_rearr.sim.metrics import in_bin, yaw_error
+
+HOME_POSITION_TOL = 0.015  # m: a target this close to its goal (and within the yaw tolerance) is done
+HOME_YAW_TOL = np.radians(10.0)
+MAX_JAW = 0.072  # m: widest object span the 8 cm jaw closes on reliably
+MAX_FAILURES_PER_OBJECT = 3
+
+
+@dataclass(frozen=True)
+class GraspCandidate:
+    x: float
+    y: float
+    z: float
+    theta: float  # jaw yaw (TCP yaw)
+
+
+def grasp_candidates(model, pose) -> list[GraspCandidate]:
+    """Top-down grasps of an object at a planar pose, best first: across its narrow axis at
+    the footprint centre; across the other axis if it fits; rim grasps for hollow objects."""
+    top = pose.z + model.height
+    fp = model.footprint
+    centre = fp.mean(axis=0)
+    _, _, vt = np.linalg.svd(fp - centre)
+    out = []
+    c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+    R = np.array([[c, -s], [s, c]])
+    if not model.hollow:
+        z = max(0.012, top - 0.03)
+        cx, cy = R @ centre + (pose.x, pose.y)
+        for axis in (vt[1], vt[0]):
+            span = np.ptp(fp @ axis)
+            if span <= MAX_JAW:
+                d = R @ axis
+                # The jaw closes along the TCP's y axis, which points at yaw + pi/2 - pi.
+                out.append(GraspCandidate(float(cx), float(cy), z, float(np.arctan2(d[1], d[0]) + np.pi / 2)))
+    else:
+        z = max(0.012, top - 0.02)
+        for angle in np.radians([180.0, 90.0, 270.0, 135.0, 225.0, 45.0, 315.0, 0.0]):
+            d = np.array([np.cos(angle), np.sin(angle)])
+            reach = float(np.max(fp @ d)) - 0.004  # the wall's middle, just inside the rim
+            px, py = R @ (d * reach) + (pose.x, pose.y)
+            dw = R @ d
+            out.append(GraspCandidate(float(px), float(py), z, float(np.arctan2(dw[1], dw[0]) + np.pi / 2)))
+    return out
+
+
+class OraclePolicy:
+    name = "oracle"
+
+    def __init__(self, rng: np.random.Generator | None = None):
+        self.rng = rng or np.random.default_rng(0)
+
+    # -- episode ---------------------------------------------------------------------------
+    def run(self, env: SimEnv) -> None:
+        failures: dict = {}
+        while env.budget_left > 0:
+            state = env.privileged_state()
+            if state["held"] is not None:  # a placement failed: put it somewhere sensible
+                self._settle_held(env, state, failures)
+                continue
+            todo = self._pending(state)
+            if not todo["non_targets"] and not todo["targets"]:
+                return
+            if not self._step(env, state, todo, failures):
+                return  # nothing left that any primitive can do
+
+    def _pending(self, state) -> dict:
+        spec, poses, cfg = state["spec"], state["poses"], state["world_config"]
+        non_targets = [n for n in spec.non_targets if not in_bin(poses[n], cfg) and poses[n].z > -0.05]
+        targets = []
+        for t in spec.targets:
+            p, g = poses[t], spec.goal_poses[t]
+            if p.z < -0.05 or in_bin(p, cfg):
+                continue  # lost: nothing the oracle can do about it
+            far = np.hypot(p.x - g.x, p.y - g.y) > HOME_POSITION_TOL
+            turned = yaw_error(p.yaw, g.yaw, state["models"][t].symmetry) > HOME_YAW_TOL
+            if far or turned:
+                targets.append(t)
+        return {"non_targets": non_targets, "targets": targets}
+
+    def _step(self, env, state, todo, failures) -> bool:
+        poses, models = state["poses"], state["models"]
+        usable = lambda names: [n for n in names if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT]  # noqa: E731
+        # 1. Clear the non-targets, the least crowded first.
+        for name in sorted(usable(todo["non_targets"]), key=lambda n: self._crowding(n, poses, models)):
+            if self._pick(env, state, name, ("bin",), failures, "discard non-target"):
+                return True
+        # 2. Targets whose goal is free go home.
+        free = [t for t in usable(todo["targets"]) if not self._goal_blockers(t, state)]
+        for t in sorted(free, key=lambda n: self._crowding(n, poses, models)):
+            if self._pick(env, state, t, ("goal",), failures, "target to its goal"):
+                return True
+        # 3. A swap cycle (or goals blocked by unmovable things): buffer one blocking target.
+        blocked = [t for t in usable(todo["targets"]) if t not in free]
+        for t in blocked:
+            for blocker in self._goal_blockers(t, state):
+                if blocker in state["spec"].targets and blocker in todo["targets"] and \
+                        failures.get(blocker, 0) < MAX_FAILURES_PER_OBJECT:
+                    if self._pick(env, state, blocker, ("buffer",), failures, f"buffer: it blocks {t}'s goal"):
+                        return True
+        # 4. Nothing graspable: push a stuck object away from its neighbours.
+        stuck = usable(todo["non_targets"] + todo["targets"])
+        for name in stuck:
+            if self._push_out(env, state, name, failures):
+                return True
+        if stuck:
+            for name in stuck:
+                failures[name] = failures.get(name, 0) + 1
+            return True
+        return False
+
+    # -- geometry -----------------------------------------------------------------------------
+    @staticmethod
+    def _fp(models, name, pose):
+        return place(models[name].footprint, pose.x, pose.y, pose.yaw)
+
+    def _crowding(self, name, poses, models) -> int:
+        mine = self._fp(models, name, poses[name])
+        return sum(1 for n, p in poses.items() if n != name and p.z > -0.05
+                   and overlap(mine, self._fp(models, n, p), gap=0.03))
+
+    def _goal_blockers(self, target, state) -> list[str]:
+        spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
+        goal = self._fp(models, target, spec.goal_poses[target])
+        return [n for n, p in poses.items() if n != target and p.z > -0.05 and not in_bin(p, cfg)
+                and overlap(goal, self._fp(models, n, p), gap=0.005)]
+
+    def _buffer_spot(self, name, state):
+        """A free spot for `name` (at its current yaw), clear of every object and every goal."""
+        spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
+        yaw = poses[name].yaw
+        blocked = [self._fp(models, n, p) for n, p in poses.items() if n != name and p.z > -0.05
+                   and not in_bin(p, cfg)]
+        blocked += [self._fp(models, t, g) for t, g in spec.goal_poses.items()]
+        best = None
+        for x in np.arange(cfg.workspace_x[0] + 0.04, cfg.workspace_x[1] - 0.04, 0.02):
+            for y in np.arange(cfg.workspace_y[0] + 0.04, cfg.workspace_y[1] - 0.04, 0.02):
+                poly = place(models[name].footprint, x, y, yaw)
+                if not inside(poly, cfg.workspace_x, cfg.workspace_y, 0.01):
+                    continue
+                if any(overlap(poly, b, gap=0.02) for b in blocked):
+                    continue
+                d = np.hypot(x - poses[name].x, y - poses[name].y)
+                if best is None or d < best[0]:
+                    best = (d, float(x), float(y), yaw)
+        return None if best is None else best[1:]
+
+    # -- actions ------------------------------------------------------------------------------
+    def _pick(self, env, state, name, purpose, failures, why) -> bool:
+        """Grasp `name` and follow through (bin, goal or buffer). True if the arm did something."""
+        poses, models, spec = state["poses"], state["models"], state["spec"]
+        pose = poses[name]
+        if purpose[0] == "goal":
+            dest = spec.goal_poses[name]
+        elif purpose[0] == "buffer":
+            spot = self._buffer_spot(name, state)
+            if spot is None:
+                return False
+            dest = type(pose)(spot[0], spot[1], pose.z, spot[2])
+        else:
+            dest = None
+        for cand in grasp_candidates(models[name], pose):
+            then = ("bin",)
+            if dest is not None:
+                # Where the TCP must go for the object to land on dest, if the grasp holds the
+                # object where the candidate says.
+                then = ("place", *_tcp_for(dest, pose, cand))
+            record = env.execute(Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then),
+                                 {"policy": "oracle", "object": name, "why": why})
+            if not record.executed:
+                continue  # unreachable this way: try the next grasp
+            if not record.success:
+                failures[name] = failures.get(name, 0) + 1
+                return True
+            self._follow_through(env, name, dest, failures, why)
+            return True
+        return False
+
+    def _follow_through(self, env, name, dest, failures, why) -> None:
+        state = env.privileged_state()
+        if dest is None:
+            env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": why})
+            return
+        x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
+        record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name, "why": why})
+        if not record.executed:
+            failures[name] = failures.get(name, 0) + 1
+
+    def _settle_held(self, env, state, failures) -> None:
+        name = state["held"]
+        if name in state["spec"].non_targets:
+            env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": "held non-target"})
+            return
+        spot = self._buffer_spot(name, state)
+        if spot is not None:
+            dest = type(state["poses"][name])(spot[0], spot[1], 0.0, spot[2])
+            x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
+            record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name,
+                                                                   "why": "held target to a buffer"})
+            if record.executed:
+                return
+        failures[name] = failures.get(name, 0) + 1
+        env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": "nowhere to put it down"})
+
+    def _push_out(self, env, state, name, failures) -> bool:
+        poses, models = state["poses"], state["models"]
+        p = poses[name]
+        others = np.array([(q.x, q.y) for n, q in poses.items() if n != name and q.z > -0.05
+                           and not in_bin(q, state["world_config"])])
+        if len(others) == 0:
+            return False
+        away = np.array([p.x, p.y]) - others.mean(axis=0)
+        theta = float(np.arctan2(away[1], away[0]))
+        back = models[name].radius + 0.03
+        record = env.execute(Action("PUSH", p.x - back * np.cos(theta), p.y - back * np.sin(theta), 0.0, theta),
+                             {"policy": "oracle", "object": name, "why": "singulate: no grasp reaches it"})
+        if not record.executed:
+            failures[name] = failures.get(name, 0) + 1
+            return False
+        return True
+
+
+def _tcp_for(dest, pose, cand) -> tuple[float, float, float]:
+    """TCP (x, y, yaw) at release that puts the object at `dest` if it stays in the hand as
+    it was at the grasp candidate (object at `pose`, TCP at `cand`)."""
+    c, s = np.cos(cand.theta), np.sin(cand.theta)
+    # object origin in the TCP's planar frame
+    dx, dy = pose.x - cand.x, pose.y - cand.y
+    ox, oy = c * dx + s * dy, -s * dx + c * dy
+    oyaw = pose.yaw - cand.theta
+    tyaw = dest.yaw - oyaw
+    ct, st = np.cos(tyaw), np.sin(tyaw)
+    return float(dest.x - (ct * ox - st * oy)), float(dest.y - (st * ox + ct * oy)), float(tyaw)
+
+
+def _tcp_from_in_hand(dest, X_TO) -> tuple[float, float, float]:
+    """TCP (x, y, yaw) at release from the measured in-hand pose X_TO (object in TCP frame)."""
+    R = X_TO.rotation().matrix()
+    # The TCP points down (its z is -world z): a planar yaw of the object relative to the TCP
+    # flips sign through the TCP's x-axis rotation by pi.
+    p = X_TO.translation()
+    rel_yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    ox, oy = p[0], -p[1]  # TCP frame -> planar (x, y) frame attached to the TCP's yaw
+    obj_rel_yaw = -rel_yaw
+    tyaw = dest.yaw - obj_rel_yaw
+    ct, st = np.cos(tyaw), np.sin(tyaw)
+    return float(dest.x - (ct * ox - st * oy)), float(dest.y - (st * ox + ct * oy)), float(tyaw)

@@ -1,0 +1,180 @@
+"""The environment a policy acts in: observe, execute an action, goal image, budget.
+
+`SimEnv` implements it with the Drake world; a real robot would implement the same methods.
+Policies see images and action outcomes only. `privileged_state()` (object poses, targets,
+goals) exists for the oracle policy alone and is named so that any other use stands out.
+
+Every executed action is logged as a `StepRecord`; faults (a failed grasp, an infeasible
+plan, a push that moves nothing, an object knocked off the table, a dropped object) are
+outcomes in that log, never exceptions.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from tamp_rearr.config import Scenario
+from tamp_rearr.motion.primitives import PandaPrimitives
+from tamp_rearr.sim.episode import EpisodeGenerator
+from tamp_rearr.sim.metrics import EpisodeResult, evaluate, in_bin
+from tamp_rearr.types import Observation
+
+ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD")
+
+
+@dataclass(frozen=True)
+class Action:
+    """One primitive in world coordinates. GRASP: TCP at (x, y, z), jaw yaw theta; `then` is
+    what follows it, for choosing theta or theta + pi (None, ("bin",) or ("place", x, y, yaw)).
+    PUSH: start (x, y), direction theta. PLACE: TCP down at (x, y), jaw yaw theta. DISCARD: to
+    the bin."""
+
+    kind: str
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    theta: float = 0.0
+    then: tuple | None = None
+
+    def __post_init__(self):
+        if self.kind not in ACTIONS:
+            raise ValueError(f"unknown action {self.kind!r}; expected one of {ACTIONS}")
+
+
+@dataclass
+class StepRecord:
+    """Everything one step decided and what came of it (read by logs, notebook, replay)."""
+
+    step: int
+    action: dict
+    executed: bool
+    success: bool
+    reason: str
+    finger_width: float
+    depth_changed_pixels: int | None = None
+    plan_times: list = field(default_factory=list)
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    events: list = field(default_factory=list)
+    decision: dict = field(default_factory=dict)  # the policy's own account of its choice
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+class SimEnv:
+    def __init__(self, scenario: Scenario, meshcat=None):
+        self.scenario = scenario
+        self.generator = EpisodeGenerator(scenario, meshcat=meshcat)
+        self.world = self.generator.world
+        self.models = self.generator.models
+        self.robot = PandaPrimitives(self.world, self.models, scenario.world, scenario.motion)
+        self.episode = None
+        self.log: list[StepRecord] = []
+        self.on_step = None  # optional callback(StepRecord), e.g. to stream the log to disk
+
+    # -- the policy's view -----------------------------------------------------------------
+    def reset(self, index: int) -> Observation:
+        self.episode = self.generator.generate(index)
+        self.robot.held = None
+        self.log = []
+        return self.episode.initial
+
+    def goal_observation(self) -> Observation:
+        return self.episode.goal
+
+    def observe(self) -> Observation:
+        return self.world.render()
+
+    @property
+    def holding(self) -> bool:
+        """Whether the gripper holds something (the finger width says so, as on a real robot)."""
+        return self.robot.held is not None
+
+    @property
+    def steps_taken(self) -> int:
+        return len(self.log)
+
+    @property
+    def budget_left(self) -> int:
+        return self.scenario.step_budget - len(self.log)
+
+    def execute(self, action: Action, decision: dict | None = None) -> StepRecord:
+        start = time.perf_counter()
+        before_depth = self.world.render().depth if action.kind == "PUSH" else None
+        before = self._poses()
+        held_before = self.robot.held
+        r = self.robot
+        if action.kind == "GRASP":
+            out = r.grasp(action.x, action.y, action.z, action.theta, action.then)
+            success = out.held is not None
+        elif action.kind == "PUSH":
+            out = r.push(action.x, action.y, action.theta)
+            success = False
+        elif action.kind == "PLACE":
+            out = r.place(action.x, action.y, action.theta)
+            success = out.executed
+        else:
+            out = r.discard()
+            success = out.executed
+        changed = None
+        if action.kind == "PUSH" and out.executed:
+            # The paper's push signal: enough of the depth image changed.
+            after = self.world.render().depth
+            diff = np.abs(after - before_depth)
+            changed = int(np.count_nonzero(diff > self.scenario.motion.push_depth_change))
+            success = changed >= self.scenario.motion.push_changed_pixels
+        record = StepRecord(
+            step=len(self.log), action=asdict(action), executed=out.executed, success=success, reason=out.reason,
+            finger_width=out.finger_width, depth_changed_pixels=changed, plan_times=list(out.plan_times),
+            sim_time=out.sim_time, wall_time=time.perf_counter() - start, events=self._events(before, out, held_before),
+            decision=dict(decision or {}))
+        if out.grasp_yaw is not None:
+            record.decision.setdefault("grasp_yaw", out.grasp_yaw)
+        self.log.append(record)
+        if self.on_step is not None:
+            self.on_step(record)
+        return record
+
+    # -- outcome bookkeeping -----------------------------------------------------------------
+    def _poses(self) -> dict:
+        return {n: self.world.planar_pose(n) for n in self.episode.spec.objects}
+
+    def _events(self, before: dict, out, held_before) -> list:
+        """Things that happened to objects during the step, from simulator truth."""
+        events = []
+        wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
+        for name, p in self._poses().items():
+            was = before[name]
+            on_table_before = was.z > -0.05 and not in_bin(was, self.scenario.world)
+            off = p.z < -0.05 or not (-0.25 <= p.x <= 1.0 and -0.8 <= p.y <= 0.8)
+            if off and not (was.z < -0.05):
+                events.append(f"{name} fell off the table")
+            elif in_bin(p, self.scenario.world) and on_table_before and name != held_before:
+                events.append(f"{name} knocked into the bin")
+            elif on_table_before and not in_bin(p, self.scenario.world) and not (
+                    wx[0] - 0.05 <= p.x <= wx[1] + 0.05 and wy[0] - 0.05 <= p.y <= wy[1] + 0.05):
+                events.append(f"{name} left the workspace")
+        if out.reason.startswith("dropped ") and "while carrying" in out.reason:
+            events.append(out.reason)
+        return events
+
+    def result(self) -> EpisodeResult:
+        symmetry = {n: m.symmetry for n, m in self.models.items()}
+        executed = sum(1 for s in self.log if s.executed)
+        return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed)
+
+    # -- the oracle's view (privileged) ----------------------------------------------------
+    def privileged_state(self) -> dict:
+        """Simulator truth for the oracle policy: spec (targets, goals), current poses, models,
+        and the held object's pose in the TCP frame."""
+        held = self.robot.held
+        X_TO = None
+        if held is not None:
+            X_TO = self.world.tcp_pose().inverse() @ self.world.pose(held)
+        return {"spec": self.episode.spec, "poses": self._poses(), "models": self.models, "held": held,
+                "X_TO": X_TO, "world_config": self.scenario.world}
+
