@@ -52,6 +52,7 @@ class ObjectDef:
     symmetry: int
     split: str
     hollow: bool = False
+    grasp_point: tuple | None = None
 
 
 def _box(lx, ly, lz, rgba, z0=0.0, **kw):
@@ -126,15 +127,17 @@ BUILTIN: tuple[ObjectDef, ...] = (
                                                 rgba=(0.20, 0.60, 0.15, 1))), 1, "train"),
     ObjectDef("banana", "011", 0.066, tuple(
         Part("capsule", (0.018, 0.055), xyz=(0.065 * math.sin(a), 0.065 * (1 - math.cos(a)) - 0.02, 0.018),
-             rpy=(0.0, math.pi / 2, a), rgba=(0.98, 0.85, 0.20, 1)) for a in (-0.7, 0.0, 0.7)), 1, "train"),
+             rpy=(0.0, math.pi / 2, a), rgba=(0.98, 0.85, 0.20, 1)) for a in (-0.7, 0.0, 0.7)), 1, "train",
+              grasp_point=(0.0, -0.02)),
     # Tools.
     ObjectDef("phillips_screwdriver", "043", 0.097, (
         _lying("cylinder", 0.031, 0.090, (0.10, 0.20, 0.80, 1), x=-0.0625),
         Part("cylinder", (0.004, 0.125), xyz=(0.045, 0.0, 0.0155), rpy=(0.0, math.pi / 2, 0.0),
-             rgba=(0.7, 0.7, 0.7, 1))), 1, "train"),
+             rgba=(0.7, 0.7, 0.7, 1))), 1, "train", grasp_point=(-0.0625, 0.0)),
     ObjectDef("flat_screwdriver", "044", 0.098, (
         _lying("cylinder", 0.031, 0.090, (0.85, 0.10, 0.10, 1), x=-0.0625),
-        Part("box", (0.125, 0.008, 0.003), xyz=(0.045, 0.0, 0.0155), rgba=(0.7, 0.7, 0.7, 1))), 1, "test"),
+        Part("box", (0.125, 0.008, 0.003), xyz=(0.045, 0.0, 0.0155), rgba=(0.7, 0.7, 0.7, 1))), 1, "test",
+              grasp_point=(-0.0625, 0.0)),
     # Kitchen: hollow, so they are modelled as rings of wall segments on a base.
     ObjectDef("mug", "025", 0.118, tuple(
         _ring(0.080, 0.082, 0.006, (0.20, 0.45, 0.85, 1))
@@ -276,6 +279,6 @@ def builtin_library(cache: Path | None = None) -> dict[str, ObjectModel]:
                             footprint=np.array(index[o.name]["footprint"]),
                             bottom_z=index[o.name]["bottom_z"], height=index[o.name]["height"],
                             symmetry=o.symmetry, split=o.split, source=f"builtin (YCB {o.ycb_id})",
-                            hollow=o.hollow)
+                            hollow=o.hollow, grasp_point=o.grasp_point)
         for o in BUILTIN
     }

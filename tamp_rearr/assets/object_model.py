@@ -30,6 +30,9 @@ class ObjectModel:
     source: str = "builtin"
     # Hollow (a mug, a bowl): grasped at the rim rather than across the body.
     hollow: bool = False
+    # Where a top-down grasp holds it best, in the model frame (x, y), when the middle of its
+    # footprint is not on the object or not where it balances (a screwdriver, a banana).
+    grasp_point: tuple | None = None
     # Extra (name, folder) pairs the parser's PackageMap needs to resolve the file.
     packages: tuple[tuple[str, str], ...] = ()
 

@@ -144,8 +144,10 @@ class PandaGains:
 def add_panda(plant, X_WBase=None, gains: PandaGains = PandaGains()):
     """Parse the Panda into `plant`, weld its base, add PD actuators; call before Finalize().
 
-    Gravity is switched off for the robot alone: the real Panda's controller compensates it,
-    and the arm then tracks its plan without a steady-state sag.
+    Gravity acts on the robot as on everything else; the world feeds the gravity torques
+    forward to the actuators (as the real Panda's controller does), so the PD loop only
+    corrects tracking errors. (Switching gravity off for the robot's model instance instead
+    made Drake's SAP solver fail to converge moments after the hand let go of an object.)
     """
     from pydrake.math import RigidTransform
     from pydrake.multibody.tree import PdControllerGains
@@ -164,7 +166,6 @@ def add_panda(plant, X_WBase=None, gains: PandaGains = PandaGains()):
         actuator.set_controller_gains(PdControllerGains(
             p=gains.arm_kp if is_arm else gains.finger_kp,
             d=gains.arm_kd if is_arm else gains.finger_kd))
-    plant.gravity_field().set_enabled(model, False)
     return model
 
 

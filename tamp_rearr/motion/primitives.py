@@ -63,9 +63,17 @@ class PandaPrimitives:
         return build_planning_scene(self.wcfg, obstacles, held)
 
     def _ik(self, scene, position, yaw, seed, min_distance, finger, outcome):
-        result = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda, position, yaw,
-                                   q_seed=seed, min_distance=min_distance, finger=finger)
-        outcome.plan_times.append(result.solve_time)
+        """IK from the given seed, then from the ready pose turned towards the target (IK is
+        local: a far seed can miss a solution that exists)."""
+        turned = np.array(Q_READY)
+        turned[0] = np.arctan2(position[1], position[0])
+        result = None
+        for q_seed in (seed, turned, Q_READY):
+            result = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda, position,
+                                       yaw, q_seed=q_seed, min_distance=min_distance, finger=finger)
+            outcome.plan_times.append(result.solve_time)
+            if result.success:
+                break
         return result
 
     def _follow(self, trajectory, finger: float, outcome: MotionOutcome) -> None:

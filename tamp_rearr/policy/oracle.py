@@ -52,15 +52,26 @@ def grasp_candidates(model, pose) -> list[GraspCandidate]:
     R = np.array([[c, -s], [s, c]])
     if not model.hollow:
         z = max(0.012, top - 0.03)
-        cx, cy = R @ centre + (pose.x, pose.y)
-        for axis in (vt[1], vt[0]):
-            span = np.ptp(fp @ axis)
-            if span <= MAX_JAW:
-                d = R @ axis
-                # The jaw closes along the TCP's y axis, which points at yaw + pi/2 - pi.
-                out.append(GraspCandidate(float(cx), float(cy), z, float(np.arctan2(d[1], d[0]) + np.pi / 2)))
+        scored = []
+        if model.grasp_point is not None:  # the model says where it is held best
+            scored.append((-1.0, np.asarray(model.grasp_point, dtype=float), vt[1]))
+        for jaw, along in ((vt[1], vt[0]), (vt[0], vt[1])):
+            half = 0.5 * np.ptp(fp @ along)
+            # Points along the object: a tool is best held by its handle, where the hull is
+            # widest across (but still within the jaw), not by the shaft at its centroid.
+            for t in (0.0, -0.3, 0.3, -0.55, 0.55):
+                point = centre + t * half * along
+                span = _span(fp, point, jaw)
+                if 0.0 < span <= MAX_JAW:
+                    scored.append((-span + 0.01 * abs(t), point, jaw))
+        scored.sort(key=lambda item: item[0])
+        for _, point, jaw in scored:
+            cx, cy = R @ point + (pose.x, pose.y)
+            d = R @ jaw
+            # The jaw closes along the TCP's y axis, which points at the TCP's yaw - pi/2.
+            out.append(GraspCandidate(float(cx), float(cy), z, float(np.arctan2(d[1], d[0]) + np.pi / 2)))
     else:
-        z = max(0.012, top - 0.02)
+        z = max(0.012, top - 0.012)  # just below the rim: the fingers straddle the wall
         for angle in np.radians([180.0, 90.0, 270.0, 135.0, 225.0, 45.0, 315.0, 0.0]):
             d = np.array([np.cos(angle), np.sin(angle)])
             reach = float(np.max(fp @ d)) - 0.004  # the wall's middle, just inside the rim
@@ -68,6 +79,26 @@ def grasp_candidates(model, pose) -> list[GraspCandidate]:
             dw = R @ d
             out.append(GraspCandidate(float(px), float(py), z, float(np.arctan2(dw[1], dw[0]) + np.pi / 2)))
     return out
+
+
+def _span(poly: np.ndarray, point: np.ndarray, direction: np.ndarray) -> float:
+    """Length of the chord of a convex polygon through `point` along `direction`."""
+    lo, hi = -np.inf, np.inf
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward for counter-clockwise
+    for a, n in zip(poly, normals):
+        denom = n @ direction
+        num = n @ (a - point)
+        if abs(denom) < 1e-12:
+            if num < 0:
+                return 0.0
+            continue
+        t = num / denom
+        if denom > 0:
+            hi = min(hi, t)
+        else:
+            lo = max(lo, t)
+    return float(max(0.0, hi - lo))
 
 
 class OraclePolicy:
@@ -185,7 +216,9 @@ class OraclePolicy:
             dest = type(pose)(spot[0], spot[1], pose.z, spot[2])
         else:
             dest = None
-        for cand in grasp_candidates(models[name], pose):
+        cands = grasp_candidates(models[name], pose)
+        k = failures.get(name, 0) % max(1, len(cands))
+        for cand in cands[k:] + cands[:k]:  # after a failed grasp, lead with the next candidate
             then = ("bin",)
             if dest is not None:
                 # Where the TCP must go for the object to land on dest, if the grasp holds the
@@ -235,15 +268,18 @@ class OraclePolicy:
                            and not in_bin(q, state["world_config"])])
         if len(others) == 0:
             return False
-        away = np.array([p.x, p.y]) - others.mean(axis=0)
+        cfg = state["world_config"]
+        centre = np.array([np.mean(cfg.workspace_x), np.mean(cfg.workspace_y)])
+        inner = (cfg.workspace_x[0] + 0.08 <= p.x <= cfg.workspace_x[1] - 0.08
+                 and cfg.workspace_y[0] + 0.08 <= p.y <= cfg.workspace_y[1] - 0.08)
+        # Near an edge, push back towards the middle; inside, away from the neighbours.
+        away = (centre - (p.x, p.y)) if not inner else np.array([p.x, p.y]) - others.mean(axis=0)
         theta = float(np.arctan2(away[1], away[0]))
         back = models[name].radius + 0.03
         record = env.execute(Action("PUSH", p.x - back * np.cos(theta), p.y - back * np.sin(theta), 0.0, theta),
                              {"policy": "oracle", "object": name, "why": "singulate: no grasp reaches it"})
-        if not record.executed:
-            failures[name] = failures.get(name, 0) + 1
-            return False
-        return True
+        failures[name] = failures.get(name, 0) + 1  # pushes count too, so they cannot repeat for ever
+        return record.executed
 
 
 def _tcp_for(dest, pose, cand) -> tuple[float, float, float]:

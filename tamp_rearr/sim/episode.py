@@ -255,15 +255,6 @@ class EpisodeGenerator:
         return pairs
 
     # -- physics ---------------------------------------------------------------------------
-    def _reset(self) -> None:
-        from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE
-
-        world = self.world
-        world.context.SetTime(0.0)
-        world.park(self.models)
-        world.hold_arm(Q_OBSERVE, FINGERS_OPEN)
-        world.simulator.Initialize()
-
     def _settle(self, poses: dict) -> dict:
         world = self.world
         for name, pose in poses.items():
@@ -289,7 +280,7 @@ class EpisodeGenerator:
     def _realise(self, index, layout, attempt, rejections) -> Episode:
         names, targets, initial, goals = layout
         e = self.scenario.episode
-        self._reset()
+        self.world.reset()
         self.world.park([n for n in self.models if n not in targets])
         goal_settled = self._settle(goals)
         goal_obs = self.world.render()

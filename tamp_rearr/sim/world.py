@@ -154,7 +154,13 @@ class World:
         for h in handles.values():
             h.label = int(h.body.index())  # MultibodyPlant labels each body's geometry by index
         self.objects = handles
+        self._parked: set[str] = set()
+        # Velocity indices of the Panda's nine joints, in actuator order.
+        self._panda_dofs = np.array([plant.get_joint_actuator(a).joint().velocity_start()
+                                     for a in plant.GetJointActuatorIndices(self.panda)])
+        self._slot = {name: i for i, name in enumerate(sorted(handles))}
         builder.ExportInput(plant.get_desired_state_input_port(self.panda), "panda_desired_state")
+        builder.ExportInput(plant.get_actuation_input_port(self.panda), "panda_feedforward_torque")
         self.camera = _add_camera(builder, scene_graph, config)
         self.meshcat = meshcat
         if meshcat is not None:
@@ -168,8 +174,13 @@ class World:
         self._scratch_root = self.diagram.CreateDefaultContext()
         self.scratch_plant_context = plant.GetMyMutableContextFromRoot(self._scratch_root)
         self._filter_scene_pairs_in_scratch()
+        self.reset()  # nothing is in the scene until it is posed
+
+    def reset(self) -> None:
+        """Time 0, every object parked, the arm at the observation pose, open, at rest."""
+        self.context.SetTime(0.0)
+        self.park(self.objects)
         self.hold_arm(Q_OBSERVE, FINGERS_OPEN)
-        self.park(self.objects)  # nothing is in the scene until it is posed
         self.simulator.Initialize()
 
     def _filter_scene_pairs_in_scratch(self) -> None:
@@ -191,12 +202,15 @@ class World:
         q = np.r_[q_arm, finger, finger]
         self.plant.SetPositions(self.plant_context, self.panda, q)
         self.plant.SetVelocities(self.plant_context, self.panda, np.zeros(9))
-        self.diagram.get_input_port(0).FixValue(self.context, np.r_[q, np.zeros(9)])
+        self.command(q_arm, np.zeros(7), finger)
 
     def command(self, q_arm, v_arm, finger: float) -> None:
-        """Set the PD targets: arm joint positions and velocities, both fingers at `finger`."""
+        """Set the PD targets (arm joint positions and velocities, both fingers at `finger`) and
+        feed the gravity torques of the current configuration forward."""
         self.diagram.get_input_port(0).FixValue(
             self.context, np.r_[q_arm, finger, finger, v_arm, 0.0, 0.0])
+        tau_g = self.plant.CalcGravityGeneralizedForces(self.plant_context)
+        self.diagram.get_input_port(1).FixValue(self.context, -tau_g[self._panda_dofs])
 
     def arm_positions(self) -> np.ndarray:
         return self.plant.GetPositions(self.plant_context, self.panda)[:7].copy()
@@ -214,10 +228,14 @@ class World:
 
     def in_scene(self) -> list[str]:
         """Objects that are in the scene (not parked below the table)."""
-        return [n for n in self.objects if self.pose(n).translation()[2] > PARK_Z / 2]
+        return [n for n in self.objects if n not in self._parked]
 
     # -- objects -------------------------------------------------------------------------
     def set_pose(self, name: str, pose: PlanarPose) -> None:
+        self._parked.discard(name)
+        self._put(name, pose)
+
+    def _put(self, name: str, pose: PlanarPose) -> None:
         from pydrake.math import RigidTransform, RollPitchYaw
 
         h = self.objects[name]
@@ -226,9 +244,15 @@ class World:
         self.plant.SetFreeBodySpatialVelocity(self.plant_context, h.body, _zero_velocity())
 
     def park(self, names) -> None:
-        """Move objects out of the scene: below the table, apart, in free fall (no contacts)."""
-        for i, name in enumerate(sorted(names)):
-            self.set_pose(name, PlanarPose(-5.0 + 0.5 * i, 5.0, PARK_Z, 0.0))
+        """Move objects out of the scene: below the table, apart, out of the camera's view."""
+        self._parked.update(names)
+        self._repark()
+
+    def _repark(self) -> None:
+        # Parked bodies would fall for ever (ever faster, ever farther) and upset the contact
+        # solver; they are put back in their slots, at rest, before every advance.
+        for name in self._parked:
+            self._put(name, PlanarPose(-5.0 + 0.5 * self._slot[name], 5.0, PARK_Z, 0.0))
 
     def pose(self, name: str):
         """The object's RigidTransform in the world (unit quaternion)."""
@@ -247,6 +271,7 @@ class World:
 
     # -- time ----------------------------------------------------------------------------
     def advance(self, duration: float) -> None:
+        self._repark()
         self.simulator.AdvanceTo(self.context.get_time() + duration)
 
     def max_speed(self, names) -> float:

@@ -1,0 +1,138 @@
+"""Primitives on the simulated Panda, and planning that accounts for the carried object."""
+
+import numpy as np
+import pytest
+
+from tamp_rearr.assets.builtin_objects import builtin_library
+from tamp_rearr.assets.panda import Q_READY
+from tamp_rearr.config import MotionConfig, WorldConfig
+from tamp_rearr.motion.ik import solve_top_down_ik
+from tamp_rearr.motion.planner import path_clearance, plan_transfer, timed_line
+from tamp_rearr.motion.planning_scene import build_planning_scene
+from tamp_rearr.motion.primitives import PandaPrimitives
+from tamp_rearr.policy.oracle import _tcp_from_in_hand, grasp_candidates
+from tamp_rearr.sim.metrics import in_bin, yaw_error
+from tamp_rearr.sim.world import World
+from tamp_rearr.types import PlanarPose
+
+WORLD = WorldConfig()
+
+
+@pytest.fixture(scope="module")
+def cell():
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("foam_brick", "sugar_box", "mustard_bottle", "tomato_soup_can")}
+    world = World(WORLD, list(models.values()))
+    return world, models, PandaPrimitives(world, models, WORLD, MotionConfig())
+
+
+def reset(world, robot, poses: dict):
+    world.reset()
+    robot.held = None
+    for name, pose in poses.items():
+        world.set_pose(name, pose)
+    world.advance(0.3)
+
+
+def grasp_object(robot, models, world, name):
+    cand = grasp_candidates(models[name], world.planar_pose(name))[0]
+    return robot.grasp(cand.x, cand.y, cand.z, cand.theta)
+
+
+def test_grasp_lifts_the_box_and_discard_drops_it_in_the_bin(cell):
+    world, models, robot = cell
+    reset(world, robot, {"foam_brick": PlanarPose(0.5, 0.1, 0.0, 0.4)})
+    out = grasp_object(robot, models, world, "foam_brick")
+    assert out.executed and out.held == "foam_brick", out.reason
+    assert world.pose("foam_brick").translation()[2] > 0.08  # lifted well above the table
+    assert out.finger_width > MotionConfig().grasp_width_threshold
+    out = robot.discard()
+    assert out.executed, out.reason
+    world.advance(0.5)
+    assert in_bin(world.planar_pose("foam_brick"), WORLD)
+    assert robot.held is None
+
+
+def test_placed_object_lands_within_1cm_and_5deg(cell):
+    world, models, robot = cell
+    reset(world, robot, {"sugar_box": PlanarPose(0.40, -0.15, 0.0, 0.3)})
+    assert grasp_object(robot, models, world, "sugar_box").held == "sugar_box"
+    goal = PlanarPose(0.55, 0.15, 0.0, 1.4)
+    X_TO = world.tcp_pose().inverse() @ world.pose("sugar_box")
+    x, y, yaw = _tcp_from_in_hand(goal, X_TO)
+    out = robot.place(x, y, yaw)
+    assert out.executed, out.reason
+    world.advance(0.3)
+    final = world.planar_pose("sugar_box")
+    assert np.hypot(final.x - goal.x, final.y - goal.y) < 0.01
+    assert yaw_error(final.yaw, goal.yaw, 1) < np.radians(5)
+
+
+def test_push_moves_the_object_it_hits(cell):
+    world, models, robot = cell
+    reset(world, robot, {"tomato_soup_can": PlanarPose(0.50, 0.0, 0.0, 0.0)})
+    out = robot.push(0.40, 0.0, 0.0)  # from 10 cm behind, towards +x
+    assert out.executed, out.reason
+    world.advance(0.3)
+    assert world.planar_pose("tomato_soup_can").x > 0.52
+
+
+def test_unreachable_targets_are_failed_outcomes_not_exceptions(cell):
+    world, models, robot = cell
+    reset(world, robot, {})
+    out = robot.grasp(1.3, 0.0, 0.05, 0.0)
+    assert not out.executed and "no reachable grasp" in out.reason
+    assert robot.push(1.3, 0.4, 0.0).executed is False
+    assert robot.place(0.5, 0.0, 0.0).reason == "nothing held"
+
+
+def test_grasp_yaw_takes_the_half_turn_that_is_reachable(cell):
+    world, models, robot = cell
+    reset(world, robot, {})
+    scene = build_planning_scene(WORLD, [])
+    theta = -2.75  # at this spot the wrist cannot reach theta, but theta + pi is fine
+    r = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda,
+                          (0.65, 0.25, 0.05), theta, q_seed=Q_READY)
+    assert not r.success
+    yaw, why = robot.choose_grasp_yaw(0.65, 0.25, 0.05, theta)
+    assert yaw == pytest.approx(theta + np.pi), why
+
+
+def test_transfer_keeps_the_carried_object_clear_of_a_tall_obstacle():
+    lib = builtin_library()
+    bottle, box = lib["mustard_bottle"], lib["foam_brick"]
+    from pydrake.math import RigidTransform
+
+    obstacle = [(bottle, RigidTransform([0.48, 0.0, 0.0]))]
+    # A box hanging 12 cm below the hand's TCP (the TCP is 0.1034 m below panda_hand).
+    X_HO = RigidTransform([0.0, 0.0, 0.1034 + 0.12])
+    with_held = build_planning_scene(WORLD, obstacle, held=(box, X_HO))
+    without = build_planning_scene(WORLD, obstacle)
+
+    def ik(scene, y):
+        r = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda,
+                              (0.48, y, 0.33), 0.0, q_seed=Q_READY, min_distance=0.005, finger=0.0)
+        assert r.success, r.reason
+        return r.q_arm
+
+    q0, q1 = ik(with_held, -0.22), ik(with_held, 0.22)
+    fingers = np.zeros(2)
+    # The straight joint-space move clears the bottle with the empty hand but not with the box.
+    line = timed_line(q0, q1)
+    assert path_clearance(without, line, fingers) > 0.0
+    assert path_clearance(with_held, line, fingers) < 0.0
+    plan = plan_transfer(with_held, q0, q1, 0.0, min_distance=0.01)
+    assert plan.success, plan.reason
+    assert path_clearance(with_held, plan.trajectory, fingers, samples=100) > 0.0
+
+
+def test_planning_an_impossible_transfer_returns_a_failed_plan():
+    lib = builtin_library()
+    from pydrake.math import RigidTransform
+
+    scene = build_planning_scene(WORLD, [])
+    q0 = np.array(Q_READY)
+    q_bad = q0.copy()
+    q_bad[1] = 1.7  # shoulder folded forward: the arm would be inside the table
+    plan = plan_transfer(scene, q0, q_bad, 0.04)
+    assert not plan.success and plan.trajectory is None and plan.reason
