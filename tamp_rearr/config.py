@@ -111,7 +111,7 @@ class MotionConfig:
     # Approach and retreat: straight down / up this far from pre-grasp and pre-place poses.
     approach_height: float = 0.12
     # The held object is released this far above where it was picked up.
-    release_height: float = 0.01
+    release_height: float = 0.005
     # Carrying height used when direct optimisation fails, and for the bin drop.
     safe_height: float = 0.32
     # Minimum robot (and held object) clearance along planned transfers, metres.

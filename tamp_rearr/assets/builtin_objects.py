@@ -68,7 +68,7 @@ def _lying(kind, d, length, rgba, x=0.0):
     return Part(kind, (d / 2, length), xyz=(x, 0.0, d / 2), rpy=(0.0, math.pi / 2, 0.0), rgba=rgba)
 
 
-def _fruit(dx, dy, dz, rgba, flat_frac=0.85):
+def _fruit(dx, dy, dz, rgba, flat_frac=0.7):
     """An ellipsoid with a small flat underneath, so it rests instead of rolling."""
     flat = flat_frac * dz / 2
     return Part("ellipsoid", (dx / 2, dy / 2, dz / 2), xyz=(0.0, 0.0, flat), rgba=rgba, flat=flat)

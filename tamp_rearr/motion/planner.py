@@ -65,9 +65,13 @@ def concatenate(segments):
     return CompositeTrajectory(shifted) if len(shifted) > 1 else shifted[0]
 
 
-def path_clearance(scene, trajectory, fingers: np.ndarray, samples: int = CHECK_SAMPLES) -> float:
-    """Smallest robot-to-environment distance along a trajectory (dense check)."""
-    times = np.linspace(trajectory.start_time(), trajectory.end_time(), samples)
+def path_clearance(scene, trajectory, fingers: np.ndarray, samples: int = CHECK_SAMPLES,
+                   skip_ends: float = 0.0) -> float:
+    """Smallest robot-to-environment distance along a trajectory (dense check), leaving out
+    the first and last `skip_ends` fraction of it (where it may start or end in contact)."""
+    t0, t1 = trajectory.start_time(), trajectory.end_time()
+    span = t1 - t0
+    times = np.linspace(t0 + skip_ends * span, t1 - skip_ends * span, samples)
     return min(scene.min_distance(np.r_[trajectory.value(t)[:, 0], fingers]) for t in times)
 
 
@@ -149,7 +153,10 @@ def plan_transfer(scene, q0, q1, fingers: float, min_distance: float = 0.01, saf
         traj, status = _kto(scene, q0, q1, f, min_distance, seed=seed)
         if traj is not None:
             arm = _arm_only(traj)
-            clearance = path_clearance(scene, arm, f)
+            # A transfer may start or end touching something (an object just released, the
+            # held object brushing its neighbour); the optimiser's constraints, like this
+            # check, apply strictly inside the path.
+            clearance = path_clearance(scene, arm, f, skip_ends=0.08)
             if clearance >= 0.5 * min_distance:
                 return Plan(True, arm, "ok", time.perf_counter() - start, "kto", {"clearance": clearance})
             status = f"dense check found clearance {clearance:.4f} m"
@@ -176,7 +183,7 @@ def _via_safe_height(scene, q0, q1, fingers, height, yaw0, yaw1):
     if path_clearance(scene, segments[1], fingers) < 0.005:
         return None
     for seg in (segments[0], segments[2]):
-        if path_clearance(scene, seg, fingers, samples=20) < 0.0:
+        if path_clearance(scene, seg, fingers, samples=20, skip_ends=0.15) < 0.0:
             return None
     return traj
 

@@ -25,8 +25,9 @@ from tamp_rearr.motion.planner import Plan, concatenate, plan_transfer, timed_li
 from tamp_rearr.motion.planning_scene import build_planning_scene
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
-CLOSE_TIME = 0.5  # s given to the fingers to close
+CLOSE_TIME = 0.6  # s given to the fingers to close
 OPEN_TIME = 0.4
+FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
 
 
@@ -36,7 +37,7 @@ class MotionOutcome:
     executed: bool  # the arm moved (False: planning failed, nothing happened)
     reason: str
     finger_width: float
-    plan_times: list = field(default_factory=list)  # seconds per IK/trajectory solve
+    plan_times: list = field(default_factory=list)  # [kind, seconds] per solve: kind "ik" or "trajopt"
     sim_time: float = 0.0  # simulated seconds spent
     held: str | None = None  # name of the object in the hand afterwards (simulator truth)
     trajectories: list = field(default_factory=list)  # executed arm trajectories, for replay
@@ -71,7 +72,7 @@ class PandaPrimitives:
         for q_seed in (seed, turned, Q_READY):
             result = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda, position,
                                        yaw, q_seed=q_seed, min_distance=min_distance, finger=finger)
-            outcome.plan_times.append(result.solve_time)
+            outcome.plan_times.append(["ik", result.solve_time])
             if result.success:
                 break
         return result
@@ -91,21 +92,52 @@ class PandaPrimitives:
         outcome.sim_time += world.context.get_time() - start
 
     def _fingers(self, finger: float, duration: float, outcome: MotionOutcome) -> None:
-        q = self.world.arm_positions()
-        self.world.command(q, np.zeros(7), finger)
-        self.world.advance(duration)
+        """Move both fingers to `finger`, at most FINGER_SPEED (the real gripper's pace: a
+        step command would slam the jaw shut and fling a light object away)."""
+        world = self.world
+        q = world.arm_positions()
+        start = world.finger_width() / 2
+        ramp = min(duration, abs(finger - start) / FINGER_SPEED)
+        t = 0.0
+        while t < ramp:
+            t = min(ramp, t + CONTROL_DT)
+            world.command(q, np.zeros(7), start + (finger - start) * t / ramp)
+            world.advance(CONTROL_DT)
+        world.command(q, np.zeros(7), finger)
+        if duration > ramp:
+            world.advance(duration - ramp)
         outcome.sim_time += duration
 
     def _transfer(self, scene, q_goal, finger, outcome, yaw_goal=None) -> Plan:
         q0 = self.world.arm_positions()
         plan = plan_transfer(scene, q0, q_goal, finger, self.cfg.min_distance, self.cfg.safe_height, yaw1=yaw_goal)
-        outcome.plan_times.append(plan.solve_time)
+        outcome.plan_times.append(["trajopt", plan.solve_time])
         if plan.success:
             self._follow(plan.trajectory, finger, outcome)
         return plan
 
     def _line(self, q_goal, finger, outcome) -> None:
         self._follow(timed_line(self.world.arm_positions(), q_goal), finger, outcome)
+
+    def _straight(self, scene, start, end, yaw, seed, finger, outcome, pieces: int = 4):
+        """Joint waypoints along the Cartesian segment start -> end (TCP pointing down at yaw).
+        A single joint-space line between the end poses bows away from the straight line by
+        a centimetre or more, enough to knock the object being approached. None if a
+        waypoint is unreachable."""
+        qs = []
+        for s in np.linspace(0.0, 1.0, pieces + 1)[1:]:
+            p = (1 - s) * np.asarray(start) + s * np.asarray(end)
+            r = self._ik(scene, p, yaw, seed, None, finger, outcome)
+            if not r.success:
+                return None
+            qs.append(r.q_arm)
+            seed = r.q_arm
+        return qs
+
+    def _follow_waypoints(self, qs, finger, outcome, fraction: float = 0.5) -> None:
+        points = [self.world.arm_positions()] + list(qs)
+        self._follow(concatenate([timed_line(a, b, fraction) for a, b in zip(points[:-1], points[1:])]),
+                     finger, outcome)
 
     def _current_finger_target(self) -> float:
         return FINGERS_CLOSED if self.held is not None else FINGERS_OPEN
@@ -194,18 +226,22 @@ class PandaPrimitives:
             out.reason = f"no reachable grasp: {why}"
             return self._finish(out)
         scene = self._scene()
-        pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, Q_READY, 0.005, FINGERS_OPEN, out)
-        grasp = self._ik(self._scene(exclude=[self._object_at(x, y)]), (x, y, z), yaw, pre.q_arm, 0.002,
-                         FINGERS_OPEN, out)
+        above = (x, y, z + self.cfg.approach_height)
+        pre = self._ik(scene, above, yaw, Q_READY, 0.005, FINGERS_OPEN, out)
+        down = self._straight(scene, above, (x, y, z), yaw, pre.q_arm, FINGERS_OPEN, out)
+        if down is None:
+            out.reason = "the straight descent to the grasp leaves the joint limits"
+            return self._finish(out)
+        up = self._straight(scene, (x, y, z), above, yaw, down[-1], FINGERS_CLOSED, out)
         self._fingers(FINGERS_OPEN, 0.05, out)
         plan = self._transfer(scene, pre.q_arm, FINGERS_OPEN, out, yaw)
         if not plan.success:
             out.reason = plan.reason
             return self._finish(out)
         out.executed = True
-        self._line(grasp.q_arm, FINGERS_OPEN, out)
+        self._follow_waypoints(down, FINGERS_OPEN, out, fraction=0.3)
         self._fingers(FINGERS_CLOSED, CLOSE_TIME, out)
-        self._line(pre.q_arm, FINGERS_CLOSED, out)
+        self._follow_waypoints(up or [pre.q_arm], FINGERS_CLOSED, out, fraction=0.3)
         self._fingers(FINGERS_CLOSED, 0.2, out)
         self.held = self._which_is_held()
         out.grasp_yaw = yaw
@@ -235,23 +271,32 @@ class PandaPrimitives:
         yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
         z = self.grasp_tcp_height + self.cfg.release_height
         scene = self._scene()
-        pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, self.world.arm_positions(), 0.005,
-                       FINGERS_CLOSED, out)
+        above = (x, y, z + self.cfg.approach_height)
+        pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, FINGERS_CLOSED, out)
         if not pre.success:
             out.reason = f"place unreachable: {pre.reason}"
             return self._finish(out)
-        down = self._ik(scene, (x, y, z), yaw, pre.q_arm, None, FINGERS_CLOSED, out)
-        if not down.success:
-            out.reason = f"place pose beyond the joint limits: {down.reason}"
+        # If the object has turned in the hand (a thin cylinder pivots), it reaches lower than at
+        # the pick-up: stop the descent where the held object (in the planning scene, as it
+        # hangs now) still clears the table, rather than press it into the table.
+        down = None
+        for lift in np.arange(0.0, self.cfg.approach_height, 0.01):
+            down = self._straight(scene, above, (x, y, z + lift), yaw, pre.q_arm, FINGERS_CLOSED, out)
+            if down is None or scene.min_distance(np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]) > -0.002:
+                z = z + lift
+                break
+        if down is None:
+            out.reason = "place pose beyond the joint limits"
             return self._finish(out)
+        up = self._straight(scene, (x, y, z), above, yaw, down[-1], FINGERS_OPEN, out) or [pre.q_arm]
         plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, yaw)
         if not plan.success:
             out.reason = plan.reason
             return self._finish(out)
         out.executed = True
-        self._line(down.q_arm, FINGERS_CLOSED, out)
+        self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
         self._release(out)
-        self._line(pre.q_arm, FINGERS_OPEN, out)
+        self._follow_waypoints(up, FINGERS_OPEN, out, fraction=0.3)
         self.go_observe(out)
         out.reason = "released"
         return self._finish(out)
@@ -305,27 +350,24 @@ class PandaPrimitives:
         if not pre.success:
             out.reason = f"push start unreachable: {pre.reason}"
             return self._finish(out)
-        line = [pre]
-        seed = pre.q_arm
-        for s in np.linspace(0.0, 1.0, 5):  # waypoints keep the push straight in Cartesian space
-            px, py = x + s * (end[0] - x), y + s * (end[1] - y)
-            r = self._ik(scene, (px, py, z), theta, seed, None, FINGERS_CLOSED, out)
-            if not r.success:
-                out.reason = f"push path beyond the joint limits: {r.reason}"
-                return self._finish(out)
-            line.append(r)
-            seed = r.q_arm
+        above = (x, y, z + c.approach_height)
+        down = self._straight(scene, above, (x, y, z), theta, pre.q_arm, FINGERS_CLOSED, out, pieces=3)
+        stroke = down and self._straight(scene, (x, y, z), (end[0], end[1], z), theta, down[-1], FINGERS_CLOSED,
+                                         out, pieces=4)
+        lift = stroke and self._straight(scene, (end[0], end[1], z), (end[0], end[1], z + c.approach_height),
+                                         theta, stroke[-1], FINGERS_CLOSED, out, pieces=2)
+        if not (down and stroke and lift):
+            out.reason = "push path beyond the joint limits"
+            return self._finish(out)
         self._fingers(FINGERS_CLOSED, 0.3, out)
         plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, theta)
         if not plan.success:
             out.reason = plan.reason
             return self._finish(out)
         out.executed = True
-        self._line(line[1].q_arm, FINGERS_CLOSED, out)
-        self._follow(concatenate([timed_line(a.q_arm, b.q_arm, fraction=0.25)
-                                  for a, b in zip(line[1:-1], line[2:])]), FINGERS_CLOSED, out)
-        lift = self._ik(scene, (end[0], end[1], z + c.approach_height), theta, line[-1].q_arm, None, FINGERS_CLOSED, out)
-        self._line(lift.q_arm if lift.success else pre.q_arm, FINGERS_CLOSED, out)
+        self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
+        self._follow_waypoints(stroke, FINGERS_CLOSED, out, fraction=0.25)
+        self._follow_waypoints(lift, FINGERS_CLOSED, out, fraction=0.3)
         self._fingers(FINGERS_OPEN, 0.2, out)
         self.go_observe(out)
         out.reason = "pushed"

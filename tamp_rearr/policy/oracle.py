@@ -24,12 +24,15 @@ import numpy as np
 
 from tamp_rearr.sim.env import Action, SimEnv
 from tamp_rearr.sim.footprint import inside, overlap, place
-from tamp_rearr.sim.metrics import in_bin, yaw_error
+from tamp_rearr.sim.metrics import POSITION_TOLERANCE, in_bin, yaw_error
 
 HOME_POSITION_TOL = 0.015  # m: a target this close to its goal (and within the yaw tolerance) is done
 HOME_YAW_TOL = np.radians(10.0)
 MAX_JAW = 0.072  # m: widest object span the 8 cm jaw closes on reliably
 MAX_FAILURES_PER_OBJECT = 3
+# After this many placements, a target within the completion tolerance (5 cm) is left alone:
+# re-placing it chases the last centimetre for ever (a lying cylinder rolls a little).
+MAX_PLACEMENTS = 2
 
 
 @dataclass(frozen=True)
@@ -40,12 +43,21 @@ class GraspCandidate:
     theta: float  # jaw yaw (TCP yaw)
 
 
-def grasp_candidates(model, pose) -> list[GraspCandidate]:
+def grasp_candidates(model, pose, X=None) -> list[GraspCandidate]:
     """Top-down grasps of an object at a planar pose, best first: across its narrow axis at
-    the footprint centre; across the other axis if it fits; rim grasps for hollow objects."""
+    the footprint centre; across the other axis if it fits; rim grasps for hollow objects.
+    With its full pose X, an object that has rolled or tipped is grasped at its middle, at
+    the height it really reaches."""
     top = pose.z + model.height
+    if X is not None:
+        R = X.rotation().matrix()
+        if R[2, 2] < np.cos(np.radians(20)):
+            mid = X.translation() + R @ np.array([0.0, 0.0, model.height / 2])
+            z = max(0.012, mid[2] + model.height / 2 - 0.03)
+            return [GraspCandidate(float(mid[0]), float(mid[1]), z, float(pose.yaw + k * np.pi / 4))
+                    for k in range(4)]
     fp = model.footprint
-    centre = fp.mean(axis=0)
+    centre = _area_centroid(fp)  # nearer the centre of mass than the mean of the hull's vertices
     _, _, vt = np.linalg.svd(fp - centre)
     out = []
     c, s = np.cos(pose.yaw), np.sin(pose.yaw)
@@ -81,6 +93,15 @@ def grasp_candidates(model, pose) -> list[GraspCandidate]:
     return out
 
 
+def _area_centroid(poly: np.ndarray) -> np.ndarray:
+    x, y = poly[:, 0], poly[:, 1]
+    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
+    area = cross.sum() / 2
+    if abs(area) < 1e-12:
+        return poly.mean(axis=0)
+    return np.array([((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]) / (6 * area)
+
+
 def _span(poly: np.ndarray, point: np.ndarray, direction: np.ndarray) -> float:
     """Length of the chord of a convex polygon through `point` along `direction`."""
     lo, hi = -np.inf, np.inf
@@ -110,6 +131,7 @@ class OraclePolicy:
     # -- episode ---------------------------------------------------------------------------
     def run(self, env: SimEnv) -> None:
         failures: dict = {}
+        self.placements: dict = {}
         while env.budget_left > 0:
             state = env.privileged_state()
             if state["held"] is not None:  # a placement failed: put it somewhere sensible
@@ -129,9 +151,10 @@ class OraclePolicy:
             p, g = poses[t], spec.goal_poses[t]
             if p.z < -0.05 or in_bin(p, cfg):
                 continue  # lost: nothing the oracle can do about it
-            far = np.hypot(p.x - g.x, p.y - g.y) > HOME_POSITION_TOL
+            dist = np.hypot(p.x - g.x, p.y - g.y)
             turned = yaw_error(p.yaw, g.yaw, state["models"][t].symmetry) > HOME_YAW_TOL
-            if far or turned:
+            settled = self.placements.get(t, 0) >= MAX_PLACEMENTS and dist <= POSITION_TOLERANCE
+            if (dist > HOME_POSITION_TOL or turned) and not settled:
                 targets.append(t)
         return {"non_targets": non_targets, "targets": targets}
 
@@ -216,7 +239,7 @@ class OraclePolicy:
             dest = type(pose)(spot[0], spot[1], pose.z, spot[2])
         else:
             dest = None
-        cands = grasp_candidates(models[name], pose)
+        cands = grasp_candidates(models[name], pose, state["X"][name])
         k = failures.get(name, 0) % max(1, len(cands))
         for cand in cands[k:] + cands[:k]:  # after a failed grasp, lead with the next candidate
             then = ("bin",)
@@ -244,22 +267,37 @@ class OraclePolicy:
         record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name, "why": why})
         if not record.executed:
             failures[name] = failures.get(name, 0) + 1
+        elif why == "target to its goal":
+            self.placements[name] = self.placements.get(name, 0) + 1
 
     def _settle_held(self, env, state, failures) -> None:
+        """Something is still in the hand (its placement failed): bin it if it is not a target,
+        else take it to its goal or a buffer spot; if nothing can be reached, put it down."""
         name = state["held"]
+        tag = {"policy": "oracle", "object": name}
         if name in state["spec"].non_targets:
-            env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": "held non-target"})
-            return
-        spot = self._buffer_spot(name, state)
-        if spot is not None:
-            dest = type(state["poses"][name])(spot[0], spot[1], 0.0, spot[2])
-            x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
-            record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name,
-                                                                   "why": "held target to a buffer"})
-            if record.executed:
+            if env.execute(Action("DISCARD"), {**tag, "why": "held non-target"}).executed:
                 return
+        else:
+            options = []
+            if not self._goal_blockers(name, state):
+                options.append((state["spec"].goal_poses[name], "target to its goal"))
+            spot = self._buffer_spot(name, state)
+            if spot is not None:
+                options.append((type(state["poses"][name])(spot[0], spot[1], 0.0, spot[2]), "held target to a buffer"))
+            for dest, why in options:
+                x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
+                if env.execute(Action("PLACE", x, y, 0.0, yaw), {**tag, "why": why}).executed:
+                    if why == "target to its goal":
+                        self.placements[name] = self.placements.get(name, 0) + 1
+                    return
         failures[name] = failures.get(name, 0) + 1
-        env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": "nowhere to put it down"})
+        # Last resort: straight down where it is, and let go.
+        tcp = state["tcp"]
+        R = tcp.rotation().matrix()
+        env.execute(Action("PLACE", float(tcp.translation()[0]), float(tcp.translation()[1]), 0.0,
+                           float(np.arctan2(R[1, 0], R[0, 0]))),
+                    {**tag, "why": "cannot carry it anywhere: put it down here"})
 
     def _push_out(self, env, state, name, failures) -> bool:
         poses, models = state["poses"], state["models"]

@@ -176,5 +176,6 @@ class SimEnv:
         if held is not None:
             X_TO = self.world.tcp_pose().inverse() @ self.world.pose(held)
         return {"spec": self.episode.spec, "poses": self._poses(), "models": self.models, "held": held,
-                "X_TO": X_TO, "world_config": self.scenario.world}
+                "X_TO": X_TO, "world_config": self.scenario.world, "tcp": self.world.tcp_pose(),
+                "X": {n: self.world.pose(n) for n in self.episode.spec.objects}}
 

@@ -24,6 +24,8 @@ BIN_WALL = 0.01
 RENDERER = "vtk"
 # Parked objects (not in the current scene) wait below the table, out of the camera's view.
 PARK_Z = -1.0
+# Below this an object has fallen off the table.
+FLOOR_Z = -0.3
 
 
 def camera_pose(config: WorldConfig):
@@ -273,6 +275,11 @@ class World:
     def advance(self, duration: float) -> None:
         self._repark()
         self.simulator.AdvanceTo(self.context.get_time() + duration)
+        # An object that fell off the table lies on the floor: take it out of the scene (it
+        # would otherwise fall for ever and, in the end, overflow the simulation).
+        fallen = [n for n in self.objects if n not in self._parked and self.pose(n).translation()[2] < FLOOR_Z]
+        if fallen:
+            self.park(fallen)
 
     def max_speed(self, names) -> float:
         speeds = [np.linalg.norm(self.plant.EvalBodySpatialVelocityInWorld(
