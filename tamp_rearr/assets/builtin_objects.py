@@ -26,7 +26,7 @@ import numpy as np
 from tamp_rearr.assets.cache import cache_root
 from tamp_rearr.assets.object_model import ObjectModel
 
-LIBRARY_VERSION = 2
+LIBRARY_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,6 @@ class ObjectDef:
     symmetry: int
     split: str
     hollow: bool = False
-    grasp_point: tuple | None = None
 
 
 def _box(lx, ly, lz, rgba, z0=0.0, **kw):
@@ -127,17 +126,15 @@ BUILTIN: tuple[ObjectDef, ...] = (
                                                 rgba=(0.20, 0.60, 0.15, 1))), 1, "train"),
     ObjectDef("banana", "011", 0.066, tuple(
         Part("capsule", (0.018, 0.055), xyz=(0.065 * math.sin(a), 0.065 * (1 - math.cos(a)) - 0.02, 0.018),
-             rpy=(0.0, math.pi / 2, a), rgba=(0.98, 0.85, 0.20, 1)) for a in (-0.7, 0.0, 0.7)), 1, "train",
-              grasp_point=(0.0, -0.02)),
+             rpy=(0.0, math.pi / 2, a), rgba=(0.98, 0.85, 0.20, 1)) for a in (-0.7, 0.0, 0.7)), 1, "train"),
     # Tools.
     ObjectDef("phillips_screwdriver", "043", 0.097, (
         _lying("cylinder", 0.031, 0.090, (0.10, 0.20, 0.80, 1), x=-0.0625),
         Part("cylinder", (0.004, 0.125), xyz=(0.045, 0.0, 0.0155), rpy=(0.0, math.pi / 2, 0.0),
-             rgba=(0.7, 0.7, 0.7, 1))), 1, "train", grasp_point=(-0.0625, 0.0)),
+             rgba=(0.7, 0.7, 0.7, 1))), 1, "train"),
     ObjectDef("flat_screwdriver", "044", 0.098, (
         _lying("cylinder", 0.031, 0.090, (0.85, 0.10, 0.10, 1), x=-0.0625),
-        Part("box", (0.125, 0.008, 0.003), xyz=(0.045, 0.0, 0.0155), rgba=(0.7, 0.7, 0.7, 1))), 1, "test",
-              grasp_point=(-0.0625, 0.0)),
+        Part("box", (0.125, 0.008, 0.003), xyz=(0.045, 0.0, 0.0155), rgba=(0.7, 0.7, 0.7, 1))), 1, "test"),
     # Kitchen: hollow, so they are modelled as rings of wall segments on a base.
     ObjectDef("mug", "025", 0.118, tuple(
         _ring(0.080, 0.082, 0.006, (0.20, 0.45, 0.85, 1))
@@ -213,7 +210,13 @@ def _write_object(obj: ObjectDef, folder: Path) -> dict:
     # Inertia of the convex hull of all parts, scaled to the real mass: the hull is a fair
     # stand-in for the solid objects and only slightly overstates hollow ones.
     hull = trimesh.util.concatenate(meshes).convex_hull
-    com = hull.center_mass
+    # Centre of mass from the parts' own volumes (a screwdriver's weight is in its handle,
+    # not at the middle of its hull); rotational inertia from the hull, scaled to the mass.
+    if obj.hollow:
+        com = hull.center_mass
+    else:
+        volumes = np.array([max(m.convex_hull.volume, 1e-12) for m in meshes])
+        com = (np.array([m.convex_hull.center_mass for m in meshes]) * volumes[:, None]).sum(0) / volumes.sum()
     inertia = hull.moment_inertia * (obj.mass / hull.mass)
     ixx, iyy, izz = inertia[0, 0], inertia[1, 1], inertia[2, 2]
     ixy, ixz, iyz = inertia[0, 1], inertia[0, 2], inertia[1, 2]
@@ -226,7 +229,7 @@ def _write_object(obj: ObjectDef, folder: Path) -> dict:
         + "".join(visuals) + "".join(collisions) + "</link></model></sdf>\n")
     (folder / f"{obj.name}.sdf").write_text(sdf)
     vertices = np.vstack([m.vertices for m in meshes])
-    return {"footprint": _hull2d(vertices[:, :2]).tolist(),
+    return {"footprint": _hull2d(vertices[:, :2]).tolist(), "com": [float(c) for c in com],
             "bottom_z": float(vertices[:, 2].min()), "height": float(np.ptp(vertices[:, 2]))}
 
 
@@ -279,6 +282,6 @@ def builtin_library(cache: Path | None = None) -> dict[str, ObjectModel]:
                             footprint=np.array(index[o.name]["footprint"]),
                             bottom_z=index[o.name]["bottom_z"], height=index[o.name]["height"],
                             symmetry=o.symmetry, split=o.split, source=f"builtin (YCB {o.ycb_id})",
-                            hollow=o.hollow, grasp_point=o.grasp_point)
+                            hollow=o.hollow, com=tuple(index[o.name]["com"]))
         for o in BUILTIN
     }

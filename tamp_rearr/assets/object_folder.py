@@ -129,7 +129,9 @@ def folder_library(folder: Path) -> dict[str, ObjectModel]:
                              f"{len(bodies)} bodies")
         footprint, bottom_z, height = describe_body(plant, scene_graph, bodies[0], str(path))
         name = plant.GetModelInstanceName(models[0])
+        com = tuple(float(c) for c in bodies[0].default_com())
         library[name] = ObjectModel(name=name, sdf=path, mass=bodies[0].default_mass(),
                                     footprint=footprint, bottom_z=bottom_z, height=height,
-                                    symmetry=1, split="all", source=f"folder {folder}", packages=packages)
+                                    symmetry=1, split="all", source=f"folder {folder}", packages=packages,
+                                    com=com)
     return library

@@ -30,9 +30,9 @@ class ObjectModel:
     source: str = "builtin"
     # Hollow (a mug, a bowl): grasped at the rim rather than across the body.
     hollow: bool = False
-    # Where a top-down grasp holds it best, in the model frame (x, y), when the middle of its
-    # footprint is not on the object or not where it balances (a screwdriver, a banana).
-    grasp_point: tuple | None = None
+    # Centre of mass in the model frame (x, y, z): where a grasp balances it. Held by two
+    # finger pads anywhere else, an object turns about the line between them.
+    com: tuple = (0.0, 0.0, 0.0)
     # Extra (name, folder) pairs the parser's PackageMap needs to resolve the file.
     packages: tuple[tuple[str, str], ...] = ()
 

@@ -64,9 +64,9 @@ def grasp_candidates(model, pose, X=None) -> list[GraspCandidate]:
     R = np.array([[c, -s], [s, c]])
     if not model.hollow:
         z = max(0.012, top - 0.03)
-        scored = []
-        if model.grasp_point is not None:  # the model says where it is held best
-            scored.append((-1.0, np.asarray(model.grasp_point, dtype=float), vt[1]))
+        # First choice: across the narrow axis through the centre of mass, where the grasp
+        # balances the object (two pads let it turn about the line between them).
+        scored = [(-1.0, np.asarray(model.com[:2], dtype=float), vt[1])]
         for jaw, along in ((vt[1], vt[0]), (vt[0], vt[1])):
             half = 0.5 * np.ptp(fp @ along)
             # Points along the object: a tool is best held by its handle, where the hull is
@@ -313,7 +313,9 @@ class OraclePolicy:
         # Near an edge, push back towards the middle; inside, away from the neighbours.
         away = (centre - (p.x, p.y)) if not inner else np.array([p.x, p.y]) - others.mean(axis=0)
         theta = float(np.arctan2(away[1], away[0]))
-        back = models[name].radius + 0.03
+        # Start just behind the object's far side from the push direction.
+        d = np.array([np.cos(theta), np.sin(theta)])
+        back = float(np.max(self._fp(models, name, p) @ -d) - np.array([p.x, p.y]) @ -d) + 0.025
         record = env.execute(Action("PUSH", p.x - back * np.cos(theta), p.y - back * np.sin(theta), 0.0, theta),
                              {"policy": "oracle", "object": name, "why": "singulate: no grasp reaches it"})
         failures[name] = failures.get(name, 0) + 1  # pushes count too, so they cannot repeat for ever

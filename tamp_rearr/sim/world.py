@@ -22,7 +22,8 @@ TABLE_X = (-0.25, 1.0)
 TABLE_Y = (-0.8, 0.8)
 BIN_WALL = 0.01
 RENDERER = "vtk"
-# Parked objects (not in the current scene) wait below the table, out of the camera's view.
+# Parked objects (not in the current scene) wait below the table, in a grid 25 cm apart,
+# hidden from the camera (and from Meshcat's view from above) by the table.
 PARK_Z = -1.0
 # Below this an object has fallen off the table.
 FLOOR_Z = -0.3
@@ -168,6 +169,8 @@ class World:
         if meshcat is not None:
             MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
                                            MeshcatVisualizerParams(role=Role.kIllustration))
+            # Look at the workcell from the front right, above the table.
+            meshcat.SetCameraPose(np.array([1.55, 0.85, 1.05]), np.array([0.4, -0.12, 0.05]))
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
@@ -254,7 +257,8 @@ class World:
         # Parked bodies would fall for ever (ever faster, ever farther) and upset the contact
         # solver; they are put back in their slots, at rest, before every advance.
         for name in self._parked:
-            self._put(name, PlanarPose(-5.0 + 0.5 * self._slot[name], 5.0, PARK_Z, 0.0))
+            i = self._slot[name]
+            self._put(name, PlanarPose(0.0 + 0.25 * (i % 4), -0.6 + 0.25 * (i // 4), PARK_Z, 0.0))
 
     def pose(self, name: str):
         """The object's RigidTransform in the world (unit quaternion)."""
