@@ -116,9 +116,10 @@ BUILTIN: tuple[ObjectDef, ...] = (
     ObjectDef("apple", "013", 0.068, (_fruit(0.075, 0.075, 0.070, (0.75, 0.05, 0.10, 1)),), 0, "train"),
     ObjectDef("lemon", "014", 0.029, (_fruit(0.068, 0.054, 0.054, (0.98, 0.92, 0.20, 1)),), 2, "train"),
     ObjectDef("peach", "015", 0.033, (_fruit(0.059, 0.059, 0.057, (0.98, 0.60, 0.40, 1)),), 0, "test"),
+    # Standing on its base, its neck up (lying on its side it would roll).
     ObjectDef("pear", "016", 0.049, (_fruit(0.066, 0.066, 0.066, (0.65, 0.80, 0.25, 1)),
-                                     Part("ellipsoid", (0.025, 0.025, 0.026), xyz=(0.042, 0.0, 0.040),
-                                          rgba=(0.60, 0.75, 0.22, 1), flat=0.0)), 1, "train"),
+                                     Part("ellipsoid", (0.019, 0.019, 0.030), xyz=(0.004, 0.0, 0.066),
+                                          rgba=(0.55, 0.70, 0.20, 1))), 1, "train"),
     ObjectDef("orange", "017", 0.047, (_fruit(0.073, 0.073, 0.070, (0.98, 0.50, 0.05, 1)),), 0, "train"),
     ObjectDef("plum", "018", 0.025, (_fruit(0.052, 0.052, 0.050, (0.40, 0.10, 0.35, 1)),), 0, "test"),
     ObjectDef("strawberry", "012", 0.018, (_fruit(0.055, 0.044, 0.044, (0.90, 0.10, 0.15, 1)),
