@@ -119,6 +119,21 @@ class MotionConfig:
 
 
 @dataclass(frozen=True)
+class PerceptionConfig:
+    # oracle: instance masks from the rendered label image (a stand-in for UOIS-Net-3D);
+    # depth: from the RGB-D image alone (perception/segmentation.py).
+    segmentation: Literal["oracle", "depth"] = "oracle"
+
+
+@dataclass(frozen=True)
+class SequencingConfig:
+    # Which scene graph Algorithm 2 compares (the paper's Table 3 ablation).
+    scene_graph: Literal["accessibility", "position", "none"] = "accessibility"
+    # How subgraphs are scored against the goal graph: exact graph edit distance.
+    similarity: Literal["ged"] = "ged"
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str = "scenario"
     seed: int = 0
@@ -130,6 +145,8 @@ class Scenario:
     objects: ObjectsConfig = field(default_factory=ObjectsConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    sequencing: SequencingConfig = field(default_factory=SequencingConfig)
     # Where the scenario was read from (not a YAML key).
     source_file: Optional[str] = field(default=None, compare=False)
 

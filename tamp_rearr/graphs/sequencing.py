@@ -1,0 +1,105 @@
+"""Object sequencing, the paper's Algorithm 2, and the image-only "which object next".
+
+For every candidate object vertex v of the current graph, remove v and its edges and score
+the subgraph against the goal graph; choose the highest similarity: the object whose
+removal brings the scene closest to the goal. The similarity is pluggable (exact GED now,
+SimGNN later). Objects already at their goal are not candidates (they stay in the graph).
+Ties go to the object reached earliest from the robot (fewest hops), then the nearest.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from tamp_rearr.graphs.ged import ged_similarity
+from tamp_rearr.graphs.scene_graph import ROBOT, build_graph
+
+AT_GOAL_TOLERANCE = 0.02  # m between a matched object's centre and its goal object's centre
+
+
+@dataclass(frozen=True)
+class SequencingResult:
+    chosen: int | None  # segment index of the object to move next (None: nothing to do)
+    scores: dict  # candidate segment index -> similarity
+    candidates: tuple
+
+
+def sequence(current: nx.Graph, goal: nx.Graph, similarity=ged_similarity) -> SequencingResult:
+    candidates = [n for n, d in current.nodes(data=True) if n != ROBOT and not d.get("at_goal")]
+    if not candidates:
+        return SequencingResult(None, {}, ())
+    scores = {}
+    for v in candidates:
+        sub = current.copy()
+        sub.remove_node(v)
+        scores[v] = float(similarity(sub, goal))
+    hops = nx.single_source_shortest_path_length(current, ROBOT)
+    xy = nx.get_node_attributes(current, "xy")
+
+    def rank(v):
+        return (-round(scores[v], 12), hops.get(v, 10 ** 6), float(np.hypot(*xy[v])))
+
+    chosen = min(candidates, key=rank)
+    return SequencingResult(chosen, scores, tuple(candidates))
+
+
+@dataclass
+class NextObject:
+    """Everything the image-only sequencing step decided, for logs and pictures."""
+
+    chosen: int | None
+    mask: np.ndarray | None = field(repr=False)
+    current_segments: list = field(repr=False)
+    goal_segments: list = field(repr=False)
+    goal_of: dict = field(default_factory=dict)
+    at_goal: set = field(default_factory=set)
+    current_graph: nx.Graph | None = field(default=None, repr=False)
+    goal_graph: nx.Graph | None = field(default=None, repr=False)
+    scores: dict = field(default_factory=dict)
+    heightmap: object = field(default=None, repr=False)
+    goal_heightmap: object = field(default=None, repr=False)
+    timings: dict = field(default_factory=dict)
+
+
+def next_object(observation, goal_observation, grid, segmenter, graph_kind: str = "accessibility",
+                similarity=ged_similarity, goal_cache: dict | None = None) -> NextObject:
+    """From the current and goal RGB-D images alone: segment both, match objects to the goal,
+    build both scene graphs, run Algorithm 2. `goal_cache` (a dict) keeps the goal image's
+    segmentation between calls of one episode."""
+    from tamp_rearr.perception.heightmap import make_heightmap
+    from tamp_rearr.perception.matching import match_to_goal
+
+    t = {}
+    start = time.perf_counter()
+    hm = make_heightmap(observation, grid)
+    cache = goal_cache if goal_cache is not None else {}
+    if "segments" not in cache:
+        cache["heightmap"] = make_heightmap(goal_observation, grid)
+        cache["segments"] = segmenter.segment(cache["heightmap"])
+    goal_hm, goal_segments = cache["heightmap"], cache["segments"]
+    t["heightmap_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    segments = segmenter.segment(hm)
+    t["segmentation_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    matching = match_to_goal(segments, goal_segments)
+    goal_xy = {s.index: s.world_xy for s in goal_segments}
+    at_goal = {s.index for s in segments if matching.goal_of[s.index] is not None
+               and np.hypot(*np.subtract(s.world_xy, goal_xy[matching.goal_of[s.index]])) <= AT_GOAL_TOLERANCE}
+    t["matching_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    current_graph = build_graph(graph_kind, hm, segments, matching.goal_of, at_goal)
+    if ("graph", graph_kind) not in cache:
+        cache[("graph", graph_kind)] = build_graph(graph_kind, goal_hm, goal_segments, None)
+    goal_graph = cache[("graph", graph_kind)]
+    t["graphs_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    result = sequence(current_graph, goal_graph, similarity)
+    t["sequencing_s"] = time.perf_counter() - start
+    mask = None if result.chosen is None else next(s.mask for s in segments if s.index == result.chosen)
+    return NextObject(result.chosen, mask, segments, goal_segments, dict(matching.goal_of), at_goal,
+                      current_graph, goal_graph, result.scores, hm, goal_hm, t)

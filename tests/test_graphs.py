@@ -1,0 +1,110 @@
+"""Scene graphs (Algorithm 1), graph edit distance and sequencing (Algorithm 2)."""
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from tamp_rearr.config import WorldConfig
+from tamp_rearr.graphs.ged import astar_ged, graph_edit_distance, identity_ged, similarity_from_ged
+from tamp_rearr.graphs.scene_graph import ROBOT, accessibility_graph, build_graph, position_graph
+from tamp_rearr.graphs.sequencing import next_object, sequence
+from tamp_rearr.perception.heightmap import Heightmap, HeightmapGrid
+from tamp_rearr.perception.segmentation import OracleSegmenter, describe
+
+GRID = HeightmapGrid.for_world(WorldConfig())
+
+
+def scene_of_discs(discs):
+    """A synthetic heightmap with round objects: [(x, y, radius, height), ...]."""
+    h, w = GRID.shape
+    rows, cols = np.mgrid[0:h, 0:w]
+    x, y = GRID.to_world(rows, cols)
+    height = np.zeros((h, w), np.float32)
+    masks = []
+    for cx, cy, r, z in discs:
+        m = np.hypot(x - cx, y - cy) <= r
+        height[m] = z
+        masks.append(m)
+    color = np.full((h, w, 3), 180, np.uint8)
+    hm = Heightmap(GRID, color, height, np.zeros((h, w), np.int32))
+    return hm, [describe(i, m, hm) for i, m in enumerate(masks)]
+
+
+def test_isolated_object_connects_straight_to_the_robot():
+    hm, segs = scene_of_discs([(0.45, 0.0, 0.03, 0.05)])
+    g = accessibility_graph(hm, segs)
+    assert set(g.edges()) == {(ROBOT, 0)}
+
+
+def test_boxed_in_object_is_reached_only_through_its_blockers():
+    ring = [(0.5 + 0.075 * np.cos(a), 0.075 * np.sin(a), 0.03, 0.05) for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+    hm, segs = scene_of_discs([(0.5, 0.0, 0.025, 0.05)] + ring)
+    g = accessibility_graph(hm, segs)
+    assert not g.has_edge(ROBOT, 0)
+    path = nx.shortest_path(g, ROBOT, 0)
+    assert len(path) >= 3 and all(v != 0 for v in path[1:-1])  # via at least one blocker
+    assert g.degree(0) >= 1
+    # The blockers facing the robot are reached directly.
+    near = min(range(1, 9), key=lambda i: segs[i].world_xy[0])
+    assert g.has_edge(ROBOT, near)
+
+
+def test_position_graph_links_neighbours_within_the_radius():
+    hm, segs = scene_of_discs([(0.4, 0.0, 0.02, 0.04), (0.48, 0.0, 0.02, 0.04), (0.65, 0.2, 0.02, 0.04)])
+    g = position_graph(segs)
+    assert g.has_edge(0, 1) and not g.has_edge(1, 2) and g.has_edge(ROBOT, 0)
+    assert build_graph("none", hm, segs).number_of_edges() == 0
+
+
+def random_labelled(rng, n, labels, p=0.5):
+    g = nx.Graph()
+    for i in range(n):
+        g.add_node(i, label=labels[i])
+    for i in range(n):
+        for j in range(i + 1, n):
+            if rng.uniform() < p:
+                g.add_edge(i, j)
+    return g
+
+
+def test_astar_matches_networkx_and_the_fast_path_matches_astar():
+    rng = np.random.default_rng(3)
+    names = [f"goal:{i}" for i in range(6)] + ["robot"]
+    for _ in range(25):
+        n1, n2 = rng.integers(2, 6, size=2)
+        g1 = random_labelled(rng, n1, list(rng.choice(names, n1, replace=False)))
+        g2 = random_labelled(rng, n2, list(rng.choice(names, n2, replace=False)))
+        reference = nx.graph_edit_distance(g1, g2, node_match=lambda a, b: a["label"] == b["label"])
+        assert astar_ged(g1, g2, relabel_cost=1.0) == pytest.approx(reference)
+        assert identity_ged(g1, g2) == pytest.approx(astar_ged(g1, g2))  # relabelling forbidden
+        assert graph_edit_distance(g1, g2) == (pytest.approx(identity_ged(g1, g2)), "identity")
+
+
+def test_similarity_is_one_for_identical_graphs():
+    g = random_labelled(np.random.default_rng(0), 4, ["robot", "goal:0", "goal:1", "goal:2"])
+    assert similarity_from_ged(identity_ged(g, g.copy()), len(g), len(g)) == 1.0
+
+
+def test_sequencing_moves_the_blocking_non_target_before_the_target():
+    ring = [(0.5 + 0.075 * np.cos(a), 0.075 * np.sin(a), 0.03, 0.05) for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+    hm, segs = scene_of_discs([(0.5, 0.0, 0.025, 0.05)] + ring)
+    goal_of = {0: 0, **{i: None for i in range(1, 9)}}  # the boxed-in object is the only target
+    current = accessibility_graph(hm, segs, goal_of)
+    goal_hm, goal_segs = scene_of_discs([(0.45, 0.15, 0.025, 0.05)])
+    goal = accessibility_graph(goal_hm, goal_segs)
+    result = sequence(current, goal)
+    assert result.chosen != 0 and goal_of[result.chosen] is None
+    # And it is one of the blockers on the target's way from the robot.
+    assert result.chosen in nx.shortest_path(current, ROBOT, 0)
+
+
+def test_next_object_from_images_alone(generators):
+    gen = generators("table2_3to7_selective")
+    ep = gen.generate(11)
+    decision = next_object(ep.initial, ep.goal, GRID, OracleSegmenter(), "accessibility")
+    assert decision.chosen is not None and decision.mask.sum() > 50
+    names = {gen.world.objects[n].label: n for n in ep.spec.objects}
+    chosen = next(s for s in decision.current_segments if s.index == decision.chosen)
+    assert names[chosen.label] in ep.spec.objects
+    # Non-targets remain on the table here, so sequencing starts with one of them.
+    assert names[chosen.label] in ep.spec.non_targets

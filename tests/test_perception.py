@@ -1,0 +1,75 @@
+"""Heightmaps, segmentation and goal matching on rendered scenes."""
+
+import numpy as np
+import pytest
+
+from tamp_rearr.config import WorldConfig
+from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+from tamp_rearr.perception.matching import match_to_goal
+from tamp_rearr.perception.segmentation import DepthSegmenter, OracleSegmenter, match_instances
+
+GRID = HeightmapGrid.for_world(WorldConfig())
+
+
+def test_grid_round_trip_within_one_cell():
+    rng = np.random.default_rng(0)
+    h, w = GRID.shape
+    assert (h, w) == (300, 225)  # 0.6 m x 0.45 m at 2 mm
+    rows, cols = rng.integers(0, h, 500), rng.integers(0, w, 500)
+    x, y = GRID.to_world(rows, cols)
+    r2, c2 = GRID.to_cell(x, y)
+    assert np.array_equal(r2, rows) and np.array_equal(c2, cols)
+    px, py = rng.uniform(*GRID.x_range, 500), rng.uniform(*GRID.y_range, 500)
+    r, c = GRID.to_cell(px, py)
+    bx, by = GRID.to_world(r, c)
+    assert np.all(np.hypot(bx - px, by - py) <= GRID.resolution * np.sqrt(2) / 2 + 1e-12)
+
+
+@pytest.fixture(scope="module")
+def scene(generators):
+    gen = generators("table2_3to7_selective")
+    ep = gen.generate(7)
+    return gen, ep, make_heightmap(ep.initial, GRID), make_heightmap(ep.goal, GRID)
+
+
+def test_heightmap_heights_match_the_objects(scene):
+    gen, ep, hm, _ = scene
+    for name, pose in ep.spec.initial_poses.items():
+        model = gen.models[name]
+        # Look around the centre of mass (a screwdriver's origin is on its thin shaft).
+        cx, cy = model.com[0], model.com[1]
+        x = pose.x + np.cos(pose.yaw) * cx - np.sin(pose.yaw) * cy
+        y = pose.y + np.sin(pose.yaw) * cx + np.cos(pose.yaw) * cy
+        r, c = GRID.to_cell(x, y)
+        window = hm.height[max(r - 5, 0):r + 6, max(c - 5, 0):c + 6]
+        assert window.max() == pytest.approx(model.height, abs=0.008), name
+    assert np.isfinite(hm.height).all() and hm.height.min() >= 0.0
+
+
+def test_oracle_segmentation_finds_every_object(scene):
+    gen, ep, hm, _ = scene
+    segments = OracleSegmenter().segment(hm)
+    labels = {s.label for s in segments}
+    assert labels == {gen.world.objects[n].label for n in ep.spec.objects}
+
+
+def test_depth_segmentation_recovers_a_spread_scene(scene):
+    gen, ep, hm, _ = scene
+    truth = OracleSegmenter().segment(hm)
+    mean_iou, recall, _ = match_instances(DepthSegmenter().segment(hm), truth)
+    assert recall >= 0.8 and mean_iou >= 0.7
+
+
+def test_goal_matching_tells_targets_from_non_targets(scene):
+    gen, ep, hm, goal_hm = scene
+    seg = OracleSegmenter()
+    current, goal = seg.segment(hm), seg.segment(goal_hm)
+    name = {gen.world.objects[n].label: n for n in ep.spec.objects}
+    matching = match_to_goal(current, goal)
+    goal_name = {g.index: name[g.label] for g in goal}
+    for s in current:
+        g = matching.goal_of[s.index]
+        if name[s.label] in ep.spec.targets:
+            assert g is not None and goal_name[g] == name[s.label]
+        else:
+            assert g is None, f"{name[s.label]} is not in the goal"
