@@ -32,7 +32,8 @@ LIBRARY_VERSION = 3
 @dataclass(frozen=True)
 class Part:
     """One piece of an object. kind: box (size = lx, ly, lz), cylinder (radius, length),
-    capsule (radius, length), ellipsoid (rx, ry, rz; cut flat at `flat` below its centre).
+    capsule (radius, length), hexprism (circumradius, length: a six-sided handle), ellipsoid
+    (rx, ry, rz; cut flat at `flat` below its centre).
     The part's own z axis is the cylinder/capsule axis; xyz, rpy place it in the model frame."""
 
     kind: str
@@ -63,8 +64,10 @@ def _upright_cylinder(d, h, rgba, z0=0.0):
 
 
 def _lying(kind, d, length, rgba, x=0.0):
-    """A cylinder or capsule lying along the model x axis, resting on the table."""
-    return Part(kind, (d / 2, length), xyz=(x, 0.0, d / 2), rpy=(0.0, math.pi / 2, 0.0), rgba=rgba)
+    """A cylinder, capsule or six-sided prism lying along the model x axis, on the table (a
+    prism rests on a flat: its across-flats height is d * cos(30 deg))."""
+    rest = d / 2 * (math.cos(math.pi / 6) if kind == "hexprism" else 1.0)
+    return Part(kind, (d / 2, length), xyz=(x, 0.0, rest), rpy=(0.0, math.pi / 2, 0.0), rgba=rgba)
 
 
 def _fruit(dx, dy, dz, rgba, flat_frac=0.7):
@@ -109,8 +112,11 @@ BUILTIN: tuple[ObjectDef, ...] = (
               2, "train"),
     ObjectDef("cup_a", "065-a", 0.013, (_upright_cylinder(0.055, 0.060, (0.95, 0.45, 0.10, 1)),), 0, "train"),
     ObjectDef("cup_d", "065-d", 0.023, (_upright_cylinder(0.070, 0.066, (0.30, 0.70, 0.90, 1)),), 0, "test"),
+    # The cap's clip (a small flat bar on its side) keeps the marker from rolling.
     ObjectDef("large_marker", "040", 0.016, (_lying("cylinder", 0.018, 0.121, (0.05, 0.05, 0.05, 1)),
-                                             _lying("cylinder", 0.019, 0.030, (0.10, 0.30, 0.90, 1), x=0.045)),
+                                             _lying("cylinder", 0.019, 0.030, (0.10, 0.30, 0.90, 1), x=0.045),
+                                             Part("box", (0.030, 0.004, 0.0090), xyz=(0.040, 0.0105, 0.0045),
+                                                  rgba=(0.10, 0.30, 0.90, 1))),
               2, "train"),
     # Fruit.
     ObjectDef("apple", "013", 0.068, (_fruit(0.075, 0.075, 0.070, (0.75, 0.05, 0.10, 1)),), 0, "train"),
@@ -130,12 +136,12 @@ BUILTIN: tuple[ObjectDef, ...] = (
              rpy=(0.0, math.pi / 2, a), rgba=(0.98, 0.85, 0.20, 1)) for a in (-0.7, 0.0, 0.7)), 1, "train"),
     # Tools.
     ObjectDef("phillips_screwdriver", "043", 0.097, (
-        _lying("cylinder", 0.031, 0.090, (0.10, 0.20, 0.80, 1), x=-0.0625),
-        Part("cylinder", (0.004, 0.125), xyz=(0.045, 0.0, 0.0155), rpy=(0.0, math.pi / 2, 0.0),
+        _lying("hexprism", 0.031, 0.090, (0.10, 0.20, 0.80, 1), x=-0.0625),
+        Part("cylinder", (0.004, 0.125), xyz=(0.045, 0.0, 0.0134), rpy=(0.0, math.pi / 2, 0.0),
              rgba=(0.7, 0.7, 0.7, 1))), 1, "train"),
     ObjectDef("flat_screwdriver", "044", 0.098, (
-        _lying("cylinder", 0.031, 0.090, (0.85, 0.10, 0.10, 1), x=-0.0625),
-        Part("box", (0.125, 0.008, 0.003), xyz=(0.045, 0.0, 0.0155), rgba=(0.7, 0.7, 0.7, 1))), 1, "test"),
+        _lying("hexprism", 0.031, 0.090, (0.85, 0.10, 0.10, 1), x=-0.0625),
+        Part("box", (0.125, 0.008, 0.003), xyz=(0.045, 0.0, 0.0134), rgba=(0.7, 0.7, 0.7, 1))), 1, "test"),
     # Kitchen: hollow, so they are modelled as rings of wall segments on a base.
     ObjectDef("mug", "025", 0.118, tuple(
         _ring(0.080, 0.082, 0.006, (0.20, 0.45, 0.85, 1))
@@ -155,6 +161,10 @@ def _part_mesh(part: Part):
         mesh = trimesh.creation.box(extents=part.size)
     elif part.kind == "cylinder":
         mesh = trimesh.creation.cylinder(radius=part.size[0], height=part.size[1], sections=32)
+    elif part.kind == "hexprism":  # a tool handle: six flats, so it does not roll
+        mesh = trimesh.creation.cylinder(radius=part.size[0], height=part.size[1], sections=6)
+        # Turned 30 degrees about its axis so that, lying down, it rests on a flat.
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 6, [0, 0, 1]))
     elif part.kind == "capsule":
         mesh = trimesh.creation.capsule(height=part.size[1], radius=part.size[0], count=[16, 16])
     elif part.kind == "ellipsoid":
