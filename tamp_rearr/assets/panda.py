@@ -23,7 +23,7 @@ import numpy as np
 from tamp_rearr.assets.cache import cache_root
 from tamp_rearr.errors import AssetError
 
-CONVERTER_VERSION = 5
+CONVERTER_VERSION = 6
 PACKAGE = "example-robot-data"
 PACKAGE_PREFIX = "package://example-robot-data/robots/panda_description/"
 
@@ -112,6 +112,9 @@ def _convert(source: Path, out: Path) -> None:
             if visual.find("material") is None:
                 material = ET.SubElement(visual, "material", name=f"{link.get('name')}_mat")
                 ET.SubElement(material, "color", rgba=rgba)
+    for link in root.iter("link"):
+        if link.get("name") in FINGER_BODIES:
+            _split_fingertip_pad(link)
     for joint in root.iter("joint"):
         # Drake ignores these tags with a warning each; drop them to keep logs readable.
         for tag in ("safety_controller", "mimic"):
@@ -121,6 +124,29 @@ def _convert(source: Path, out: Path) -> None:
     shutil.copy(source / "srdf" / "panda.srdf", tmp / "panda.srdf")
     shutil.rmtree(out, ignore_errors=True)
     tmp.rename(out)
+
+
+def _split_fingertip_pad(link) -> None:
+    """Replace the fingertip's pad box by four boxes filling the same volume. Point contact
+    gives one contact point per pair of geometries: with one pad box per finger, a held
+    object touches the jaw at two points and turns freely about the line through them;
+    four pads per finger give four points and hold it."""
+    for collision in link.findall("collision"):
+        box = collision.find("geometry/box")
+        origin = collision.find("origin")
+        if box is None or origin is None:
+            continue
+        x, y, z = (float(v) for v in origin.get("xyz").split())
+        if abs(z - 45.25e-3) > 1e-4:
+            continue  # not the fingertip pad
+        sx, sy, sz = (float(v) for v in box.get("size").split())
+        link.remove(collision)
+        for dx in (-sx / 4, sx / 4):
+            for dz in (-sz / 4, sz / 4):
+                piece = ET.SubElement(link, "collision")
+                ET.SubElement(piece, "origin", rpy=origin.get("rpy", "0 0 0"), xyz=f"{x + dx} {y} {z + dz}")
+                geometry = ET.SubElement(piece, "geometry")
+                ET.SubElement(geometry, "box", size=f"{sx / 2 * 0.96} {sy} {sz / 2 * 0.96}")
 
 
 def disabled_collision_pairs(srdf: Path) -> list[tuple[str, str]]:

@@ -100,34 +100,28 @@ def episode_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng([seed, index])
 
 
-class EpisodeGenerator:
-    """Generates a scenario's episodes in one reusable world holding its whole object pool."""
+class LayoutSampler:
+    """The geometric half of generation: which objects, which targets, where they start and
+    where their goals are, by the scenario's rules. No physics, no rendering (fast), so it
+    also serves for making training data."""
 
-    def __init__(self, scenario: Scenario, pool: list[ObjectModel] | None = None, meshcat=None):
+    def __init__(self, scenario: Scenario, pool: list[ObjectModel] | None = None):
         from tamp_rearr.assets.catalog import scenario_objects
-        from tamp_rearr.sim.world import World
 
         self.scenario = scenario
         self.pool = pool if pool is not None else scenario_objects(scenario)
         self.models = {m.name: m for m in self.pool}
-        self.world = World(scenario.world, self.pool, meshcat=meshcat)
         self.length_unit = scenario.episode.clutter_length_unit
 
-    # -- public ------------------------------------------------------------------------------
-    def generate(self, index: int) -> Episode:
-        """Episode `index` of the scenario; leaves the world in the episode's initial state."""
-        s = self.scenario
-        rng = episode_rng(s.seed, index)
-        rejections: Counter = Counter()
-        for attempt in range(1, s.episode.max_attempts + 1):
+    def sample(self, rng: np.random.Generator, attempts: int | None = None):
+        """(objects, targets, initial poses, goal poses), resampling until the rules hold."""
+        for _ in range(attempts or self.scenario.episode.max_attempts):
             try:
-                layout = self._sample_layout(rng)
-                return self._realise(index, layout, attempt, rejections)
-            except _Reject as r:
-                rejections[r.reason] += 1
-        raise EpisodeError(
-            f"scenario {s.name!r} episode {index}: no valid episode in {s.episode.max_attempts} attempts "
-            f"(episode.max_attempts); rejections: {dict(rejections)}")
+                return self._sample_layout(rng)
+            except _Reject:
+                continue
+        raise EpisodeError(f"scenario {self.scenario.name!r}: no layout in "
+                           f"{attempts or self.scenario.episode.max_attempts} attempts")
 
     def clutter(self, poses: dict) -> float:
         return clutter_coefficient([(p.x, p.y) for p in poses.values()], length_unit=self.length_unit)
@@ -253,6 +247,33 @@ class EpisodeGenerator:
                 if n != t and overlap(poly, self._footprint(n, p)):
                     pairs.append((t, n))
         return pairs
+
+
+
+class EpisodeGenerator(LayoutSampler):
+    """Generates a scenario's episodes in one reusable world holding its whole object pool."""
+
+    def __init__(self, scenario: Scenario, pool: list[ObjectModel] | None = None, meshcat=None):
+        from tamp_rearr.sim.world import World
+
+        super().__init__(scenario, pool)
+        self.world = World(scenario.world, self.pool, meshcat=meshcat)
+
+    # -- public ------------------------------------------------------------------------------
+    def generate(self, index: int) -> Episode:
+        """Episode `index` of the scenario; leaves the world in the episode's initial state."""
+        s = self.scenario
+        rng = episode_rng(s.seed, index)
+        rejections: Counter = Counter()
+        for attempt in range(1, s.episode.max_attempts + 1):
+            try:
+                layout = self._sample_layout(rng)
+                return self._realise(index, layout, attempt, rejections)
+            except _Reject as r:
+                rejections[r.reason] += 1
+        raise EpisodeError(
+            f"scenario {s.name!r} episode {index}: no valid episode in {s.episode.max_attempts} attempts "
+            f"(episode.max_attempts); rejections: {dict(rejections)}")
 
     # -- physics ---------------------------------------------------------------------------
     def _settle(self, poses: dict) -> dict:

@@ -1,1 +1,1 @@
-"""Planned in DESIGN.md; built by a later issue."""
+"""Data generation and training loops for the learned modules (not imported at run time)."""

@@ -1,0 +1,179 @@
+"""SimGNN (Bai et al., WSDM 2019) in plain torch: a learned graph similarity in (0, 1).
+
+Architecture (as the paper's section 3.3 uses it):
+- node embeddings by three GCN layers of 128, 64 and 32 filters (symmetric normalised
+  adjacency with self-loops, ReLU);
+- attention pooling to one graph embedding: c = tanh(mean_n(u_n) W), a_n = sigmoid(u_n . c),
+  h = sum_n a_n u_n;
+- a neural tensor network of 16 slices on the two graph embeddings;
+- a 16-bin histogram of the pairwise node-embedding similarities sigmoid(u_i . v_j);
+- fully connected layers (32 -> 16 -> 8 -> 4 -> 1) and a sigmoid.
+
+Node features (what scene-graph vertices carry, `FEATURES` values): is-robot, is-not-in-the-
+goal, and a one-hot of the goal identity K (goal objects are numbered 0..MAX_GOALS-1 within
+an episode), so that a current vertex and a goal vertex of the same identity look alike.
+Graphs are padded to a common size in a batch; masks keep the padding out of every sum.
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import torch
+from torch import nn
+
+MAX_GOALS = 24
+FEATURES = 2 + MAX_GOALS
+BINS = 16
+
+
+def node_features(graph: nx.Graph) -> tuple[np.ndarray, np.ndarray]:
+    """(features N x FEATURES, adjacency N x N) in a fixed node order (robot first)."""
+    nodes = sorted(graph.nodes(), key=lambda n: (n != "robot", str(n)))
+    x = np.zeros((len(nodes), FEATURES), np.float32)
+    for i, n in enumerate(nodes):
+        label = graph.nodes[n].get("label", "none")
+        if label == "robot":
+            x[i, 0] = 1.0
+        elif label.startswith("goal:"):
+            k = int(label.split(":", 1)[1])
+            if k >= MAX_GOALS:
+                raise ValueError(f"goal identity {k} beyond the {MAX_GOALS} SimGNN was built for")
+            x[i, 2 + k] = 1.0
+        else:
+            x[i, 1] = 1.0
+    index = {n: i for i, n in enumerate(nodes)}
+    a = np.zeros((len(nodes), len(nodes)), np.float32)
+    for u, v in graph.edges():
+        a[index[u], index[v]] = a[index[v], index[u]] = 1.0
+    return x, a
+
+
+def batch_graphs(graphs: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Padded (B, N, F) features, (B, N, N) normalised adjacency, (B, N) node mask."""
+    return batch_arrays([node_features(g) for g in graphs])
+
+
+def batch_arrays(encoded: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The same from (features, adjacency) arrays, as the training data stores them."""
+    n = max(1, max(len(x) for x, _ in encoded))
+    X = torch.zeros(len(encoded), n, FEATURES)
+    A = torch.zeros(len(encoded), n, n)
+    M = torch.zeros(len(encoded), n)
+    for b, (x, a) in enumerate(encoded):
+        k = len(x)
+        X[b, :k] = torch.from_numpy(np.asarray(x, dtype=np.float32))
+        a_hat = np.asarray(a, dtype=np.float32) + np.eye(k, dtype=np.float32)
+        d = 1.0 / np.sqrt(a_hat.sum(axis=1))
+        A[b, :k, :k] = torch.from_numpy(a_hat * d[:, None] * d[None, :])
+        M[b, :k] = 1.0
+    return X, A, M
+
+
+class GCNLayer(nn.Module):
+    def __init__(self, d_in: int, d_out: int):
+        super().__init__()
+        self.linear = nn.Linear(d_in, d_out)
+
+    def forward(self, x, a_norm, mask):
+        return torch.relu(a_norm @ self.linear(x)) * mask[..., None]
+
+
+class AttentionPooling(nn.Module):
+    def __init__(self, d: int):
+        super().__init__()
+        self.W = nn.Parameter(torch.empty(d, d))
+        nn.init.xavier_uniform_(self.W)
+
+    def forward(self, u, mask):
+        count = mask.sum(dim=1, keepdim=True).clamp(min=1.0)
+        mean = u.sum(dim=1) / count
+        context = torch.tanh(mean @ self.W)
+        attention = torch.sigmoid((u * context[:, None, :]).sum(-1)) * mask
+        return (attention[..., None] * u).sum(dim=1)
+
+
+class TensorNetwork(nn.Module):
+    def __init__(self, d: int, slices: int = 16):
+        super().__init__()
+        self.W = nn.Parameter(torch.empty(slices, d, d))
+        self.V = nn.Parameter(torch.empty(slices, 2 * d))
+        self.b = nn.Parameter(torch.zeros(slices))
+        nn.init.xavier_uniform_(self.W)
+        nn.init.xavier_uniform_(self.V)
+
+    def forward(self, h1, h2):
+        bilinear = torch.einsum("bi,kij,bj->bk", h1, self.W, h2)
+        linear = torch.cat([h1, h2], dim=1) @ self.V.T
+        return torch.relu(bilinear + linear + self.b)
+
+
+class SimGNN(nn.Module):
+    def __init__(self, filters=(128, 64, 32), slices: int = 16, bins: int = BINS):
+        super().__init__()
+        dims = (FEATURES,) + tuple(filters)
+        self.gcn = nn.ModuleList(GCNLayer(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.pool = AttentionPooling(filters[-1])
+        self.ntn = TensorNetwork(filters[-1], slices)
+        self.bins = bins
+        self.head = nn.Sequential(nn.Linear(slices + bins, 16), nn.ReLU(), nn.Linear(16, 8), nn.ReLU(),
+                                  nn.Linear(8, 4), nn.ReLU(), nn.Linear(4, 1))
+
+    def embed(self, x, a, mask):
+        for layer in self.gcn:
+            x = layer(x, a, mask)
+        return x
+
+    def histogram(self, u1, m1, u2, m2):
+        sim = torch.sigmoid(u1 @ u2.transpose(1, 2))  # (B, N1, N2)
+        valid = (m1[:, :, None] * m2[:, None, :]) > 0
+        # A soft histogram (triangular kernels) so it is differentiable and counts each pair once.
+        centres = (torch.arange(self.bins, dtype=sim.dtype) + 0.5) / self.bins
+        weights = torch.clamp(1.0 - torch.abs(sim[..., None] - centres) * self.bins, min=0.0)
+        weights = weights * valid[..., None]
+        hist = weights.sum(dim=(1, 2))
+        return hist / hist.sum(dim=1, keepdim=True).clamp(min=1e-9)
+
+    def forward(self, g1, g2):
+        """g1, g2: (X, A, M) batches from `batch_graphs`. Returns (B,) similarities."""
+        u1, u2 = self.embed(*g1), self.embed(*g2)
+        h1, h2 = self.pool(u1, g1[2]), self.pool(u2, g2[2])
+        features = torch.cat([self.ntn(h1, h2), self.histogram(u1, g1[2], u2, g2[2])], dim=1)
+        return torch.sigmoid(self.head(features)).squeeze(-1)
+
+
+class SimGNNSimilarity:
+    """A trained SimGNN as the similarity function Algorithm 2 takes."""
+
+    def __init__(self, model: SimGNN):
+        self.model = model.eval()
+
+    @torch.no_grad()
+    def __call__(self, g1: nx.Graph, g2: nx.Graph) -> float:
+        return float(self.model(batch_graphs([g1]), batch_graphs([g2]))[0])
+
+    @torch.no_grad()
+    def many(self, pairs: list) -> np.ndarray:
+        """Similarities of many (g1, g2) pairs in one batch."""
+        if not pairs:
+            return np.zeros(0)
+        return self.model(batch_graphs([p[0] for p in pairs]), batch_graphs([p[1] for p in pairs])).numpy()
+
+
+def load_simgnn(path) -> SimGNNSimilarity:
+    """Load trained weights; a missing or corrupt file says which file and how to make it."""
+    from pathlib import Path
+
+    from tamp_rearr.errors import AssetError
+
+    path = Path(path)
+    hint = "train it with: tamp-rearr train simgnn"
+    if not path.is_file():
+        raise AssetError(f"{path}: SimGNN weights not found; {hint}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        model = SimGNN()
+        model.load_state_dict(state)
+    except Exception as exc:  # torch raises many types for a bad file
+        raise AssetError(f"{path}: cannot load SimGNN weights ({exc}); {hint}") from exc
+    return SimGNNSimilarity(model)
