@@ -87,6 +87,18 @@ def _run(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    if args.model != "simgnn":
+        print(f"tamp-rearr: error: training {args.model!r} is not built yet; available: simgnn", file=sys.stderr)
+        return 2
+    from tamp_rearr.train.simgnn import TrainConfig, train
+
+    cfg = TrainConfig(train_episodes=args.episodes, val_episodes=args.val_episodes, epochs=args.epochs,
+                      out=args.out or "models/simgnn.pt")
+    train(cfg, log=lambda line: print(line, flush=True))
+    return 0
+
+
 def _fmt(v) -> str:
     return "-" if v is None else f"{v:.2f}"
 
@@ -106,6 +118,13 @@ def main(argv=None) -> int:
     run.add_argument("--policy", choices=["oracle", "agent"], default=None, help="override the scenario's policy")
     run.add_argument("--meshcat", action="store_true", help="serve Drake's Meshcat on localhost and animate the run")
     run.set_defaults(func=_run)
+    tr = sub.add_parser("train", help="train a learned module (simgnn)")
+    tr.add_argument("model", help="which module: simgnn")
+    tr.add_argument("--episodes", type=int, default=240, help="training episodes (graph pairs come from each)")
+    tr.add_argument("--val-episodes", type=int, default=40, help="held-out validation episodes (other seeds)")
+    tr.add_argument("--epochs", type=int, default=25)
+    tr.add_argument("--out", default=None, help="weights file (default models/NAME.pt; the model card beside it)")
+    tr.set_defaults(func=_train)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -129,8 +129,9 @@ class PerceptionConfig:
 class SequencingConfig:
     # Which scene graph Algorithm 2 compares (the paper's Table 3 ablation).
     scene_graph: Literal["accessibility", "position", "none"] = "accessibility"
-    # How subgraphs are scored against the goal graph: exact graph edit distance.
-    similarity: Literal["ged"] = "ged"
+    # How subgraphs are scored against the goal graph: exact graph edit distance, or the
+    # learned SimGNN approximation (models/simgnn.pt).
+    similarity: Literal["ged", "simgnn"] = "ged"
 
 
 @dataclass(frozen=True)

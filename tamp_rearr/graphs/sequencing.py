@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import networkx as nx
 import numpy as np
@@ -19,6 +20,18 @@ from tamp_rearr.graphs.ged import ged_similarity
 from tamp_rearr.graphs.scene_graph import ROBOT, build_graph
 
 AT_GOAL_TOLERANCE = 0.02  # m between a matched object's centre and its goal object's centre
+MODELS = Path(__file__).resolve().parents[2] / "models"
+
+
+def make_similarity(name: str, models_dir: Path = MODELS):
+    """The similarity function a scenario's `sequencing.similarity` names."""
+    if name == "ged":
+        return ged_similarity
+    if name == "simgnn":
+        from tamp_rearr.graphs.simgnn import load_simgnn
+
+        return load_simgnn(Path(models_dir) / "simgnn.pt")
+    raise ValueError(f"unknown similarity {name!r}; expected 'ged' or 'simgnn'")
 
 
 @dataclass(frozen=True)

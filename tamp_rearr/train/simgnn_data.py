@@ -46,14 +46,13 @@ def _segments(names, poses, models, grid):
     return hm, [describe(i, m, hm) for i, m in enumerate(masks) if m.any()]
 
 
-def episode_pairs(sampler, seed: int, rng: np.random.Generator, states: int = 4, perturb: float = 0.3):
-    """Pairs (x1, a1, x2, a2, y, n_objects) from one sampled episode."""
+def episode_states(sampler, rng: np.random.Generator, states: int = 4):
+    """(current graph, goal graph) for a few states of one sampled episode's life."""
     names, targets, initial, goals = sampler.sample(rng)
     grid = HeightmapGrid.for_world(sampler.scenario.world)
     goal_index = {t: k for k, t in enumerate(sorted(targets))}
     goal_hm, goal_segs = _segments(sorted(targets), goals, sampler.models, grid)
     goal_graph = accessibility_graph(goal_hm, goal_segs, None)
-    out = []
     non_targets = [n for n in names if n not in targets]
     for _ in range(states):
         gone = [n for n in non_targets if rng.uniform() < rng.uniform(0, 0.8)]
@@ -63,8 +62,14 @@ def episode_pairs(sampler, seed: int, rng: np.random.Generator, states: int = 4,
         hm, segs = _segments(present, poses, sampler.models, grid)
         goal_of = {i: (goal_index[n] if n in targets else None) for i, n in enumerate(present)}
         at_goal = {i for i, n in enumerate(present) if n in home}
-        current = accessibility_graph(hm, segs, goal_of, at_goal)
-        for v in [n for n in current if n != ROBOT and n not in at_goal]:
+        yield accessibility_graph(hm, segs, goal_of, at_goal), goal_graph, len(names)
+
+
+def episode_pairs(sampler, seed: int, rng: np.random.Generator, states: int = 4, perturb: float = 0.3):
+    """Pairs (x1, a1, x2, a2, y, n_objects) from one sampled episode."""
+    out = []
+    for current, goal_graph, n_objects in episode_states(sampler, rng, states):
+        for v in [n for n, d in current.nodes(data=True) if n != ROBOT and not d.get("at_goal")]:
             sub = current.copy()
             sub.remove_node(v)
             if rng.uniform() < perturb:
@@ -76,15 +81,22 @@ def episode_pairs(sampler, seed: int, rng: np.random.Generator, states: int = 4,
             y = similarity_from_ged(identity_ged(sub, goal_graph), len(sub), len(goal_graph))
             x1, a1 = node_features(sub)
             x2, a2 = node_features(goal_graph)
-            out.append((x1, a1, x2, a2, y, len(names)))
+            out.append((x1, a1, x2, a2, y, n_objects))
     return out
+
+
+def sampler_for(lo: int, hi: int, swap: bool):
+    from tamp_rearr.config import scenario_from_dict
+    from tamp_rearr.sim.episode import LayoutSampler
+
+    return LayoutSampler(scenario_from_dict({
+        "name": f"simgnn_{lo}_{hi}", "objects": {"split": "all"},
+        "episode": {"initial_objects": [lo, hi], "goal_objects": [max(1, lo // 3), hi - 1],
+                    "selective": True, "clutter": lo >= 8, "swap": swap, "max_attempts": 400}}))
 
 
 def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, progress=None) -> list:
     """All pairs for the given episode seeds, reading or writing `cache_dir/seed_NNNNN.pkl`."""
-    from tamp_rearr.config import scenario_from_dict
-    from tamp_rearr.sim.episode import LayoutSampler
-
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
     samplers = {}
@@ -95,15 +107,11 @@ def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, progress=None) -> list
             chunk = pickle.loads(path.read_bytes())
         else:
             lo, hi = sizes[seed % len(sizes)]
-            key = (lo, hi)
+            key = (lo, hi, bool(seed % 2))
             if key not in samplers:
-                cluttered = lo >= 8
-                samplers[key] = LayoutSampler(scenario_from_dict({
-                    "name": f"simgnn_{lo}_{hi}", "objects": {"split": "all"},
-                    "episode": {"initial_objects": [lo, hi], "goal_objects": [max(1, lo // 3), hi - 1],
-                                "selective": True, "clutter": cluttered, "swap": bool(seed % 2),
-                                "max_attempts": 400}}))
-            chunk = episode_pairs(samplers[key], seed, np.random.default_rng([7, seed]))
+                samplers[key] = sampler_for(*key)
+            key_sampler = samplers[key]
+            chunk = episode_pairs(key_sampler, seed, np.random.default_rng([7, seed]))
             tmp = path.with_suffix(".tmp")
             tmp.write_bytes(pickle.dumps(chunk))
             tmp.replace(path)

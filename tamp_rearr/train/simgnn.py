@@ -1,0 +1,132 @@
+"""Training SimGNN on Algorithm 2's graph pairs (`tamp-rearr train simgnn`).
+
+Binary cross-entropy against y = exp(-normalised GED), as in the paper; MSE reported too.
+Validation episodes are held out by seed (seeds >= `train_episodes`), early stopping on the
+validation loss, a checkpoint after every epoch (training resumes from it), and at the end
+`models/simgnn.pt` (weights) and `models/simgnn.json` (model card).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tamp_rearr.graphs.simgnn import SimGNN, batch_arrays
+
+
+@dataclass
+class TrainConfig:
+    train_episodes: int = 240
+    val_episodes: int = 40
+    epochs: int = 25
+    batch_size: int = 128
+    lr: float = 1e-3
+    patience: int = 4
+    seed: int = 0
+    cache_dir: str = "runs/simgnn_data"
+    checkpoint: str = "runs/simgnn_checkpoint.pt"
+    out: str = "models/simgnn.pt"
+
+
+def _batches(pairs, batch_size, rng=None):
+    order = np.arange(len(pairs)) if rng is None else rng.permutation(len(pairs))
+    for i in range(0, len(order), batch_size):
+        chunk = [pairs[j] for j in order[i:i + batch_size]]
+        g1 = batch_arrays([(p[0], p[1]) for p in chunk])
+        g2 = batch_arrays([(p[2], p[3]) for p in chunk])
+        y = torch.tensor([p[4] for p in chunk], dtype=torch.float32)
+        yield g1, g2, y
+
+
+def evaluate(model, pairs, batch_size=256) -> dict:
+    model.eval()
+    losses, errors = [], []
+    with torch.no_grad():
+        for g1, g2, y in _batches(pairs, batch_size):
+            pred = model(g1, g2).clamp(1e-6, 1 - 1e-6)
+            losses.append(torch.nn.functional.binary_cross_entropy(pred, y, reduction="sum").item())
+            errors.append(((pred - y) ** 2).sum().item())
+    n = max(len(pairs), 1)
+    return {"bce": sum(losses) / n, "mse": sum(errors) / n}
+
+
+def train(cfg: TrainConfig, log=print) -> dict:
+    from tamp_rearr.train.simgnn_data import generate_dataset
+
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    start = time.perf_counter()
+    train_seeds = range(0, cfg.train_episodes)
+    val_seeds = range(cfg.train_episodes, cfg.train_episodes + cfg.val_episodes)
+    train_pairs = generate_dataset(train_seeds, Path(cfg.cache_dir))
+    val_pairs = generate_dataset(val_seeds, Path(cfg.cache_dir))
+    log(f"data: {len(train_pairs)} training pairs ({cfg.train_episodes} episodes), {len(val_pairs)} validation pairs "
+        f"({cfg.val_episodes} episodes), {time.perf_counter() - start:.0f} s")
+    model = SimGNN()
+    optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    history, best, best_state, stale, first_epoch = [], float("inf"), None, 0, 0
+    ckpt = Path(cfg.checkpoint)
+    if ckpt.is_file():  # resume
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        model.load_state_dict(state["model"])
+        optim.load_state_dict(state["optim"])
+        history, best, stale, first_epoch = state["history"], state["best"], state["stale"], state["epoch"] + 1
+        best_state = state["best_state"]
+        log(f"resumed from {ckpt} after epoch {state['epoch']}")
+    initial = evaluate(model, val_pairs)
+    for epoch in range(first_epoch, cfg.epochs):
+        model.train()
+        t0, total = time.perf_counter(), 0.0
+        for g1, g2, y in _batches(train_pairs, cfg.batch_size, rng):
+            pred = model(g1, g2).clamp(1e-6, 1 - 1e-6)
+            loss = torch.nn.functional.binary_cross_entropy(pred, y)
+            optim.zero_grad()
+            loss.backward()
+            optim.step()
+            total += loss.item() * len(y)
+        val = evaluate(model, val_pairs)
+        history.append({"epoch": epoch, "train_bce": total / len(train_pairs), **{f"val_{k}": v for k, v in val.items()},
+                        "seconds": time.perf_counter() - t0})
+        log(f"epoch {epoch}: train BCE {total / len(train_pairs):.5f}, validation BCE {val['bce']:.5f}, "
+            f"MSE {val['mse']:.2e} ({time.perf_counter() - t0:.0f} s)")
+        if val["bce"] < best - 1e-6:
+            best, stale = val["bce"], 0
+            best_state = {k: v.clone() for k, v in model.state_dict().items()}
+        else:
+            stale += 1
+        ckpt.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "history": history, "best": best,
+                    "stale": stale, "epoch": epoch, "best_state": best_state}, ckpt)
+        if stale >= cfg.patience:
+            log(f"early stop: no validation improvement for {cfg.patience} epochs")
+            break
+    model.load_state_dict(best_state)
+    final = evaluate(model, val_pairs)
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), out)
+    card = {
+        "name": "simgnn", "file": out.name,
+        "architecture": "SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, "
+                        "FC 32-16-8-4-1, sigmoid (tamp_rearr/graphs/simgnn.py)",
+        "node_features": "is-robot, is-not-in-goal, one-hot goal identity (24)",
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "training_data": {"pairs": len(train_pairs), "episodes": cfg.train_episodes, "val_pairs": len(val_pairs),
+                          "val_episodes": cfg.val_episodes,
+                          "source": "tamp_rearr/train/simgnn_data.py: Algorithm 2 pairs from sampled episode "
+                                    "layouts of 3-20 objects, labels exp(-GED/mean size), exact GED"},
+        "config": asdict(cfg),
+        "command": f"tamp-rearr train simgnn --episodes {cfg.train_episodes} --val-episodes {cfg.val_episodes} "
+                   f"--epochs {cfg.epochs}",
+        "metrics": {"val_bce": final["bce"], "val_mse": final["mse"], "untrained_val_bce": initial["bce"],
+                    "untrained_val_mse": initial["mse"]},
+        "history": history, "train_seconds": time.perf_counter() - start,
+    }
+    out.with_suffix(".json").write_text(json.dumps(card, indent=1))
+    log(f"wrote {out} and {out.with_suffix('.json')}: validation MSE {final['mse']:.2e}")
+    return card

@@ -1,0 +1,98 @@
+"""SimGNN: invariances, learning, and the shipped weights."""
+
+import networkx as nx
+import numpy as np
+import pytest
+import torch
+
+from tamp_rearr.errors import AssetError
+from tamp_rearr.graphs.ged import identity_ged, similarity_from_ged
+from tamp_rearr.graphs.sequencing import MODELS, make_similarity
+from tamp_rearr.graphs.simgnn import SimGNN, SimGNNSimilarity, batch_graphs, load_simgnn
+
+SHIPPED = MODELS / "simgnn.pt"
+needs_weights = pytest.mark.skipif(not SHIPPED.is_file(), reason=f"{SHIPPED} not trained yet")
+
+
+def scene(n_goal: int, n_none: int, edges, seed=0) -> nx.Graph:
+    g = nx.Graph()
+    g.add_node("robot", label="robot")
+    for k in range(n_goal):
+        g.add_node(f"t{k}", label=f"goal:{k}")
+    for k in range(n_none):
+        g.add_node(f"n{k}", label="none")
+    g.add_edges_from(edges)
+    return g
+
+
+def chain(nodes):
+    return list(zip(nodes[:-1], nodes[1:]))
+
+
+def test_node_order_does_not_change_the_score():
+    torch.manual_seed(0)
+    sim = SimGNNSimilarity(SimGNN())
+    g = scene(3, 2, chain(["robot", "n0", "t0", "t1", "n1", "t2"]))
+    goal = scene(3, 0, [("robot", "t0"), ("robot", "t1"), ("t1", "t2")])
+    shuffled = nx.Graph()
+    nodes = list(g.nodes(data=True))
+    for n, d in reversed(nodes):
+        shuffled.add_node(n, **d)
+    shuffled.add_edges_from(reversed(list(g.edges())))
+    renamed = nx.relabel_nodes(g, {n: f"x{i}" for i, n in enumerate(g.nodes()) if n != "robot"})
+    assert sim(g, goal) == pytest.approx(sim(shuffled, goal), abs=1e-6)
+    assert sim(g, goal) == pytest.approx(sim(renamed, goal), abs=1e-6)
+
+
+def test_a_short_training_run_lowers_the_loss():
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    goal = scene(4, 0, [("robot", "t0"), ("t0", "t1"), ("robot", "t2"), ("t2", "t3")])
+    pairs = []
+    for _ in range(64):
+        n_none = int(rng.integers(0, 5))
+        g = scene(4, n_none, [])
+        nodes = list(g.nodes())
+        for _ in range(int(rng.integers(2, 8))):
+            a, b = rng.choice(len(nodes), 2, replace=False)
+            g.add_edge(nodes[a], nodes[b])
+        pairs.append((g, similarity_from_ged(identity_ged(g, goal), len(g), len(goal))))
+    model = SimGNN()
+    optim = torch.optim.Adam(model.parameters(), lr=3e-3)
+    g1 = batch_graphs([p[0] for p in pairs])
+    g2 = batch_graphs([goal] * len(pairs))
+    y = torch.tensor([p[1] for p in pairs], dtype=torch.float32)
+
+    def loss():
+        return torch.nn.functional.binary_cross_entropy(model(g1, g2).clamp(1e-6, 1 - 1e-6), y)
+
+    def mse():
+        with torch.no_grad():
+            return float(((model(g1, g2) - y) ** 2).mean())
+
+    before, before_mse = loss().item(), mse()
+    for _ in range(200):
+        optim.zero_grad()
+        value = loss()
+        value.backward()
+        optim.step()
+    # Cross-entropy against soft labels has a floor (their entropy); the error itself falls.
+    assert loss().item() < before and mse() < 0.5 * before_mse
+
+
+def test_missing_weights_name_the_file_and_the_command(tmp_path):
+    with pytest.raises(AssetError) as info:
+        load_simgnn(tmp_path / "simgnn.pt")
+    assert "simgnn.pt" in str(info.value) and "tamp-rearr train simgnn" in str(info.value)
+    (tmp_path / "simgnn.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(AssetError, match="cannot load"):
+        load_simgnn(tmp_path / "simgnn.pt")
+
+
+@needs_weights
+def test_shipped_weights_score_identical_graphs_above_different_ones():
+    sim = make_similarity("simgnn")
+    goal = scene(4, 0, [("robot", "t0"), ("t0", "t1"), ("robot", "t2"), ("t2", "t3")])
+    cluttered = scene(4, 5, chain(["robot", "n0", "n1", "t0", "n2", "t1", "n3", "t2", "n4", "t3"]))
+    assert sim(goal, goal.copy()) > sim(cluttered, goal) + 0.1
+    assert 0.0 < sim(cluttered, goal) < 1.0
