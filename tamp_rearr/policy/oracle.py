@@ -28,7 +28,7 @@ from tamp_rearr.sim.metrics import POSITION_TOLERANCE, in_bin, yaw_error
 
 HOME_POSITION_TOL = 0.015  # m: a target this close to its goal (and within the yaw tolerance) is done
 HOME_YAW_TOL = np.radians(10.0)
-MAX_JAW = 0.072  # m: widest object span the 8 cm jaw closes on reliably
+MAX_JAW = 0.075  # m: widest object span the 8 cm jaw closes on reliably
 MAX_FAILURES_PER_OBJECT = 3
 # After this many placements, a target within the completion tolerance (5 cm) is left alone:
 # re-placing it chases the last centimetre for ever (a lying cylinder rolls a little).
@@ -65,8 +65,11 @@ def grasp_candidates(model, pose, X=None) -> list[GraspCandidate]:
     if not model.hollow:
         z = max(0.012, top - 0.03)
         # First choice: across the narrow axis through the centre of mass, where the grasp
-        # balances the object (two pads let it turn about the line between them).
-        scored = [(-1.0, np.asarray(model.com[:2], dtype=float), vt[1])]
+        # balances the object. (The axes come from the hull's vertices, so which is "narrow"
+        # is decided by the spans, not by the order of the singular values.)
+        com = np.asarray(model.com[:2], dtype=float)
+        narrow = min((vt[0], vt[1]), key=lambda axis: np.ptp(fp @ axis))
+        scored = [(-1.0, com, narrow)] if 0.0 < _span(fp, com, narrow) <= MAX_JAW else []
         for jaw, along in ((vt[1], vt[0]), (vt[0], vt[1])):
             half = 0.5 * np.ptp(fp @ along)
             # Points along the object: a tool is best held by its handle, where the hull is
