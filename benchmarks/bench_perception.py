@@ -10,7 +10,7 @@ Prints, on generated scenes (episode indices from 2000, away from the tests):
    objects and on episodes of 5, 10 and 20 objects of all objects;
 3. time per step of scene-graph construction and of Algorithm 2, for 5, 10 and 20 objects;
 4. A* against the fast identity path for the graph edit distances Algorithm 2 computes, on
-   the same pairs (A* stopped after 10 s per pair; timeouts are counted).
+   the same pairs (two per scene; A* stopped after 5 s per pair; timeouts are counted).
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
             sequence(current, goal)
             stats["seq_s"].append(time.perf_counter() - t)
             # The pairs Algorithm 2 scores, timed both ways.
-            for v in [n for n in current if n != ROBOT][:4]:
+            for v in [n for n in current if n != ROBOT][:2]:
                 sub = current.copy()
                 sub.remove_node(v)
                 t = time.perf_counter()
@@ -92,11 +92,11 @@ def main(argv=None) -> int:
                 stats["fast"].append(time.perf_counter() - t)
                 t = time.perf_counter()
                 try:
-                    exact = astar_ged(sub, goal, timeout=10.0)
+                    exact = astar_ged(sub, goal, timeout=5.0)
                 except Exception:  # networkx may give up without a value
                     exact = None
                 elapsed = time.perf_counter() - t
-                if elapsed >= 9.9:
+                if elapsed >= 4.95:
                     stats["timeouts"].append(1)
                 else:
                     stats["astar"].append(elapsed)
@@ -128,7 +128,7 @@ def main(argv=None) -> int:
     print("| objects | accessibility graph ms | Algorithm 2 ms |\n|---|---|---|")
     print("\n".join(graph_rows))
     print("\n## Graph edit distance: A* against the identity fast path (same pairs)\n")
-    print("| objects | pairs | A* ms (median, finished) | fast ms (median) | ratio | A* timeouts (10 s) | agree |")
+    print("| objects | pairs | A* ms (median, finished) | fast ms (median) | ratio | A* timeouts (5 s) | agree |")
     print("|---|---|---|---|---|---|---|")
     print("\n".join(ged_rows))
     return 0

@@ -330,6 +330,13 @@ class PandaPrimitives:
         out.reason = "dropped into the bin"
         return self._finish(out)
 
+    def release(self) -> MotionOutcome:
+        """Open the jaw where the hand is (a last resort when nothing can be carried anywhere)."""
+        out = MotionOutcome("RELEASE", True, "opened in place", self.world.finger_width())
+        self._release(out, extra=0.3)
+        self.go_observe(out)
+        return self._finish(out)
+
     def _release(self, out, extra: float = 0.0) -> None:
         self._fingers(FINGERS_OPEN, OPEN_TIME + extra, out)
         self.held = None

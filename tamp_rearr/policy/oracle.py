@@ -135,7 +135,13 @@ class OraclePolicy:
     def run(self, env: SimEnv) -> None:
         failures: dict = {}
         self.placements: dict = {}
+        # Objects no grasp could reach in the scene as it is; forgotten once anything moves.
+        self.unreachable: set = set()
+        executed = 0
         while env.budget_left > 0:
+            now = sum(1 for s in env.log if s.executed)
+            if now != executed:
+                executed, self.unreachable = now, set()
             state = env.privileged_state()
             if state["held"] is not None:  # a placement failed: put it somewhere sensible
                 self._settle_held(env, state, failures)
@@ -163,7 +169,8 @@ class OraclePolicy:
 
     def _step(self, env, state, todo, failures) -> bool:
         poses, models = state["poses"], state["models"]
-        usable = lambda names: [n for n in names if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT]  # noqa: E731
+        usable = lambda names: [n for n in names if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT  # noqa: E731
+                                and n not in self.unreachable]
         # 1. Clear the non-targets, the least crowded first.
         for name in sorted(usable(todo["non_targets"]), key=lambda n: self._crowding(n, poses, models)):
             if self._pick(env, state, name, ("bin",), failures, "discard non-target"):
@@ -182,7 +189,7 @@ class OraclePolicy:
                     if self._pick(env, state, blocker, ("buffer",), failures, f"buffer: it blocks {t}'s goal"):
                         return True
         # 4. Nothing graspable: push a stuck object away from its neighbours.
-        stuck = usable(todo["non_targets"] + todo["targets"])
+        stuck = [n for n in todo["non_targets"] + todo["targets"] if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT]
         for name in stuck:
             if self._push_out(env, state, name, failures):
                 return True
@@ -259,6 +266,7 @@ class OraclePolicy:
                 return True
             self._follow_through(env, name, dest, failures, why)
             return True
+        self.unreachable.add(name)
         return False
 
     def _follow_through(self, env, name, dest, failures, why) -> None:
@@ -295,12 +303,15 @@ class OraclePolicy:
                         self.placements[name] = self.placements.get(name, 0) + 1
                     return
         failures[name] = failures.get(name, 0) + 1
-        # Last resort: straight down where it is, and let go.
+        # Last resort: straight down where it is and let go, or, if even that cannot be
+        # planned, open the jaw right here.
         tcp = state["tcp"]
         R = tcp.rotation().matrix()
-        env.execute(Action("PLACE", float(tcp.translation()[0]), float(tcp.translation()[1]), 0.0,
-                           float(np.arctan2(R[1, 0], R[0, 0]))),
-                    {**tag, "why": "cannot carry it anywhere: put it down here"})
+        record = env.execute(Action("PLACE", float(tcp.translation()[0]), float(tcp.translation()[1]), 0.0,
+                                    float(np.arctan2(R[1, 0], R[0, 0]))),
+                             {**tag, "why": "cannot carry it anywhere: put it down here"})
+        if not record.executed:
+            env.execute(Action("RELEASE"), {**tag, "why": "cannot move with it: open the jaw here"})
 
     def _push_out(self, env, state, name, failures) -> bool:
         poses, models = state["poses"], state["models"]

@@ -22,7 +22,7 @@ from tamp_rearr.sim.episode import EpisodeGenerator
 from tamp_rearr.sim.metrics import EpisodeResult, evaluate, in_bin
 from tamp_rearr.types import Observation
 
-ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD")
+ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class Action:
     """One primitive in world coordinates. GRASP: TCP at (x, y, z), jaw yaw theta; `then` is
     what follows it, for choosing theta or theta + pi (None, ("bin",) or ("place", x, y, yaw)).
     PUSH: start (x, y), direction theta. PLACE: TCP down at (x, y), jaw yaw theta. DISCARD: to
-    the bin."""
+    the bin. RELEASE: open the jaw where the hand is."""
 
     kind: str
     x: float = 0.0
@@ -117,9 +117,12 @@ class SimEnv:
         elif action.kind == "PLACE":
             out = r.place(action.x, action.y, action.theta)
             success = out.executed
-        else:
+        elif action.kind == "DISCARD":
             out = r.discard()
             success = out.executed
+        else:
+            out = r.release()
+            success = True
         changed = None
         if action.kind == "PUSH" and out.executed:
             # The paper's push signal: enough of the depth image changed.
