@@ -257,10 +257,12 @@ class OraclePolicy:
                 # Where the TCP must go for the object to land on dest, if the grasp holds the
                 # object where the candidate says.
                 then = ("place", *_tcp_for(dest, pose, cand))
-            record = env.execute(Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then),
-                                 {"policy": "oracle", "object": name, "why": why})
+            action = Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then)
+            if not env.privileged_grasp_feasible(action):
+                continue  # unreachable this way: try the next grasp (checked without acting)
+            record = env.execute(action, {"policy": "oracle", "object": name, "why": why})
             if not record.executed:
-                continue  # unreachable this way: try the next grasp
+                continue
             if not record.success:
                 failures[name] = failures.get(name, 0) + 1
                 return True

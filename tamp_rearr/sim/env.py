@@ -171,6 +171,12 @@ class SimEnv:
         return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed)
 
     # -- the oracle's view (privileged) ----------------------------------------------------
+    def privileged_grasp_feasible(self, action: Action) -> bool:
+        """For the oracle: would this GRASP find a reachable, collision-free grasp (and what
+        follows) in the scene as it is? Plans only; nothing moves and nothing is logged."""
+        yaw, _ = self.robot.choose_grasp_yaw(action.x, action.y, max(action.z, 0.012), action.theta, action.then)
+        return yaw is not None
+
     def privileged_state(self) -> dict:
         """Simulator truth for the oracle policy: spec (targets, goals), current poses, models,
         and the held object's pose in the TCP frame."""
