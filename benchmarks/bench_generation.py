@@ -30,10 +30,15 @@ SIZES = {  # objects -> episode settings
 
 
 def run(generator, episodes: int, first: int = 1000):
+    from tamp_rearr.errors import EpisodeError
+
     specs, seconds = [], []
     for i in range(first, first + episodes):
         t = time.perf_counter()
-        specs.append(generator.generate(i).spec)
+        try:
+            specs.append(generator.generate(i).spec)
+        except EpisodeError as exc:  # reported, not fatal: the table says how many failed
+            print(f"episode {i}: {exc}", file=sys.stderr)
         seconds.append(time.perf_counter() - t)
     return specs, seconds
 
@@ -66,10 +71,12 @@ def main(argv=None) -> int:
         build = time.perf_counter() - t
         specs, secs = run(gen, args.episodes)
         frac, reasons = rejection_summary(specs)
-        per_min = 60.0 * len(secs) / sum(secs)
+        per_min = 60.0 * len(specs) / sum(secs)
         label = ("cluttered" if settings.get("clutter") else "spread") + (", selective" if settings.get("selective") else "")
         top = "; ".join(f"{k}: {v}" for k, v in list(reasons.items())[:3]) or "-"
-        print(f"| {n} | {label} | {np.median(secs):.2f} | {per_min:.1f} | {build:.1f} | {frac:.1%} | {top} |")
+        failed = len(secs) - len(specs)
+        print(f"| {n} | {label} | {np.median(secs):.2f} | {per_min:.1f} | {build:.1f} | {frac:.1%} | {top} |"
+              + (f" ({failed} of {len(secs)} episodes found no valid layout)" if failed else ""))
         report["sizes"][n] = {"median_s": float(np.median(secs)), "per_min": per_min, "build_s": build,
                               "rejected_fraction": frac, "reasons": reasons}
         sys.stdout.flush()

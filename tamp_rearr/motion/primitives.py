@@ -228,7 +228,7 @@ class PandaPrimitives:
         scene = self._scene()
         above = (x, y, z + self.cfg.approach_height)
         pre = self._ik(scene, above, yaw, Q_READY, 0.005, FINGERS_OPEN, out)
-        down = self._straight(scene, above, (x, y, z), yaw, pre.q_arm, FINGERS_OPEN, out)
+        down = self._straight(scene, above, (x, y, z), yaw, pre.q_arm, FINGERS_OPEN, out) if pre.success else None
         if down is None:
             out.reason = "the straight descent to the grasp leaves the joint limits"
             return self._finish(out)

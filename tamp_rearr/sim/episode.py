@@ -216,7 +216,7 @@ class LayoutSampler:
             else:
                 raise _Reject("no goal for the swapped target")
         for target in order[len(swapped):]:
-            for _ in range(200):
+            for _ in range(1000):  # geometry only: cheap, and a big heap leaves little room
                 yaw = rng.uniform(-np.pi, np.pi) if e.rotation else initial[target].yaw
                 pose = self._pose_at(target, rng.uniform(*w.workspace_x), rng.uniform(*w.workspace_y), yaw)
                 if self._goal_ok(target, pose, initial, goals, check_cover=True):
