@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=5, help="episodes per size and per setting")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), choices=list(SIZES),
+                    help="object counts for the speed table")
     args = ap.parse_args(argv)
     report = {"episodes": args.episodes, "sizes": {}, "table2": {}}
 
@@ -66,6 +68,8 @@ def main(argv=None) -> int:
     print("| objects | setting | s/episode (median) | episodes/min | world build s | rejected samples | top reasons |")
     print("|---|---|---|---|---|---|---|")
     for n, settings in SIZES.items():
+        if n not in args.sizes:
+            continue
         t = time.perf_counter()
         gen = EpisodeGenerator(scenario_from_dict({"name": f"bench{n}", "episode": {"swap": False, **settings}}))
         build = time.perf_counter() - t
