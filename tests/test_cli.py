@@ -23,3 +23,9 @@ def test_bad_scenario_is_a_clear_error_not_a_traceback(tmp_path, capsys):
     assert main(["generate", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "episode.swap" in err and "Traceback" not in err
+
+
+def test_a_policy_not_built_yet_is_a_clear_error(tmp_path, capsys):
+    assert main(["run", str(SCENARIOS / "quickstart.yaml"), "--policy", "agent", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "'agent' is not built yet" in err and "Traceback" not in err

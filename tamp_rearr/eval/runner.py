@@ -23,7 +23,10 @@ def make_policy(name: str):
         from tamp_rearr.policy.oracle import OraclePolicy
 
         return OraclePolicy()
-    raise NotImplementedError(f"policy {name!r} is not built yet; use policy: oracle")
+    from tamp_rearr.errors import ScenarioError
+
+    raise ScenarioError(f"policy {name!r} is not built yet (the learned agent comes with its issue); "
+                        "accepted now: policy: oracle")
 
 
 def summarise(results: list[dict]) -> dict:
@@ -64,9 +67,10 @@ def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str 
             if result_file.is_file():
                 results.append(json.loads(result_file.read_text()))
                 continue
+            policy = make_policy(policy_name)  # before building the world: a bad name fails at once
             if env is None:
                 env = SimEnv(scenario, meshcat=meshcat)
-            results.append(_run_episode(env, make_policy(policy_name), index, folder, policy_name))
+            results.append(_run_episode(env, policy, index, folder, policy_name))
             if progress is not None:
                 progress(results[-1])
     finally:
