@@ -25,7 +25,7 @@ TABLE2 = ["table2_3to7", "table2_3to7_swap", "table2_3to7_selective", "table2_3t
 SIZES = {  # objects -> episode settings
     5: dict(initial_objects=[5, 5], goal_objects=[5, 5], clutter=False),
     10: dict(initial_objects=[10, 10], goal_objects=[5, 5], selective=True, clutter=True),
-    20: dict(initial_objects=[20, 20], goal_objects=[10, 10], selective=True, clutter=True),
+    20: dict(initial_objects=[20, 20], goal_objects=[5, 8], selective=True, clutter=True),
 }
 
 
