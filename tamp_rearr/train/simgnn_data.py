@@ -72,7 +72,7 @@ def episode_pairs(sampler, seed: int, rng: np.random.Generator, states: int = 4,
         for v in [n for n, d in current.nodes(data=True) if n != ROBOT and not d.get("at_goal")]:
             sub = current.copy()
             sub.remove_node(v)
-            if rng.uniform() < perturb:
+            if rng.uniform() < perturb and len(sub) >= 2:
                 nodes = list(sub.nodes())
                 for _ in range(int(rng.integers(1, 4))):
                     a, b = rng.choice(len(nodes), 2, replace=False)
