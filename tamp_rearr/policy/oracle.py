@@ -338,28 +338,26 @@ class OraclePolicy:
         return record.executed
 
 
-def _tcp_for(dest, pose, cand) -> tuple[float, float, float]:
-    """TCP (x, y, yaw) at release that puts the object at `dest` if it stays in the hand as
-    it was at the grasp candidate (object at `pose`, TCP at `cand`)."""
-    c, s = np.cos(cand.theta), np.sin(cand.theta)
-    # object origin in the TCP's planar frame
-    dx, dy = pose.x - cand.x, pose.y - cand.y
-    ox, oy = c * dx + s * dy, -s * dx + c * dy
-    oyaw = pose.yaw - cand.theta
+def _tcp_releasing_at(dest, ox: float, oy: float, oyaw: float) -> tuple[float, float, float]:
+    """TCP (x, y, yaw) at release that puts the object at `dest`, given where the object sits
+    in the TCP's planar frame: origin (ox, oy), yaw oyaw relative to the TCP's yaw."""
     tyaw = dest.yaw - oyaw
     ct, st = np.cos(tyaw), np.sin(tyaw)
     return float(dest.x - (ct * ox - st * oy)), float(dest.y - (st * ox + ct * oy)), float(tyaw)
 
 
+def _tcp_for(dest, pose, cand) -> tuple[float, float, float]:
+    """Release TCP for `dest` if the object stays in the hand as it was at the grasp
+    candidate (object at `pose`, TCP at `cand`)."""
+    c, s = np.cos(cand.theta), np.sin(cand.theta)
+    dx, dy = pose.x - cand.x, pose.y - cand.y
+    return _tcp_releasing_at(dest, c * dx + s * dy, -s * dx + c * dy, pose.yaw - cand.theta)
+
+
 def _tcp_from_in_hand(dest, X_TO) -> tuple[float, float, float]:
-    """TCP (x, y, yaw) at release from the measured in-hand pose X_TO (object in TCP frame)."""
+    """Release TCP for `dest` from the measured in-hand pose X_TO (object in the TCP frame).
+    The TCP points down (its frame is turned by pi about x), so the object's y offset and its
+    relative yaw change sign in the planar frame that follows the TCP's yaw."""
     R = X_TO.rotation().matrix()
-    # The TCP points down (its z is -world z): a planar yaw of the object relative to the TCP
-    # flips sign through the TCP's x-axis rotation by pi.
     p = X_TO.translation()
-    rel_yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-    ox, oy = p[0], -p[1]  # TCP frame -> planar (x, y) frame attached to the TCP's yaw
-    obj_rel_yaw = -rel_yaw
-    tyaw = dest.yaw - obj_rel_yaw
-    ct, st = np.cos(tyaw), np.sin(tyaw)
-    return float(dest.x - (ct * ox - st * oy)), float(dest.y - (st * ox + ct * oy)), float(tyaw)
+    return _tcp_releasing_at(dest, p[0], -p[1], -float(np.arctan2(R[1, 0], R[0, 0])))
