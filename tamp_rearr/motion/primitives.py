@@ -29,6 +29,7 @@ CLOSE_TIME = 0.6  # s given to the fingers to close
 OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
+MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 
 
 @dataclass
@@ -220,7 +221,7 @@ class PandaPrimitives:
         if self.held is not None:
             out.reason = "already holding an object"
             return self._finish(out)
-        z = max(z, 0.012)
+        z = max(z, MIN_GRASP_Z)
         yaw, why = self.choose_grasp_yaw(x, y, z, theta, then)
         if yaw is None:
             out.reason = f"no reachable grasp: {why}"

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from tamp_rearr.config import Scenario
-from tamp_rearr.motion.primitives import PandaPrimitives
+from tamp_rearr.motion.primitives import MIN_GRASP_Z, PandaPrimitives
 from tamp_rearr.sim.episode import EpisodeGenerator
 from tamp_rearr.sim.metrics import EpisodeResult, evaluate, in_bin
 from tamp_rearr.types import Observation
@@ -174,7 +174,7 @@ class SimEnv:
     def privileged_grasp_feasible(self, action: Action) -> bool:
         """For the oracle: would this GRASP find a reachable, collision-free grasp (and what
         follows) in the scene as it is? Plans only; nothing moves and nothing is logged."""
-        yaw, _ = self.robot.choose_grasp_yaw(action.x, action.y, max(action.z, 0.012), action.theta, action.then)
+        yaw, _ = self.robot.choose_grasp_yaw(action.x, action.y, max(action.z, MIN_GRASP_Z), action.theta, action.then)
         return yaw is not None
 
     def privileged_state(self) -> dict:
