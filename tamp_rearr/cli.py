@@ -88,14 +88,39 @@ def _run(args) -> int:
 
 
 def _train(args) -> int:
-    if args.model != "simgnn":
-        print(f"tamp-rearr: error: training {args.model!r} is not built yet; available: simgnn", file=sys.stderr)
-        return 2
-    from tamp_rearr.train.simgnn import TrainConfig, train
+    log = lambda line: print(line, flush=True)  # noqa: E731
+    if args.model == "simgnn":
+        from tamp_rearr.train.simgnn import TrainConfig, train
 
-    cfg = TrainConfig(train_episodes=args.episodes, val_episodes=args.val_episodes, epochs=args.epochs,
-                      out=args.out or "models/simgnn.pt")
-    train(cfg, log=lambda line: print(line, flush=True))
+        cfg = TrainConfig(train_episodes=args.episodes or 240, val_episodes=args.val_episodes or 40,
+                          epochs=args.epochs, out=args.out or "models/simgnn.pt")
+        train(cfg, log=log)
+        return 0
+    if args.model == "placer":
+        from tamp_rearr.train.placer import PlacerTrainConfig, train_placer
+
+        cfg = PlacerTrainConfig(train_episodes=args.episodes or 600, val_episodes=args.val_episodes or 80,
+                                steps=args.steps, loss=args.loss, out=args.out or "models/placer.pt",
+                                generate=not args.cached_only)
+        train_placer(cfg, log=log)
+        return 0
+    print(f"tamp-rearr: error: unknown model {args.model!r}; available: simgnn, placer", file=sys.stderr)
+    return 2
+
+
+def _bench(args) -> int:
+    from tamp_rearr.eval.bench import cells_for, run_bench
+
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    tables = [t.strip() for t in args.tables.split(",") if t.strip()]
+    cells = cells_for(tables, policies, args.only)
+    if not cells:
+        print("tamp-rearr: error: no benchmark cell matches --tables/--policies/--only", file=sys.stderr)
+        return 2
+    report = run_bench(cells, args.seeds, args.episodes, Path(args.out), workers=args.workers,
+                       ray_address=args.ray_address)
+    print((Path(args.out) / "bench.md").read_text())
+    print(f"bench: {Path(args.out) / 'bench.json'} ({len(report['cells'])} cells)")
     return 0
 
 
@@ -118,13 +143,29 @@ def main(argv=None) -> int:
     run.add_argument("--policy", choices=["oracle", "agent"], default=None, help="override the scenario's policy")
     run.add_argument("--meshcat", action="store_true", help="serve Drake's Meshcat on localhost and animate the run")
     run.set_defaults(func=_run)
-    tr = sub.add_parser("train", help="train a learned module (simgnn)")
-    tr.add_argument("model", help="which module: simgnn")
-    tr.add_argument("--episodes", type=int, default=240, help="training episodes (graph pairs come from each)")
-    tr.add_argument("--val-episodes", type=int, default=40, help="held-out validation episodes (other seeds)")
-    tr.add_argument("--epochs", type=int, default=25)
+    tr = sub.add_parser("train", help="train a learned module (simgnn, placer)")
+    tr.add_argument("model", help="which module: simgnn or placer")
+    tr.add_argument("--episodes", type=int, default=None,
+                    help="training episodes (default: 240 for simgnn, 600 for placer)")
+    tr.add_argument("--val-episodes", type=int, default=None, help="held-out validation episodes (default 40 / 80)")
+    tr.add_argument("--epochs", type=int, default=25, help="simgnn: passes over the data")
+    tr.add_argument("--steps", type=int, default=3000, help="placer: optimisation steps")
+    tr.add_argument("--loss", choices=["bce", "softmax"], default="bce", help="placer: loss")
+    tr.add_argument("--cached-only", action="store_true",
+                    help="placer: train on the episodes already generated (another process makes the rest) and "
+                         "add new ones at every evaluation")
     tr.add_argument("--out", default=None, help="weights file (default models/NAME.pt; the model card beside it)")
     tr.set_defaults(func=_train)
+    b = sub.add_parser("bench", help="run the Table 2 settings and the Table 3 ablation (parallel, resumable)")
+    b.add_argument("--tables", default="table2,table3", help="comma-separated: table2, table3")
+    b.add_argument("--policies", default="agent", help="comma-separated: agent, oracle")
+    b.add_argument("--only", nargs="*", default=None, help="keep cells whose name contains any of these")
+    b.add_argument("--seeds", type=int, default=3, help="seeds per cell (paper: 3)")
+    b.add_argument("--episodes", type=int, default=20, help="episodes per seed (paper: 100)")
+    b.add_argument("--workers", type=int, default=2, help="worker processes on this machine")
+    b.add_argument("--ray-address", default=None, help="run the episodes as Ray tasks on this cluster")
+    b.add_argument("--out", default="runs/bench", help="benchmark folder (a rerun resumes in it)")
+    b.set_defaults(func=_bench)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from conftest import SCENARIOS
 from tamp_rearr.cli import main
 
@@ -25,7 +27,12 @@ def test_bad_scenario_is_a_clear_error_not_a_traceback(tmp_path, capsys):
     assert "episode.swap" in err and "Traceback" not in err
 
 
-def test_a_policy_not_built_yet_is_a_clear_error(tmp_path, capsys):
-    assert main(["run", str(SCENARIOS / "quickstart.yaml"), "--policy", "agent", "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
-    assert "'agent' is not built yet" in err and "Traceback" not in err
+def test_agent_without_weights_names_the_file_and_the_train_command(tmp_path):
+    from tamp_rearr.config import load_scenario
+    from tamp_rearr.errors import AssetError
+    from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+
+    scenario = load_scenario(SCENARIOS / "quickstart.yaml")
+    with pytest.raises(AssetError) as info:
+        SelectiveRearrangementAgent(scenario, models_dir=tmp_path)
+    assert str(tmp_path / "placer.pt") in str(info.value) and "tamp-rearr train placer" in str(info.value)

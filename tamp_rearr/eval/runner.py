@@ -18,15 +18,20 @@ from tamp_rearr.config import Scenario
 from tamp_rearr.sim.episode import preview_image
 
 
-def make_policy(name: str):
+def make_policy(name: str, scenario: Scenario):
+    """The policy a scenario's `policy` names: the learned agent (its weights load here, so a
+    missing file fails before any world is built) or the privileged oracle."""
     if name == "oracle":
         from tamp_rearr.policy.oracle import OraclePolicy
 
         return OraclePolicy()
+    if name == "agent":
+        from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+
+        return SelectiveRearrangementAgent(scenario)
     from tamp_rearr.errors import ScenarioError
 
-    raise ScenarioError(f"policy {name!r} is not built yet (the learned agent comes with its issue); "
-                        "accepted now: policy: oracle")
+    raise ScenarioError(f"unknown policy {name!r}; accepted: agent, oracle")
 
 
 def summarise(results: list[dict]) -> dict:
@@ -52,22 +57,26 @@ def summarise(results: list[dict]) -> dict:
 
 
 def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str | None = None, meshcat=None,
-                 progress=None) -> dict:
+                 progress=None, indices=None, write_summary: bool = True) -> dict:
+    """Episodes `indices` (default 0..episodes-1) of a scenario; `write_summary=False` leaves
+    results.json alone (for benchmark workers sharing a folder)."""
     from tamp_rearr.sim.env import SimEnv
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     policy_name = policy_name or scenario.policy
     env = None
+    policy = None
     results = []
     try:
-        for index in range(episodes):
+        for index in (range(episodes) if indices is None else indices):
             folder = out / f"episode_{index:04d}"
             result_file = folder / "result.json"
             if result_file.is_file():
                 results.append(json.loads(result_file.read_text()))
                 continue
-            policy = make_policy(policy_name)  # before building the world: a bad name fails at once
+            if policy is None:  # before building the world: a bad name or missing weights fail at once
+                policy = make_policy(policy_name, scenario)
             if env is None:
                 env = SimEnv(scenario, meshcat=meshcat)
             results.append(_run_episode(env, policy, index, folder, policy_name))
@@ -76,7 +85,8 @@ def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str 
     finally:
         summary = {"scenario": scenario.name, "policy": policy_name, "summary": summarise(results),
                    "episodes": results}
-        (out / "results.json").write_text(json.dumps(summary, indent=1))
+        if write_summary:
+            (out / "results.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 

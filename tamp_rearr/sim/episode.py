@@ -124,6 +124,8 @@ class LayoutSampler:
                            f"{attempts or self.scenario.episode.max_attempts} attempts")
 
     def clutter(self, poses: dict) -> float:
+        if len(poses) < 2:
+            return 0.0  # one object alone is not clutter (the coefficient needs neighbours)
         return clutter_coefficient([(p.x, p.y) for p in poses.values()], length_unit=self.length_unit)
 
     # -- sampling (geometry only, fast) ----------------------------------------------------

@@ -1,0 +1,140 @@
+"""Placer benchmark: held-out episodes (other seed, every object incl. the 6 unseen ones, 1-20
+objects), the shipped weights against a raw RGB-D template match.
+
+Prints match success (predicted cell within 5 cm of the grasp point's goal and the right
+target / not-in-goal call), position error (cm, targets), yaw error (deg, targets), target
+classification, by scene size and for unseen objects, and the per-call time.
+
+    python benchmarks/bench_placer.py --episodes 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from tamp_rearr.assets.builtin_objects import builtin_library
+from tamp_rearr.policy.placer import FEATURE_STRIDE, NUM_ROTATIONS, cross_correlate, load_placer, rotate_crops, rotation_angles
+from tamp_rearr.train.placer import CELL, MATCH_RADIUS, calibrate_threshold, load_episodes
+from tamp_rearr.train.placer_data import generate_dataset
+
+SIZES = {"1-5": (1, 5), "6-12": (6, 12), "13-20": (13, 20)}
+
+
+def raw_scores(ep):
+    """Baseline: the masked raw RGB-D template (8 mm) against the goal by mean squared
+    difference over the mask, turned into a similarity exp(-msd)."""
+    goal = F.avg_pool2d(torch.from_numpy(ep.goal.astype(np.float32))[None], FEATURE_STRIDE)
+    crops = torch.from_numpy(ep.crops.astype(np.float32))
+    rot = rotate_crops(crops.repeat_interleave(NUM_ROTATIONS, 0),
+                       torch.tensor(rotation_angles(), dtype=torch.float32).repeat(len(crops)))
+    rot = F.avg_pool2d(rot, FEATURE_STRIDE).view(len(crops), NUM_ROTATIONS, 5, 24, 24)
+    m = (rot[:, :, 4:5] > 0.5).float()
+    t = rot[:, :, :4] * m
+    g = goal.expand(len(crops), -1, -1, -1)
+    area = m.sum(dim=(2, 3, 4)).clamp(min=1)[..., None, None]
+    tt = (t * t).sum(dim=(2, 3, 4))[..., None, None]
+    tg = cross_correlate(g, t)
+    gg = cross_correlate((g * g).sum(1, keepdim=True), m)
+    msd = (tt - 2 * tg + gg) / area
+    return torch.exp(-msd)
+
+
+def learned_scores(placer, ep):
+    net = placer.net
+    with torch.no_grad():
+        g = net.goal_features(torch.from_numpy(ep.goal.astype(np.float32))[None])
+        crops = torch.from_numpy(ep.crops.astype(np.float32))
+        return torch.sigmoid(cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias)
+
+
+def per_sample(prob, ep):
+    rows = []
+    for i in range(len(prob)):
+        p = prob[i]
+        r, a, b = np.unravel_index(int(torch.argmax(p)), p.shape)
+        pos = ep.positives[i]
+        ok = np.nonzero(pos[:, 0] >= 0)[0]
+        row = {"best": float(p.max()), "target": bool(ep.is_target[i]), "name": str(ep.names[i]),
+               "n": int(ep.n_objects[i])}
+        if len(ok):
+            d = np.hypot(pos[ok, 0] - a, pos[ok, 1] - b) * CELL
+            rot = np.abs(((ok - r) + NUM_ROTATIONS / 2) % NUM_ROTATIONS - NUM_ROTATIONS / 2)
+            row.update(pos_err=float(d.min()), yaw_err=float(rot.min()) * 360 / NUM_ROTATIONS,
+                       near=bool(d.min() <= MATCH_RADIUS))
+        rows.append(row)
+    return rows
+
+
+def metrics(rows, threshold):
+    if not rows:
+        return None
+    t = np.array([r["target"] for r in rows])
+    pred = np.array([r["best"] >= threshold for r in rows])
+    near = np.array([r.get("near", False) for r in rows])
+    classified = pred == t
+    match = np.where(t, classified & near, classified)
+    tr = [r for r in rows if r["target"]]
+    return {"samples": len(rows), "match_success": float(match.mean()), "target_classification": float(classified.mean()),
+            "position_error_cm": float(np.mean([r["pos_err"] for r in tr]) * 100) if tr else None,
+            "yaw_error_deg": float(np.mean([r["yaw_err"] for r in tr])) if tr else None}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--episodes", type=int, default=40)
+    ap.add_argument("--weights", default="models/placer.pt")
+    ap.add_argument("--cache", default="runs/placer_data/bench_all")
+    ap.add_argument("--val-cache", default="runs/placer_data/train", help="where the baseline's threshold is calibrated")
+    ap.add_argument("--out", default="runs/bench_placer.json")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    placer = load_placer(args.weights)
+    card = json.loads(Path(args.weights).with_suffix(".json").read_text())
+    unseen = {n for n, m in builtin_library().items() if m.split == "test"}
+    eps = load_episodes(generate_dataset(range(args.episodes), Path(args.cache), split="all", seed=300))
+    # The baseline's threshold, calibrated like the learned one's: on the training split's validation episodes.
+    val_ids = range(card["config"]["val_first"], card["config"]["val_first"] + card["config"]["val_episodes"])
+    val = load_episodes([p for p in (Path(args.val_cache) / f"episode_{i:05d}.npz" for i in val_ids) if p.is_file()])
+    base_val = [r for ep in val for r in per_sample(raw_scores(ep), ep)]
+    base_threshold = calibrate_threshold(np.array([r["best"] for r in base_val]), np.array([r["target"] for r in base_val]))
+    results, times = {}, []
+    for name, fn, thr in (("learned", lambda ep: learned_scores(placer, ep), placer.threshold),
+                          ("raw RGB-D", raw_scores, base_threshold)):
+        rows = []
+        for ep in eps:
+            t0 = time.perf_counter()
+            prob = fn(ep)
+            if name == "learned":
+                times.append((time.perf_counter() - t0) / max(len(ep.crops), 1))
+            rows += per_sample(prob, ep)
+        res = {"all": metrics(rows, thr), "threshold": thr,
+               "unseen objects": metrics([r for r in rows if r["name"] in unseen], thr)}
+        for label, (lo, hi) in SIZES.items():
+            res[f"{label} objects"] = metrics([r for r in rows if lo <= r["n"] <= hi], thr)
+        results[name] = res
+    print(f"held-out episodes: {len(eps)} (seed 300, all 23 objects, 1-20 per scene); samples: {results['learned']['all']['samples']}")
+    print(f"{'model':10s} {'subset':15s} {'samples':>7s} {'match %':>8s} {'pos cm':>7s} {'yaw deg':>8s} {'class %':>8s}")
+    for name, res in results.items():
+        for subset, m in res.items():
+            if subset == "threshold" or m is None:
+                continue
+            print(f"{name:10s} {subset:15s} {m['samples']:7d} {100 * m['match_success']:8.2f} "
+                  f"{m['position_error_cm'] if m['position_error_cm'] is not None else float('nan'):7.2f} "
+                  f"{m['yaw_error_deg'] if m['yaw_error_deg'] is not None else float('nan'):8.1f} "
+                  f"{100 * m['target_classification']:8.2f}")
+    print(f"learned placer: {1000 * np.mean(times):.1f} ms per call (batched per episode, 1 thread); "
+          f"thresholds: learned {placer.threshold:.3f}, raw {base_threshold:.3f}")
+    print("paper anchors: 93.33 % match success, 2.04 cm, 98.58 % target classification")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,245 @@
+"""The selective rearrangement agent: the paper's three stages, from images alone.
+
+Every step: observe; segment the current and goal images and match them (perception);
+build both scene graphs and pick the next object by Algorithm 2 (graphs); propose a GRASP
+or PUSH for it (the action selector); for a GRASP, ask the placer where the object goes,
+from the pre-grasp image and the grasp cell, before grasping, so that the grasp's yaw
+(theta or theta + pi) is chosen for a reachable placement; execute; after a successful
+grasp, PLACE (the goal spot is free), BUFFER (matched, but another object sits on the goal
+spot) or DISCARD (no match: not in the goal). Then replan from a fresh image.
+
+Swaps: when the placer finds the chosen object's goal spot occupied, the agent first turns
+to the occupant (the segment under the matched footprint), once; if that one is itself
+blocked (a cycle), the object goes to a buffer spot (free in the current image and clear of
+every goal-image object) and comes home once its spot is clear, which the sequencing sees as
+"not at its goal yet". Done: the sequencing finds nothing left to move (every goal object
+matched within tolerance and nothing else on the table), or the step budget is spent.
+
+The agent sees the world only through the `Env` interface (observe, goal_observation,
+execute, holding, budget_left); every decision goes into its step's `StepRecord.decision`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tamp_rearr.graphs.sequencing import MODELS, make_similarity, next_object
+from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
+from tamp_rearr.policy.heuristic_actions import grasp_proposals, push_proposals
+from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
+from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
+from tamp_rearr.sim.env import Action
+
+MAX_GRASP_FAILURES = 3  # per object before it is pushed instead
+MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
+BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
+WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
+
+
+@dataclass
+class HeldPlan:
+    """What to do with the object in the hand, best first (fallbacks after a failed place)."""
+
+    actions: list
+    decision: dict
+    object_key: str
+
+
+@dataclass
+class AgentMemory:
+    attempts: dict = field(default_factory=dict)  # object key -> actions spent on it
+    grasp_failures: dict = field(default_factory=dict)
+
+
+class SelectiveRearrangementAgent:
+    name = "agent"
+
+    def __init__(self, scenario, models_dir: Path = MODELS, placer=None, similarity=None):
+        self.scenario = scenario
+        self.grid = HeightmapGrid.for_world(scenario.world)
+        self.net_grid = coarse_grid(self.grid)
+        self.segmenter = make_segmenter(scenario.perception.segmentation)
+        self.graph_kind = scenario.sequencing.scene_graph
+        self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
+        self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
+
+    # -- episode ----------------------------------------------------------------------------
+    def run(self, env) -> None:
+        goal_obs = env.goal_observation()
+        goal_cache: dict = {}
+        goal_net = make_heightmap(goal_obs, self.net_grid)
+        self._goal_input = heightmap_channels(goal_net.color, goal_net.height)
+        self._goal_occupied = goal_net.height > MIN_HEIGHT
+        memory = AgentMemory()
+        held: HeldPlan | None = None
+        while env.budget_left > 0:
+            if env.holding:
+                held = self._handle_held(env, held)
+                continue
+            held = None
+            obs = env.observe()
+            nxt = next_object(obs, goal_obs, self.grid, self.segmenter, self.graph_kind, self.similarity, goal_cache)
+            if nxt.chosen is None:
+                return  # nothing left to move: done, decided from the images
+            held = self._act(env, obs, nxt, memory)
+            if held is False:
+                return  # every object left has had its share of attempts
+
+    # -- one decision -----------------------------------------------------------------------
+    def _act(self, env, obs, nxt, memory):
+        segments = {s.index: s for s in nxt.current_segments}
+        order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
+        for index in order:
+            key = self._key(segments[index], nxt.goal_of.get(index))
+            if memory.attempts.get(key, 0) < MAX_ATTEMPTS_PER_OBJECT:
+                break
+        else:
+            return False
+        seg = segments[index]
+        base = {"policy": "agent", "chosen_segment": int(index), "sequenced": int(nxt.chosen),
+                "object_key": key, "goal_of": None if nxt.goal_of.get(index) is None else int(nxt.goal_of[index]),
+                "similarity_scores": {int(k): float(v) for k, v in nxt.scores.items()},
+                "segments": len(nxt.current_segments), "goal_segments": len(nxt.goal_segments),
+                "at_goal": sorted(int(i) for i in nxt.at_goal), "timings": nxt.timings}
+        net_hm = make_heightmap(obs, self.net_grid)
+        memory.attempts[key] = memory.attempts.get(key, 0) + 1
+        if memory.grasp_failures.get(key, 0) >= MAX_GRASP_FAILURES:
+            return self._push(env, nxt.heightmap, seg, base, memory, key)
+        proposals = grasp_proposals(nxt.heightmap, seg)
+        if not proposals:
+            return self._push(env, nxt.heightmap, seg, base, memory, key)
+        grasp = proposals[memory.grasp_failures.get(key, 0) % len(proposals)]
+        place = self._place_decision(net_hm, seg, grasp)
+        occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" else None
+        if occupant is not None:
+            okey = self._key(segments[occupant], nxt.goal_of.get(occupant))
+            if memory.attempts.get(okey, 0) < MAX_ATTEMPTS_PER_OBJECT:
+                memory.attempts[key] -= 1  # not spent on this object after all
+                memory.attempts[okey] = memory.attempts.get(okey, 0) + 1
+                oseg = segments[occupant]
+                base = {**base, "chosen_segment": int(occupant), "object_key": okey,
+                        "redirected_from": int(index), "why": "clear the goal spot of the sequenced object first"}
+                proposals = grasp_proposals(nxt.heightmap, oseg) or []
+                if not proposals:
+                    return self._push(env, nxt.heightmap, oseg, base, memory, okey)
+                grasp = proposals[memory.grasp_failures.get(okey, 0) % len(proposals)]
+                seg, key = oseg, okey
+                place = self._place_decision(net_hm, seg, grasp)
+        plan = self._held_plan(place, grasp, net_hm, seg)
+        then = plan[0][1]
+        decision = {**base, "action": "GRASP", "proposal": grasp.why, "place": place.summary()}
+        record = env.execute(Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision)
+        if not record.success:
+            memory.grasp_failures[key] = memory.grasp_failures.get(key, 0) + 1
+            return None
+        memory.grasp_failures[key] = 0
+        grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
+        actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
+        return HeldPlan(actions, {**base, "place": place.summary()}, key)
+
+    def _push(self, env, hm, seg, base, memory, key):
+        proposals = push_proposals(hm, seg)
+        if not proposals:
+            return None
+        push = proposals[(memory.attempts.get(key, 1) - 1) % min(3, len(proposals))]
+        record = env.execute(Action("PUSH", push.x, push.y, 0.0, push.theta),
+                             {**base, "action": "PUSH", "proposal": push.why})
+        if record.success:
+            memory.grasp_failures[key] = 0  # it moved: grasps get a fresh chance
+        return None
+
+    def _handle_held(self, env, held: HeldPlan | None):
+        """Execute the next action of the held object's plan; RELEASE when nothing is left."""
+        if held is None or not held.actions:
+            env.execute(Action("RELEASE"), {"policy": "agent", "why": "no placement left for the held object"})
+            return None
+        action, why = held.actions.pop(0)
+        env.execute(action, {**held.decision, "action": action.kind, "why": why})
+        return held
+
+    # -- placement ----------------------------------------------------------------------------
+    def _place_decision(self, net_hm, seg, grasp) -> PlaceDecision:
+        mask = downsample_mask(seg.mask, 2, self.net_grid.shape)
+        row, col = self.net_grid.to_cell(grasp.x, grasp.y)
+        channels = heightmap_channels(net_hm.color, net_hm.height)
+        stack = np.concatenate([channels, mask[None].astype(np.float32)], axis=0)
+        crop = crop_around(stack, int(row), int(col), CROP_STORE)
+        occupied = (net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)
+        return self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
+
+    def _occupant(self, place: PlaceDecision, segments: dict, held_seg) -> int | None:
+        """The segment that covers most of the matched goal spot (not the object itself)."""
+        x0, y0 = place.x, place.y
+        best, best_overlap = None, 0
+        gx, gy = self.grid.to_cell(x0, y0)
+        radius = int(0.04 / self.grid.resolution)
+        h, w = self.grid.shape
+        rs, re = max(gx - radius, 0), min(gx + radius + 1, h)
+        cs, ce = max(gy - radius, 0), min(gy + radius + 1, w)
+        for i, s in segments.items():
+            if s is held_seg:
+                continue
+            overlap = int(s.mask[rs:re, cs:ce].sum())
+            if overlap > best_overlap:
+                best, best_overlap = i, overlap
+        return best
+
+    def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg) -> list:
+        """(kind, then) pairs for the held object, best first; `then` as GRASP's argument
+        (the hand yaw at release for the proposal's yaw)."""
+        turn = place.rotation
+        plan = []
+        if place.kind == "PLACE":
+            plan.append(("PLACE", ("place", place.x, place.y, grasp.theta + turn)))
+        if place.kind in ("PLACE", "BUFFER"):
+            spot = self._buffer_spot(net_hm, seg, grasp)
+            if spot is not None:
+                plan.append(("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
+        plan.append(("DISCARD", ("bin",)))
+        return plan
+
+    @staticmethod
+    def _concrete(kind, then, grasp, grasp_yaw):
+        if kind == "DISCARD":
+            return Action("DISCARD"), "no match in the goal image (or no placement left): to the bin"
+        _, x, y, yaw = then
+        yaw = yaw + (grasp_yaw - grasp.theta)  # the executed grasp may be theta + pi
+        why = "goal spot free: place it" if kind == "PLACE" else "goal spot occupied (or placing failed): buffer it"
+        return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why
+
+    def _buffer_spot(self, net_hm, seg, grasp):
+        """The free cell nearest the object where its footprint (a disc about the grasp
+        point) clears everything on the table now and every object of the goal image."""
+        from scipy.ndimage import distance_transform_edt
+
+        mask = downsample_mask(seg.mask, 2, self.net_grid.shape)
+        rows, cols = np.nonzero(mask)
+        xs, ys = self.net_grid.to_world(rows, cols)
+        radius = float(np.max(np.hypot(xs - grasp.x, ys - grasp.y))) if len(xs) else 0.05
+        blocked = ((net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)) | self._goal_occupied
+        free = distance_transform_edt(~blocked) * self.net_grid.resolution
+        gx, gy = self.net_grid.to_world(*np.indices(free.shape))
+        wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
+        m = radius + WORKSPACE_MARGIN
+        ok = (free >= radius + BUFFER_CLEARANCE) & (gx >= wx[0] + m) & (gx <= wx[1] - m) & (gy >= wy[0] + m) & (gy <= wy[1] - m)
+        if not ok.any():
+            return None
+        d = np.where(ok, np.hypot(gx - grasp.x, gy - grasp.y), np.inf)
+        r, c = np.unravel_index(int(np.argmin(d)), d.shape)
+        return float(gx[r, c]), float(gy[r, c])
+
+    def _key(self, seg, goal) -> str:
+        if goal is not None:
+            return f"goal:{int(goal)}"
+        x, y = seg.world_xy
+        return f"at:{round(x / 0.05)},{round(y / 0.05)}"
+
+
+def _dilate(mask: np.ndarray, cells: int) -> np.ndarray:
+    from scipy.ndimage import binary_dilation
+
+    return binary_dilation(mask, iterations=cells) if mask.any() else mask

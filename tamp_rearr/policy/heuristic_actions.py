@@ -1,0 +1,99 @@
+"""Image-only GRASP and PUSH proposals for one segmented object, without learning.
+
+This is the baseline the Q-maps must beat (issue: push and grasp Q-maps) and the agent's
+action selector until Q-network weights exist: grasp the segment at its centroid across its
+minor axis (the jaw's limit permitting), or at its rim when it is wider than the jaw (a bowl,
+a mug seen from above); push it through its centroid towards the most open direction.
+Everything comes from the heightmap and the segment (no simulator state).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+JAW_LIMIT = 0.075  # m: the widest object the open jaw (2 x 40 mm, less margins) takes
+GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
+MIN_Z = 0.012  # m: fingertips above the table
+PUSH_BACK = 0.03  # m behind the object's edge where a push starts
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """One action proposal in world coordinates (theta: jaw yaw for GRASP, direction for PUSH)."""
+
+    kind: str  # "GRASP" or "PUSH"
+    x: float
+    y: float
+    z: float
+    theta: float
+    why: str
+
+
+def _top(hm, mask) -> float:
+    return float(np.percentile(hm.height[mask], 95))
+
+
+def grasp_proposals(hm, segment) -> list[Proposal]:
+    """Top-down grasps of a segment, best first."""
+    mask = segment.mask
+    rows, cols = np.nonzero(mask)
+    xs, ys = hm.grid.to_world(rows, cols)
+    cx, cy = segment.world_xy
+    major = np.array([np.cos(segment.angle), np.sin(segment.angle)])
+    minor = np.array([-major[1], major[0]])
+    pts = np.stack([xs - cx, ys - cy], axis=1)
+    span_minor = float(np.ptp(pts @ minor)) + hm.grid.resolution
+    span_major = float(np.ptp(pts @ major)) + hm.grid.resolution
+    top = _top(hm, mask)
+    out = []
+    # The jaw closes along the TCP's y axis, at yaw - pi/2: across the minor axis is yaw = major angle.
+    if span_minor <= JAW_LIMIT:
+        z = max(MIN_Z, top - GRASP_DEPTH)
+        for t in (0.0, -0.25, 0.25):
+            p = np.array([cx, cy]) + t * 0.5 * span_major * major
+            out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(segment.angle), f"minor axis, {t:+.2f}"))
+    if span_major <= JAW_LIMIT:
+        z = max(MIN_Z, top - GRASP_DEPTH)
+        out.append(Proposal("GRASP", cx, cy, z, float(segment.angle + np.pi / 2), "major axis"))
+    if span_minor > JAW_LIMIT:
+        # Too wide for the jaw: straddle the rim, the fingers across the wall.
+        z = max(MIN_Z, top - 0.012)
+        for angle in np.radians([180.0, 90.0, 270.0, 0.0]):
+            d = np.array([np.cos(angle), np.sin(angle)])
+            reach = float(np.max(pts @ d)) - 0.006
+            p = np.array([cx, cy]) + reach * d
+            out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
+    return out
+
+
+def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
+    """Pushes through the segment's centroid, the direction with the most free space first."""
+    occupied = hm.height > min_height
+    occupied &= ~segment.mask
+    grid = hm.grid
+    cx, cy = segment.world_xy
+    rows, cols = np.nonzero(segment.mask)
+    xs, ys = grid.to_world(rows, cols)
+    pts = np.stack([xs - cx, ys - cy], axis=1)
+    scored = []
+    for angle in np.arange(8) * np.pi / 4:
+        d = np.array([np.cos(angle), np.sin(angle)])
+        # Free length ahead of the object along d (stop at another object or the workspace edge).
+        ahead = float(np.max(pts @ d))
+        free = 0.0
+        for s in np.arange(0.01, 0.15, 0.01):
+            x, y = cx + (ahead + s) * d[0], cy + (ahead + s) * d[1]
+            r, c = grid.to_cell(x, y)
+            if not grid.inside(r, c) or occupied[r, c]:
+                break
+            free = s
+        back = float(np.max(pts @ -d)) + PUSH_BACK
+        sx, sy = cx - back * d[0], cy - back * d[1]
+        r, c = grid.to_cell(sx, sy)
+        start_blocked = (not grid.inside(r, c)) or bool(occupied[r, c])
+        scored.append((free - (0.1 if start_blocked else 0.0), Proposal("PUSH", float(sx), float(sy), 0.0,
+                                                                         float(angle), f"free {free:.2f} m")))
+    scored.sort(key=lambda item: -item[0])
+    return [p for _, p in scored]

@@ -1,0 +1,231 @@
+"""Where to put a grasped object, from the goal image alone (paper section 3.2).
+
+A template is cut from the pre-grasp heightmap around the grasp cell, rotated to 16
+orientations (evenly over [0, 2 pi)), and encoded; the goal heightmap is encoded by its own
+network; their cross-correlation is a similarity logit per rotation and goal cell: "the grasp
+point of this object lands here when the object turns by this much". So the PLACE that
+reproduces the goal puts the TCP on the best cell with the jaw turned by the best rotation,
+as Transporter Networks place (the in-hand offset is carried along for free).
+
+Sizes: inputs on the 4 mm grid (`nets.NET_RESOLUTION`); the template is `CROP` = 48 cells
+(19.2 cm) square, cut from a `CROP_STORE` = 72-cell crop so that every rotation is filled;
+features (16 channels) at 8 mm, so the score maps are 75 x 56 cells of 8 mm.
+
+The template has a fifth input channel, the mask of the object being grasped (from the
+segmentation the agent used to choose it), so that in clutter the template says which of the
+objects under the crop is meant.
+
+Occupancy (the paper's depth term): the rotated object mask correlated with the current
+occupancy (every other object on the table now) gives the fraction of the object's footprint
+that would land on something; it is subtracted from the similarity, and `PlaceDecision` says
+when the best match itself is occupied (a swap: the agent buffers the object). If no cell
+and rotation reaches `threshold` (calibrated on validation data, stored in the model card
+and the weights file), the decision is BIN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from tamp_rearr.policy.nets import Encoder, parameter_count
+
+NUM_ROTATIONS = 16
+CROP = 48  # cells of 4 mm: the template's side
+CROP_STORE = 72  # cells: the stored crop, > CROP * sqrt(2) so rotations have no empty corners
+FEATURES = 16
+FEATURE_STRIDE = 2  # 4 mm input cells per feature cell
+OCCUPANCY_WEIGHT = 1.0  # similarity lost per unit of footprint fraction landing on objects
+OCCUPIED_FRACTION = 0.15  # the best match counts as occupied above this footprint fraction
+DEFAULT_THRESHOLD = 0.5
+
+
+def rotation_angles(n: int = NUM_ROTATIONS) -> np.ndarray:
+    return np.arange(n) * (2 * np.pi / n)
+
+
+def rotate_crops(crops: torch.Tensor, angles: torch.Tensor, out_size: int = CROP) -> torch.Tensor:
+    """Rotate square crops (B, C, S, S) about their centre by world angles (B,) (counter-
+    clockwise in the x-y plane, where columns are x and rows y) and keep the central
+    `out_size` cells."""
+    b, _, s, _ = crops.shape
+    k = out_size / s
+    cos, sin = torch.cos(angles), torch.sin(angles)
+    # Output cell u samples the input at R(-a) u: content turns by +a.
+    theta = torch.zeros(b, 2, 3, dtype=crops.dtype)
+    theta[:, 0, 0], theta[:, 0, 1] = k * cos, k * sin
+    theta[:, 1, 0], theta[:, 1, 1] = -k * sin, k * cos
+    grid = F.affine_grid(theta, (b, crops.shape[1], out_size, out_size), align_corners=False)
+    return F.grid_sample(crops, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+
+
+class PlacerNet(nn.Module):
+    """Template and goal encoders and their cross-correlation."""
+
+    def __init__(self, widths=(16, 32), features: int = FEATURES):
+        super().__init__()
+        self.template_encoder = Encoder(5, widths, blocks=2)
+        self.goal_encoder = Encoder(4, widths, blocks=2)
+        self.template_head = nn.Conv2d(widths[-1], features, 1)
+        self.goal_head = nn.Conv2d(widths[-1], features, 1)
+        self.scale = nn.Parameter(torch.tensor(1.0 / math.sqrt(features * (CROP // FEATURE_STRIDE) ** 2)))
+        self.bias = nn.Parameter(torch.tensor(-6.0))  # one positive among ~67 000 cells
+
+    def templates(self, crops: torch.Tensor) -> torch.Tensor:
+        """(B, 5, CROP_STORE, CROP_STORE) -> (B, R, F, CROP/2, CROP/2) rotated template features.
+        The crop is encoded once and its feature map rotated (16 times cheaper than encoding
+        16 rotated crops, which two CPU cores cannot train in a session)."""
+        b = crops.shape[0]
+        f = self.template_head(self.template_encoder(crops))  # (B, F, 36, 36)
+        angles = torch.tensor(rotation_angles(), dtype=crops.dtype)
+        rep = f.repeat_interleave(NUM_ROTATIONS, dim=0)
+        rotated = rotate_crops(rep, angles.repeat(b), out_size=CROP // FEATURE_STRIDE)
+        return rotated.view(b, NUM_ROTATIONS, *rotated.shape[1:])
+
+    def goal_features(self, goal: torch.Tensor) -> torch.Tensor:
+        return self.goal_head(self.goal_encoder(goal))
+
+    def forward(self, crops: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Similarity logits (B, R, H/2, W/2) over rotations and goal feature cells."""
+        return cross_correlate(self.goal_features(goal), self.templates(crops)) * self.scale + self.bias
+
+
+def cross_correlate(g: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """g (B, F, H, W), templates t (B, R, F, k, k) -> (B, R, H, W): at cell (i, j) the sum of
+    g around (i, j) times t, t's centre cell k // 2 on (i, j) (what conv2d with padding k // 2
+    computes), by FFT: three times faster than conv2d here, forward and backward."""
+    _, _, h, w = g.shape
+    k = t.shape[-1]
+    size = (h + k, w + k)  # zero padding enough that the circular correlation does not wrap
+    spectrum = (torch.fft.rfft2(g, s=size)[:, None] * torch.fft.rfft2(t, s=size).conj()).sum(2)
+    c = torch.roll(torch.fft.irfft2(spectrum, s=size), shifts=(k // 2, k // 2), dims=(-2, -1))
+    return c[..., :h, :w]
+
+
+def correlate_masks(masks: torch.Tensor, occupancy: torch.Tensor) -> torch.Tensor:
+    """Fraction of each rotated footprint mask (R, k, k) landing on `occupancy` (h, w) at every
+    cell, with the same alignment as PlacerNet.forward: (R, h, w)."""
+    k = masks.shape[-1]
+    area = masks.sum(dim=(1, 2)).clamp(min=1.0)
+    corr = F.conv2d(occupancy[None, None], masks[:, None], padding=k // 2)[0, :, :occupancy.shape[0], :occupancy.shape[1]]
+    return corr / area[:, None, None]
+
+
+@dataclass
+class PlaceDecision:
+    """What the placer decided for a held object, with its maps (for the notebook).
+
+    kind: "PLACE" (the goal spot is free), "BUFFER" (matched, but the goal spot is occupied
+    now: a swap), or "BIN" (no match above the threshold: not in the goal).
+    x, y: where the TCP goes down (the grasp point's place); rotation: how far the object
+    turns (rad), so the jaw's yaw at release is the grasp yaw plus this."""
+
+    kind: str
+    x: float
+    y: float
+    rotation: float
+    similarity: float  # best similarity (probability) over the maps
+    occupied_fraction: float  # of the footprint, at the best match
+    score_map: np.ndarray = field(repr=False)  # (R, h, w) similarity minus occupancy
+    similarity_map: np.ndarray = field(repr=False)  # (R, h, w) probabilities
+    cell: tuple[int, int, int] = (0, 0, 0)  # (rotation, row, col) on the feature grid
+
+    def summary(self) -> dict:
+        return {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
+                "similarity": self.similarity, "occupied_fraction": self.occupied_fraction,
+                "cell": list(self.cell)}
+
+
+def feature_grid(grid):
+    """The grid of the placer's score maps (8 mm cells, same origin as the heightmaps)."""
+    from tamp_rearr.perception.heightmap import HeightmapGrid
+
+    return HeightmapGrid(grid.x_range, grid.y_range, grid.resolution * FEATURE_STRIDE)
+
+
+def crop_around(array: np.ndarray, row: int, col: int, size: int = CROP_STORE) -> np.ndarray:
+    """A (C, size, size) crop of a (C, H, W) array centred on (row, col), zero outside."""
+    c, h, w = array.shape
+    out = np.zeros((c, size, size), array.dtype)
+    r0, c0 = row - size // 2, col - size // 2
+    rs, re = max(r0, 0), min(r0 + size, h)
+    cs, ce = max(c0, 0), min(c0 + size, w)
+    if rs < re and cs < ce:
+        out[:, rs - r0:re - r0, cs - c0:ce - c0] = array[:, rs:re, cs:ce]
+    return out
+
+
+class Placer:
+    """The runtime placer: a trained PlacerNet and its calibrated BIN threshold."""
+
+    def __init__(self, net: PlacerNet, threshold: float = DEFAULT_THRESHOLD):
+        self.net = net.eval()
+        self.threshold = float(threshold)
+
+    def decide(self, crop: np.ndarray, goal: np.ndarray, occupancy: np.ndarray, net_grid) -> PlaceDecision:
+        """crop: (5, CROP_STORE, CROP_STORE) template input around the grasp cell (channels of
+        `nets.heightmap_channels` plus the object's mask); goal: (4, H, W) goal input;
+        occupancy: (H, W) bool, cells occupied now by anything but the held object;
+        net_grid: the 4 mm grid of these arrays."""
+        with torch.no_grad():
+            logits = self.net(torch.from_numpy(crop[None]).float(), torch.from_numpy(goal[None]).float())[0]
+            prob = torch.sigmoid(logits)
+            mask = torch.from_numpy(crop[4:5][None]).float()
+            masks = rotate_crops(mask.repeat(NUM_ROTATIONS, 1, 1, 1),
+                                 torch.tensor(rotation_angles(), dtype=torch.float32))[:, 0]
+            masks = F.avg_pool2d(masks[:, None], FEATURE_STRIDE)[:, 0]
+            occ = F.avg_pool2d(torch.from_numpy(occupancy.astype(np.float32))[None, None], FEATURE_STRIDE)[0, 0]
+            occ = occ[:prob.shape[1], :prob.shape[2]]
+            if occ.shape != prob.shape[1:]:
+                occ = F.pad(occ, (0, prob.shape[2] - occ.shape[1], 0, prob.shape[1] - occ.shape[0]))
+            overlap = correlate_masks(masks, occ)
+        score = prob - OCCUPANCY_WEIGHT * overlap
+        best_sim = float(prob.max())
+        r, i, j = np.unravel_index(int(torch.argmax(prob)), prob.shape)
+        fgrid = feature_grid(net_grid)
+        x, y = fgrid.to_world(i, j)
+        occupied = float(overlap[r, i, j])
+        if best_sim < self.threshold:
+            kind = "BIN"
+        elif occupied > OCCUPIED_FRACTION:
+            kind = "BUFFER"
+        else:
+            kind = "PLACE"
+            # Among free placements, the best score (the paper's similarity minus depth term).
+            r, i, j = np.unravel_index(int(torch.argmax(score)), score.shape)
+            x, y = fgrid.to_world(i, j)
+            occupied = float(overlap[r, i, j])
+        return PlaceDecision(kind=kind, x=float(x), y=float(y), rotation=float(rotation_angles()[r]),
+                             similarity=best_sim, occupied_fraction=occupied, score_map=score.numpy(),
+                             similarity_map=prob.numpy(), cell=(int(r), int(i), int(j)))
+
+
+def load_placer(path) -> Placer:
+    """Load trained weights; a missing or corrupt file says which file and how to make it."""
+    from tamp_rearr.errors import AssetError
+
+    path = Path(path)
+    hint = "train it with: tamp-rearr train placer"
+    if not path.is_file():
+        raise AssetError(f"{path}: placer weights not found; {hint}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        net = PlacerNet()
+        net.load_state_dict(state["model"])
+        threshold = float(state["threshold"])
+    except Exception as exc:  # torch raises many types for a bad file
+        raise AssetError(f"{path}: cannot load placer weights ({exc}); {hint}") from exc
+    return Placer(net, threshold)
+
+
+def describe_architecture() -> str:
+    n = parameter_count(PlacerNet())
+    return (f"template and goal encoders (ResNet-style, widths 16-32, two residual blocks per stage, stride 2), "
+            f"1x1 heads to {FEATURES} features; template {CROP} cells of 4 mm with the object mask as a fifth "
+            f"channel, {NUM_ROTATIONS} rotations over 2 pi; cross-correlation at 8 mm; {n} parameters")

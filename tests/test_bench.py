@@ -1,0 +1,60 @@
+"""`tamp-rearr bench`: episodes in parallel workers, resumable, faults recorded, tables written."""
+
+import json
+
+import pytest
+
+from tamp_rearr.eval.bench import Cell, episode_folder, run_bench
+
+TINY = """name: table2_3to7
+seed: 3
+episodes: 2
+step_budget: 6
+policy: oracle
+objects: {source: builtin, split: all, include: [foam_brick, gelatin_box]}
+episode:
+  initial_objects: [1, 1]
+  goal_objects: [1, 1]
+  swap: false
+  clutter: false
+  selective: false
+"""
+
+
+@pytest.fixture()
+def tiny_scenarios(tmp_path):
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    (folder / "table2_3to7.yaml").write_text(TINY)
+    return folder
+
+
+@pytest.mark.slow
+def test_two_episodes_in_two_workers_then_a_rerun_resumes_without_redoing_them(tmp_path, tiny_scenarios):
+    out = tmp_path / "bench"
+    cell = Cell("table2", "table2_3to7", "oracle")
+    report = run_bench([cell], seeds=1, episodes=2, out=out, workers=2, scenarios_dir=tiny_scenarios, progress=False)
+    row = report["cells"][0]
+    assert row["episodes"] == 2 and row["completion_mean"] is not None
+    assert row["paper"] == (96.67, 1.67, 1.29)
+    files = [episode_folder(out, cell, 0, i) / "result.json" for i in range(2)]
+    stamps = [f.stat().st_mtime_ns for f in files]
+    # As if the benchmark had been killed before its second episode: that one alone is redone.
+    files[1].unlink()
+    run_bench([cell], seeds=1, episodes=2, out=out, workers=2, scenarios_dir=tiny_scenarios, progress=False)
+    assert files[0].stat().st_mtime_ns == stamps[0] and files[1].is_file()
+    md = (out / "bench.md").read_text()
+    assert "table2_3to7 (oracle)" in md and "96.67" in md
+    assert json.loads((out / "bench.json").read_text())["cells"][0]["episodes"] == 2
+    assert (out / "completion.png").is_file()
+
+
+def test_an_episode_that_raises_is_a_failed_episode_and_the_benchmark_goes_on(tmp_path, tiny_scenarios):
+    (tiny_scenarios / "table2_3to7_swap.yaml").write_text(TINY.replace("swap: false", "swap: maybe"))
+    out = tmp_path / "bench"
+    cell = Cell("table2", "table2_3to7_swap", "oracle")
+    report = run_bench([cell], seeds=1, episodes=1, out=out, workers=1, scenarios_dir=tiny_scenarios, progress=False)
+    row = report["cells"][0]
+    assert row["episodes"] == 1 and row["completion_mean"] == 0.0
+    assert any("episode.swap" in e for e in row["errors"])
+    assert "Episodes that raised" in (out / "bench.md").read_text()
