@@ -58,9 +58,9 @@ def _run(args) -> int:
     out = Path(args.out) if args.out else Path(scenario.output_dir)
     meshcat = None
     if args.meshcat:
-        from pydrake.geometry import StartMeshcat
+        from tamp_rearr.viz.meshcat_server import start_meshcat
 
-        meshcat = StartMeshcat()
+        meshcat = start_meshcat()
         print(f"Meshcat is at {meshcat.web_url()}", flush=True)
     bar = tqdm(total=count, desc=f"{args.policy or scenario.policy} on {scenario.name}", unit="episode",
                file=sys.stderr)
@@ -74,7 +74,7 @@ def _run(args) -> int:
                    + (f", ERROR {row['error'].splitlines()[-1]}" if row.get("error") else ""), file=sys.stderr)
 
     try:
-        summary = run_scenario(scenario, count, out, args.policy, meshcat, progress)
+        summary = run_scenario(scenario, count, out, args.policy, meshcat, progress, record=args.record)
     finally:
         bar.close()
     s = summary["summary"]
@@ -142,6 +142,8 @@ def main(argv=None) -> int:
     run.add_argument("--out", default=None, help="output folder (default: the scenario's output_dir)")
     run.add_argument("--policy", choices=["oracle", "agent"], default=None, help="override the scenario's policy")
     run.add_argument("--meshcat", action="store_true", help="serve Drake's Meshcat on localhost and animate the run")
+    run.add_argument("--record", action="store_true",
+                     help="save each episode as a self-contained Meshcat replay (episode_NNNN/replay.html)")
     run.set_defaults(func=_run)
     tr = sub.add_parser("train", help="train a learned module (simgnn, placer)")
     tr.add_argument("model", help="which module: simgnn or placer")

@@ -23,7 +23,10 @@ import numpy as np
 from tamp_rearr.assets.cache import cache_root
 from tamp_rearr.errors import AssetError
 
-CONVERTER_VERSION = 6
+CONVERTER_VERSION = 7
+# Visual meshes are decimated to this many triangles per link: the package's 20 000-triangle
+# links made a 48 MB Meshcat replay and slowed every rendered frame; 5000 look the same.
+VISUAL_FACES = 5000
 PACKAGE = "example-robot-data"
 PACKAGE_PREFIX = "package://example-robot-data/robots/panda_description/"
 
@@ -103,8 +106,10 @@ def _convert(source: Path, out: Path) -> None:
             loaded = trimesh.load(src, force="mesh")
         except Exception as exc:  # trimesh raises many types for bad files
             raise AssetError(f"could not convert Panda mesh {src}: {exc}") from exc
+        if "/visual/" in f"/{rel}" and len(loaded.faces) > VISUAL_FACES:
+            loaded = loaded.simplify_quadric_decimation(face_count=VISUAL_FACES)
         # Normals: VTK refuses OBJ without them. No texture: the URDF material gives the colour.
-        loaded.export(dst, include_normals=True, include_texture=False)
+        loaded.export(dst, include_normals=True, include_texture=False, digits=6)
         mesh.set("filename", f"meshes/{dst.name}")  # relative: the folder is renamed below
     for link in root.iter("link"):
         rgba = _LINK_RGBA.get(link.get("name"), _DEFAULT_RGBA)

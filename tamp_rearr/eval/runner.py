@@ -57,9 +57,11 @@ def summarise(results: list[dict]) -> dict:
 
 
 def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str | None = None, meshcat=None,
-                 progress=None, indices=None, write_summary: bool = True) -> dict:
+                 progress=None, indices=None, write_summary: bool = True, record: bool = False) -> dict:
     """Episodes `indices` (default 0..episodes-1) of a scenario; `write_summary=False` leaves
-    results.json alone (for benchmark workers sharing a folder)."""
+    results.json alone (for benchmark workers sharing a folder). `record`: each episode also
+    writes `replay.html`, a self-contained Meshcat replay (a Meshcat server is started if none
+    is given)."""
     from tamp_rearr.sim.env import SimEnv
 
     out = Path(out)
@@ -78,8 +80,12 @@ def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str 
             if policy is None:  # before building the world: a bad name or missing weights fail at once
                 policy = make_policy(policy_name, scenario)
             if env is None:
+                if record and meshcat is None:
+                    from tamp_rearr.viz.meshcat_server import start_meshcat
+
+                    meshcat = start_meshcat()
                 env = SimEnv(scenario, meshcat=meshcat)
-            results.append(_run_episode(env, policy, index, folder, policy_name))
+            results.append(_run_episode(env, policy, index, folder, policy_name, record))
             if progress is not None:
                 progress(results[-1])
     finally:
@@ -90,7 +96,7 @@ def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str 
     return summary
 
 
-def _run_episode(env, policy, index: int, folder: Path, policy_name: str) -> dict:
+def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record: bool = False) -> dict:
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -98,7 +104,20 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str) -> dic
     env.reset(index)
     cv2.imwrite(str(folder / "preview.png"), cv2.cvtColor(preview_image(env.episode), cv2.COLOR_RGB2BGR))
     log_file = (folder / "steps.jsonl").open("w")
-    env.on_step = lambda record: (log_file.write(json.dumps(record.to_json()) + "\n"), log_file.flush())
+    recorder = None
+    if record:
+        from tamp_rearr.viz.replay import ReplayRecorder
+
+        recorder = ReplayRecorder(env.world)
+        recorder.start()
+
+    def on_step(step):
+        log_file.write(json.dumps(step.to_json()) + "\n")
+        log_file.flush()
+        if recorder is not None:
+            recorder.on_step(step, env.last_trajectories)
+
+    env.on_step = on_step
     error = None
     try:
         policy.run(env)
@@ -110,6 +129,8 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str) -> dic
 
         error = "".join(traceback.format_exception(exc))
     log_file.close()
+    if recorder is not None:
+        recorder.finish(folder / "replay.html")
     result = env.result()
     grasps = [s for s in env.log if s.action["kind"] == "GRASP" and s.executed]
     row = {

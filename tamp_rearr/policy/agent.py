@@ -47,6 +47,17 @@ class HeldPlan:
     actions: list
     decision: dict
     object_key: str
+    place: PlaceDecision | None = None
+
+
+@dataclass
+class StepTrace:
+    """One executed step with everything that decided it: the step record, the sequencing
+    result (segments, graphs, scores, heightmaps) and the placer's decision with its maps."""
+
+    record: object  # StepRecord
+    sequencing: object = None  # NextObject of the observation the step was decided on
+    place: PlaceDecision | None = None
 
 
 @dataclass
@@ -69,6 +80,13 @@ class SelectiveRearrangementAgent:
 
     # -- episode ----------------------------------------------------------------------------
     def run(self, env) -> None:
+        for _ in self.episode(env):
+            pass
+
+    def episode(self, env):
+        """The episode one executed action at a time: yields each step's `StepTrace` (the
+        notebook steps through this; `run` just exhausts it)."""
+        self.trace: list[StepTrace] = []
         goal_obs = env.goal_observation()
         goal_cache: dict = {}
         goal_net = make_heightmap(goal_obs, self.net_grid)
@@ -77,17 +95,26 @@ class SelectiveRearrangementAgent:
         memory = AgentMemory()
         held: HeldPlan | None = None
         while env.budget_left > 0:
+            seen = len(self.trace)
             if env.holding:
                 held = self._handle_held(env, held)
-                continue
-            held = None
-            obs = env.observe()
-            nxt = next_object(obs, goal_obs, self.grid, self.segmenter, self.graph_kind, self.similarity, goal_cache)
-            if nxt.chosen is None:
-                return  # nothing left to move: done, decided from the images
-            held = self._act(env, obs, nxt, memory)
-            if held is False:
-                return  # every object left has had its share of attempts
+            else:
+                obs = env.observe()
+                nxt = next_object(obs, goal_obs, self.grid, self.segmenter, self.graph_kind, self.similarity,
+                                  goal_cache)
+                self._nxt = nxt
+                if nxt.chosen is None:
+                    return  # nothing left to move: done, decided from the images
+                held = self._act(env, obs, nxt, memory)
+                if held is False:
+                    return  # every object left has had its share of attempts
+            yield from self.trace[seen:]
+
+    def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None):
+        """Execute through the Env and keep the step's full account (maps included) in the trace."""
+        record = env.execute(action, decision)
+        self.trace.append(StepTrace(record, getattr(self, "_nxt", None), place))
+        return record
 
     # -- one decision -----------------------------------------------------------------------
     def _act(self, env, obs, nxt, memory):
@@ -132,21 +159,21 @@ class SelectiveRearrangementAgent:
         plan = self._held_plan(place, grasp, net_hm, seg)
         then = plan[0][1]
         decision = {**base, "action": "GRASP", "proposal": grasp.why, "place": place.summary()}
-        record = env.execute(Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision)
+        record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision, place)
         if not record.success:
             memory.grasp_failures[key] = memory.grasp_failures.get(key, 0) + 1
             return None
         memory.grasp_failures[key] = 0
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
-        return HeldPlan(actions, {**base, "place": place.summary()}, key)
+        return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
 
     def _push(self, env, hm, seg, base, memory, key):
         proposals = push_proposals(hm, seg)
         if not proposals:
             return None
         push = proposals[(memory.attempts.get(key, 1) - 1) % min(3, len(proposals))]
-        record = env.execute(Action("PUSH", push.x, push.y, 0.0, push.theta),
+        record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
                              {**base, "action": "PUSH", "proposal": push.why})
         if record.success:
             memory.grasp_failures[key] = 0  # it moved: grasps get a fresh chance
@@ -155,10 +182,10 @@ class SelectiveRearrangementAgent:
     def _handle_held(self, env, held: HeldPlan | None):
         """Execute the next action of the held object's plan; RELEASE when nothing is left."""
         if held is None or not held.actions:
-            env.execute(Action("RELEASE"), {"policy": "agent", "why": "no placement left for the held object"})
+            self._execute(env, Action("RELEASE"), {"policy": "agent", "why": "no placement left for the held object"})
             return None
         action, why = held.actions.pop(0)
-        env.execute(action, {**held.decision, "action": action.kind, "why": why})
+        self._execute(env, action, {**held.decision, "action": action.kind, "why": why}, held.place)
         return held
 
     # -- placement ----------------------------------------------------------------------------

@@ -75,6 +75,7 @@ class SimEnv:
         self.episode = None
         self.log: list[StepRecord] = []
         self.on_step = None  # optional callback(StepRecord), e.g. to stream the log to disk
+        self.last_trajectories: list = []  # the arm trajectories the last step executed (for replays)
 
     # -- the policy's view -----------------------------------------------------------------
     def reset(self, index: int) -> Observation:
@@ -138,6 +139,7 @@ class SimEnv:
         if out.grasp_yaw is not None:
             record.decision.setdefault("grasp_yaw", out.grasp_yaw)
         self.log.append(record)
+        self.last_trajectories = list(out.trajectories)
         if self.on_step is not None:
             self.on_step(record)
         return record

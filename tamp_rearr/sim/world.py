@@ -166,9 +166,10 @@ class World:
         builder.ExportInput(plant.get_actuation_input_port(self.panda), "panda_feedforward_torque")
         self.camera = _add_camera(builder, scene_graph, config)
         self.meshcat = meshcat
+        self.visualizer = None
         if meshcat is not None:
-            MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
-                                           MeshcatVisualizerParams(role=Role.kIllustration))
+            self.visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                                             MeshcatVisualizerParams(role=Role.kIllustration))
             # Look at the workcell from the front right, above the table.
             meshcat.SetCameraPose(np.array([1.55, 0.85, 1.05]), np.array([0.4, -0.12, 0.05]))
         self.diagram = builder.Build()
@@ -230,6 +231,19 @@ class World:
 
     def tcp_pose(self):
         return self.plant.GetFrameByName("panda_hand_tcp", self.panda).CalcPoseInWorld(self.plant_context)
+
+    def tcp_positions_along(self, q_arms) -> np.ndarray:
+        """TCP positions (N x 3) for arm configurations, computed in the scratch context (the
+        simulation is untouched): for drawing planned paths."""
+        plant, ctx = self.plant, self.scratch_plant_context
+        frame = plant.GetFrameByName("panda_hand_tcp", self.panda)
+        saved = plant.GetPositions(ctx, self.panda).copy()
+        out = []
+        for q in q_arms:
+            plant.SetPositions(ctx, self.panda, np.r_[q, saved[7:]])
+            out.append(frame.CalcPoseInWorld(ctx).translation())
+        plant.SetPositions(ctx, self.panda, saved)
+        return np.array(out)
 
     def in_scene(self) -> list[str]:
         """Objects that are in the scene (not parked below the table)."""

@@ -49,9 +49,7 @@ def decision_overlay(hm, segments, graph=None, goal_of=None, chosen=None, scale:
         label = str(s.index) if goal_of is None or goal_of.get(s.index) is None else f"{s.index}>g{goal_of[s.index]}"
         cv2.putText(img, label, (centre[s.index][0] + 5, centre[s.index][1] - 5), cv2.FONT_HERSHEY_SIMPLEX,
                     0.45, WHITE, 1, cv2.LINE_AA)
-    if title:
-        cv2.rectangle(img, (0, 0), (img.shape[1], 22), (0, 0, 0), -1)
-        cv2.putText(img, title, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, WHITE, 1, cv2.LINE_AA)
+    _title(img, title)
     return img
 
 
@@ -59,3 +57,67 @@ def save_rgb(path, img: np.ndarray) -> None:
     import cv2
 
     cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+
+def heat(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A (h, w) map as an RGB heat image resized to `shape` (rows, cols), scaled to its range."""
+    import cv2
+
+    v = np.asarray(values, dtype=np.float32)
+    lo, hi = float(np.nanmin(v)), float(np.nanmax(v))
+    norm = np.zeros_like(v) if hi <= lo else (v - lo) / (hi - lo)
+    img = cv2.applyColorMap((norm * 255).astype(np.uint8), cv2.COLORMAP_JET)[:, :, ::-1]
+    return cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+
+
+def _mark(img, grid, x, y, scale, colour, theta=None, label=None):
+    import cv2
+
+    row, col = grid.to_cell(x, y)
+    p = (int((col + 0.5) * scale), int((row + 0.5) * scale))
+    cv2.circle(img, p, 7, colour, 2, cv2.LINE_AA)
+    if theta is not None:
+        d = np.array([np.cos(theta), np.sin(theta)]) * 18
+        cv2.arrowedLine(img, p, (int(p[0] + d[0]), int(p[1] + d[1])), colour, 2, cv2.LINE_AA, tipLength=0.3)
+    if label:
+        cv2.putText(img, label, (p[0] + 9, p[1] + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
+
+
+def action_overlay(hm, action: dict, scale: int = 3, title: str | None = None) -> np.ndarray:
+    """The observation with an executed GRASP (jaw yaw) or PUSH (direction) marked on it."""
+    import cv2
+
+    img = cv2.resize(hm.color, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    kind = action.get("kind")
+    if kind in ("GRASP", "PUSH", "PLACE"):
+        theta = action.get("theta", 0.0)
+        if kind == "GRASP":  # draw the direction the jaw closes in (the TCP's y axis)
+            theta = theta - np.pi / 2
+        _mark(img, hm.grid, action["x"], action["y"], scale, YELLOW, theta, kind)
+    _title(img, title)
+    return img
+
+
+def placement_overlay(goal_hm, score_map: np.ndarray, decision: dict, scale: int = 3,
+                      title: str | None = None) -> np.ndarray:
+    """The goal image blended with the placer's best-rotation score map, the chosen place
+    (or the best match, for BUFFER / BIN) marked."""
+    import cv2
+
+    base = cv2.resize(goal_hm.color, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    r = int(decision.get("cell", [0])[0])
+    heat_img = heat(score_map[r], base.shape[:2])
+    img = (0.55 * base + 0.45 * heat_img).astype(np.uint8)
+    colour = {"PLACE": GREEN, "BUFFER": YELLOW, "BIN": RED}.get(decision.get("kind"), WHITE)
+    _mark(img, goal_hm.grid, decision["x"], decision["y"], scale, colour, decision.get("rotation"),
+          f"{decision.get('kind')} {decision.get('similarity', 0):.2f}")
+    _title(img, title)
+    return img
+
+
+def _title(img, title):
+    import cv2
+
+    if title:
+        cv2.rectangle(img, (0, 0), (img.shape[1], 22), (0, 0, 0), -1)
+        cv2.putText(img, title, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, WHITE, 1, cv2.LINE_AA)
