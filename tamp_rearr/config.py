@@ -123,6 +123,12 @@ class PerceptionConfig:
     # oracle: instance masks from the rendered label image (a stand-in for UOIS-Net-3D);
     # depth: from the RGB-D image alone (perception/segmentation.py).
     segmentation: Literal["oracle", "depth"] = "oracle"
+    # Who decides "in the goal or not" for a grasped object, and where the placer may look:
+    # matching: the goal matching the sequencing already did (perception/matching.py) decides,
+    #   and the placer searches the matched goal object's region for the exact place and turn;
+    # placer: the paper's way, the placer alone, anywhere on the goal image, BIN below its
+    #   calibrated threshold.
+    target_classification: Literal["matching", "placer"] = "matching"
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,9 @@ from tamp_rearr.motion.planner import Plan, concatenate, plan_transfer, timed_li
 from tamp_rearr.motion.planning_scene import build_planning_scene
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
+# N of upward contact force on the open fingers that stops a grasp descent (they are resting
+# on the object instead of straddling it); the hand's own weight on a fingertip is ~7 N.
+FINGER_PUSHBACK_LIMIT = 15.0
 CLOSE_TIME = 0.6  # s given to the fingers to close
 OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
@@ -78,19 +81,27 @@ class PandaPrimitives:
                 break
         return result
 
-    def _follow(self, trajectory, finger: float, outcome: MotionOutcome) -> None:
+    def _follow(self, trajectory, finger: float, outcome: MotionOutcome, stop=None) -> bool:
+        """Track a trajectory; `stop()` (checked every control step) halts the arm where it is.
+        Returns False if it was halted."""
         world = self.world
         start = world.context.get_time()
         T = trajectory.end_time()
         t = 0.0
+        halted = False
         while t < T:
             t = min(T, t + CONTROL_DT)
             world.command(trajectory.value(t)[:, 0], trajectory.EvalDerivative(t, 1)[:, 0], finger)
             world.advance(CONTROL_DT)
-        world.command(trajectory.value(T)[:, 0], np.zeros(7), finger)
+            if stop is not None and stop():
+                halted = True
+                break
+        end = world.arm_positions() if halted else trajectory.value(T)[:, 0]
+        world.command(end, np.zeros(7), finger)
         world.advance(0.1)
         outcome.trajectories.append(trajectory)
         outcome.sim_time += world.context.get_time() - start
+        return not halted
 
     def _fingers(self, finger: float, duration: float, outcome: MotionOutcome) -> None:
         """Move both fingers to `finger`, at most FINGER_SPEED (the real gripper's pace: a
@@ -135,10 +146,14 @@ class PandaPrimitives:
             seed = r.q_arm
         return qs
 
-    def _follow_waypoints(self, qs, finger, outcome, fraction: float = 0.5) -> None:
+    def _follow_waypoints(self, qs, finger, outcome, fraction: float = 0.5, stop=None) -> bool:
         points = [self.world.arm_positions()] + list(qs)
-        self._follow(concatenate([timed_line(a, b, fraction) for a, b in zip(points[:-1], points[1:])]),
-                     finger, outcome)
+        return self._follow(concatenate([timed_line(a, b, fraction) for a, b in zip(points[:-1], points[1:])]),
+                            finger, outcome, stop)
+
+    def _landed_on_top(self) -> bool:
+        """The open fingertips press down on something (the jaw is not around the object)."""
+        return self.world.finger_pushback() > FINGER_PUSHBACK_LIMIT
 
     def _current_finger_target(self) -> float:
         return FINGERS_CLOSED if self.held is not None else FINGERS_OPEN
@@ -240,7 +255,13 @@ class PandaPrimitives:
             out.reason = plan.reason
             return self._finish(out)
         out.executed = True
-        self._follow_waypoints(down, FINGERS_OPEN, out, fraction=0.3)
+        if not self._follow_waypoints(down, FINGERS_OPEN, out, fraction=0.3, stop=self._landed_on_top):
+            # A real arm's collision reflex: back off rather than press the object into the table.
+            self._follow_waypoints(up or [pre.q_arm], FINGERS_OPEN, out, fraction=0.3)
+            out.reason = "the fingertips landed on top of the object: descent stopped"
+            out.grasp_yaw = yaw
+            self.go_observe(out)
+            return self._finish(out)
         self._fingers(FINGERS_CLOSED, CLOSE_TIME, out)
         self._follow_waypoints(up or [pre.q_arm], FINGERS_CLOSED, out, fraction=0.3)
         self._fingers(FINGERS_CLOSED, 0.2, out)

@@ -77,6 +77,7 @@ class SelectiveRearrangementAgent:
         self.graph_kind = scenario.sequencing.scene_graph
         self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
+        self.classify_by_matching = scenario.perception.target_classification == "matching"
 
     # -- episode ----------------------------------------------------------------------------
     def run(self, env) -> None:
@@ -87,6 +88,7 @@ class SelectiveRearrangementAgent:
         """The episode one executed action at a time: yields each step's `StepTrace` (the
         notebook steps through this; `run` just exhausts it)."""
         self.trace: list[StepTrace] = []
+        self.stop_reason = "step budget spent"
         goal_obs = env.goal_observation()
         goal_cache: dict = {}
         goal_net = make_heightmap(goal_obs, self.net_grid)
@@ -104,10 +106,12 @@ class SelectiveRearrangementAgent:
                                   goal_cache)
                 self._nxt = nxt
                 if nxt.chosen is None:
-                    return  # nothing left to move: done, decided from the images
+                    self.stop_reason = "done: every goal object matched at its goal, nothing else on the table"
+                    return
                 held = self._act(env, obs, nxt, memory)
                 if held is False:
-                    return  # every object left has had its share of attempts
+                    self.stop_reason = "gave up: every object left has had its share of attempts"
+                    return
             yield from self.trace[seen:]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None):
@@ -140,7 +144,13 @@ class SelectiveRearrangementAgent:
         if not proposals:
             return self._push(env, nxt.heightmap, seg, base, memory, key)
         grasp = proposals[memory.grasp_failures.get(key, 0) % len(proposals)]
-        place = self._place_decision(net_hm, seg, grasp)
+        goal_segments = {g.index: g for g in nxt.goal_segments}
+
+        def place_for(i, s, g):
+            goal = nxt.goal_of.get(i)
+            return self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
+
+        place = place_for(index, seg, grasp)
         occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" else None
         if occupant is not None:
             okey = self._key(segments[occupant], nxt.goal_of.get(occupant))
@@ -155,7 +165,7 @@ class SelectiveRearrangementAgent:
                     return self._push(env, nxt.heightmap, oseg, base, memory, okey)
                 grasp = proposals[memory.grasp_failures.get(okey, 0) % len(proposals)]
                 seg, key = oseg, okey
-                place = self._place_decision(net_hm, seg, grasp)
+                place = place_for(occupant, seg, grasp)
         plan = self._held_plan(place, grasp, net_hm, seg)
         then = plan[0][1]
         decision = {**base, "action": "GRASP", "proposal": grasp.why, "place": place.summary()}
@@ -189,14 +199,24 @@ class SelectiveRearrangementAgent:
         return held
 
     # -- placement ----------------------------------------------------------------------------
-    def _place_decision(self, net_hm, seg, grasp) -> PlaceDecision:
+    def _place_decision(self, net_hm, seg, grasp, goal_segment=None, in_goal: bool = True) -> PlaceDecision:
+        """The placer's decision for `seg` grasped at `grasp`. With target classification by
+        matching, `goal_segment` (the matched goal object) bounds the search, and an object
+        the matching left out of the goal (`in_goal` False) goes to the bin."""
         mask = downsample_mask(seg.mask, 2, self.net_grid.shape)
         row, col = self.net_grid.to_cell(grasp.x, grasp.y)
         channels = heightmap_channels(net_hm.color, net_hm.height)
         stack = np.concatenate([channels, mask[None].astype(np.float32)], axis=0)
         crop = crop_around(stack, int(row), int(col), CROP_STORE)
         occupied = (net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)
-        return self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
+        if not self.classify_by_matching:
+            return self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
+        if not in_goal or goal_segment is None:
+            decision = self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
+            decision.kind = "BIN"  # the goal matching found no goal object for it
+            return decision
+        region = _dilate(downsample_mask(goal_segment.mask, 2, self.net_grid.shape), 4)
+        return self.placer.decide(crop, self._goal_input, occupied, self.net_grid, goal_region=region)
 
     def _occupant(self, place: PlaceDecision, segments: dict, held_seg) -> int | None:
         """The segment that covers most of the matched goal spot (not the object itself)."""

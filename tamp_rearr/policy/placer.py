@@ -168,11 +168,14 @@ class Placer:
         self.net = net.eval()
         self.threshold = float(threshold)
 
-    def decide(self, crop: np.ndarray, goal: np.ndarray, occupancy: np.ndarray, net_grid) -> PlaceDecision:
+    def decide(self, crop: np.ndarray, goal: np.ndarray, occupancy: np.ndarray, net_grid,
+               goal_region: np.ndarray | None = None) -> PlaceDecision:
         """crop: (5, CROP_STORE, CROP_STORE) template input around the grasp cell (channels of
         `nets.heightmap_channels` plus the object's mask); goal: (4, H, W) goal input;
         occupancy: (H, W) bool, cells occupied now by anything but the held object;
-        net_grid: the 4 mm grid of these arrays."""
+        net_grid: the 4 mm grid of these arrays. goal_region: (H, W) bool, where in the goal
+        the object is known to be (its matched goal segment): the search stays inside it and
+        the BIN threshold does not apply (the match already said "in the goal")."""
         with torch.no_grad():
             logits = self.net(torch.from_numpy(crop[None]).float(), torch.from_numpy(goal[None]).float())[0]
             prob = torch.sigmoid(logits)
@@ -185,20 +188,26 @@ class Placer:
             if occ.shape != prob.shape[1:]:
                 occ = F.pad(occ, (0, prob.shape[2] - occ.shape[1], 0, prob.shape[1] - occ.shape[0]))
             overlap = correlate_masks(masks, occ)
+        if goal_region is not None:
+            region = F.max_pool2d(torch.from_numpy(goal_region.astype(np.float32))[None, None], FEATURE_STRIDE)[0, 0]
+            region = F.pad(region, (0, max(0, prob.shape[2] - region.shape[1]), 0, max(0, prob.shape[1] - region.shape[0])))
+            region = region[:prob.shape[1], :prob.shape[2]] > 0
+            prob = torch.where(region[None], prob, torch.zeros_like(prob))
         score = prob - OCCUPANCY_WEIGHT * overlap
         best_sim = float(prob.max())
         r, i, j = np.unravel_index(int(torch.argmax(prob)), prob.shape)
         fgrid = feature_grid(net_grid)
         x, y = fgrid.to_world(i, j)
         occupied = float(overlap[r, i, j])
-        if best_sim < self.threshold:
+        if goal_region is None and best_sim < self.threshold:
             kind = "BIN"
         elif occupied > OCCUPIED_FRACTION:
             kind = "BUFFER"
         else:
             kind = "PLACE"
             # Among free placements, the best score (the paper's similarity minus depth term).
-            r, i, j = np.unravel_index(int(torch.argmax(score)), score.shape)
+            masked = score if goal_region is None else torch.where(prob > 0, score, torch.full_like(score, -2.0))
+            r, i, j = np.unravel_index(int(torch.argmax(masked)), score.shape)
             x, y = fgrid.to_world(i, j)
             occupied = float(overlap[r, i, j])
         return PlaceDecision(kind=kind, x=float(x), y=float(y), rotation=float(rotation_angles()[r]),

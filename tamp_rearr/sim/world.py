@@ -232,6 +232,23 @@ class World:
     def tcp_pose(self):
         return self.plant.GetFrameByName("panda_hand_tcp", self.panda).CalcPoseInWorld(self.plant_context)
 
+    def finger_pushback(self) -> float:
+        """Upward contact force (N) on the two fingers, as the arm's joint torque sensing would
+        feel it: large when the fingertips land on top of something instead of beside it."""
+        if not hasattr(self, "_finger_bodies"):
+            self._finger_bodies = {int(self.plant.GetBodyByName(n, self.panda).index())
+                                   for n in ("panda_leftfinger", "panda_rightfinger")}
+        results = self.plant.get_contact_results_output_port().Eval(self.plant_context)
+        up = 0.0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            f = info.contact_force()  # on body B, in the world frame
+            if int(info.bodyB_index()) in self._finger_bodies:
+                up += f[2]
+            elif int(info.bodyA_index()) in self._finger_bodies:
+                up -= f[2]
+        return float(up)
+
     def tcp_positions_along(self, q_arms) -> np.ndarray:
         """TCP positions (N x 3) for arm configurations, computed in the scratch context (the
         simulation is untouched): for drawing planned paths."""
