@@ -1,0 +1,163 @@
+"""Push and grasp Q-maps over 16 rotations (paper section 3.1, after VPG).
+
+Input: the 4 mm heightmap (150 x 112 cells over the workspace; `nets.heightmap_channels`:
+colour normalised by fixed means, height x 10), zero-padded to a 192-cell square so that
+every rotation keeps the whole workspace. The padded map is rotated to each orientation, a
+fully convolutional ResNet-style trunk (`nets.Encoder`, stride 4; compact by default, a wider
+one selectable) encodes it, two heads of three 1x1 convolutions with batch norm and ReLU
+before each give one Q value per cell, bilinear upsampling restores 4 mm cells, and the map
+is rotated back and cropped: Q[rotation, row, col] on the heightmap grid.
+
+Rotations follow the project's convention: GRASP over [0, pi) (a parallel-jaw grasp at
+theta equals one at theta + pi), 16 steps of 11.25 degrees; PUSH over [0, 2 pi), 16 steps of
+22.5 degrees. The trunk runs once per distinct angle of the union (24 angles).
+
+A GRASP at rotation a means the jaw yaw theta = a (the Action's theta: the jaw closes along
+the TCP's y axis, at a - pi/2); a PUSH at rotation a pushes in the world direction a.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from tamp_rearr.policy.nets import Encoder, parameter_count
+
+NUM_ROTATIONS = 16
+PAD = 192  # cells: the padded square side (>= the 150 x 112 map's diagonal, a multiple of 8)
+TRUNKS = {"compact": (16, 32, 48), "wide": (32, 64, 96)}
+GRASP_DEPTH = 0.03  # m below the local top where the pads close
+MIN_GRASP_Z = 0.012
+
+
+def grasp_angles() -> np.ndarray:
+    return np.arange(NUM_ROTATIONS) * (np.pi / NUM_ROTATIONS)
+
+
+def push_angles() -> np.ndarray:
+    return np.arange(NUM_ROTATIONS) * (2 * np.pi / NUM_ROTATIONS)
+
+
+def _union_angles():
+    """Distinct angles (rad) and, per primitive, the index of each of its rotations in them."""
+    keys = {}
+    for a in np.r_[grasp_angles(), push_angles()]:
+        keys.setdefault(round(float(a), 9), len(keys))
+    angles = np.array(list(keys.keys()))
+    return (angles, np.array([keys[round(float(a), 9)] for a in grasp_angles()]),
+            np.array([keys[round(float(a), 9)] for a in push_angles()]))
+
+
+def rotate(x: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
+    """Rotate square maps (B, C, S, S) about their centre by world angles (B,): content turns
+    counter-clockwise in the x-y plane (columns x, rows y)."""
+    cos, sin = torch.cos(angles), torch.sin(angles)
+    theta = torch.zeros(len(angles), 2, 3, dtype=x.dtype)
+    theta[:, 0, 0], theta[:, 0, 1] = cos, sin
+    theta[:, 1, 0], theta[:, 1, 1] = -sin, cos
+    grid = F.affine_grid(theta, x.shape, align_corners=False)
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+
+
+def pad_to_square(x: torch.Tensor, size: int = PAD):
+    """Centre a (B, C, H, W) map in a (B, C, size, size) square; returns it and the offsets."""
+    h, w = x.shape[-2:]
+    top, left = (size - h) // 2, (size - w) // 2
+    return F.pad(x, (left, size - w - left, top, size - h - top)), (top, left)
+
+
+def _head(channels: int) -> nn.Sequential:
+    return nn.Sequential(nn.BatchNorm2d(channels), nn.ReLU(inplace=True), nn.Conv2d(channels, 64, 1, bias=False),
+                         nn.BatchNorm2d(64), nn.ReLU(inplace=True), nn.Conv2d(64, 32, 1, bias=False),
+                         nn.BatchNorm2d(32), nn.ReLU(inplace=True), nn.Conv2d(32, 1, 1))
+
+
+class QNet(nn.Module):
+    def __init__(self, trunk: str = "compact"):
+        super().__init__()
+        if trunk not in TRUNKS:
+            raise ValueError(f"unknown trunk {trunk!r}; expected one of {sorted(TRUNKS)}")
+        self.trunk_name = trunk
+        self.trunk = Encoder(4, TRUNKS[trunk], blocks=1)
+        self.push_head = _head(self.trunk.out_channels)
+        self.grasp_head = _head(self.trunk.out_channels)
+        self.angles, self.grasp_index, self.push_index = _union_angles()
+
+    def forward(self, heightmap: torch.Tensor, which=None):
+        """heightmap (B, 4, H, W) -> push Q (B, 16, H, W), grasp Q (B, 16, H, W).
+        `which`: optional list of (primitive, rotation) to compute only those maps (training)."""
+        b, _, h, w = heightmap.shape
+        padded, (top, left) = pad_to_square(heightmap)
+        if which is None:
+            wanted = list(range(len(self.angles)))
+        else:
+            wanted = sorted({int((self.grasp_index if p == "GRASP" else self.push_index)[r]) for p, r in which})
+        maps_push, maps_grasp = {}, {}
+        for k in wanted:
+            a = torch.full((b,), float(self.angles[k]), dtype=heightmap.dtype)
+            # Rotating the input by -a makes the rotation-a action axis-aligned for the trunk.
+            f = self.trunk(rotate(padded, -a))
+            up = lambda q: F.interpolate(q, scale_factor=self.trunk.stride, mode="bilinear",  # noqa: E731
+                                         align_corners=False)
+            back = lambda q: rotate(up(q), a)[..., top:top + h, left:left + w]  # noqa: E731
+            maps_push[k] = back(self.push_head(f))[:, 0]
+            maps_grasp[k] = back(self.grasp_head(f))[:, 0]
+        nan = torch.full((b, h, w), float("nan"), dtype=heightmap.dtype)
+        push = torch.stack([maps_push.get(int(k), nan) for k in self.push_index], dim=1)
+        grasp = torch.stack([maps_grasp.get(int(k), nan) for k in self.grasp_index], dim=1)
+        return push, grasp
+
+
+@dataclass
+class QChoice:
+    """The action the Q-maps chose, in heightmap cells and in the world."""
+
+    kind: str  # "GRASP" or "PUSH"
+    rotation: int
+    row: int
+    col: int
+    q: float
+    x: float
+    y: float
+    z: float
+    theta: float
+    best_push: float
+    best_grasp: float
+    push_map: np.ndarray = field(repr=False, default=None)
+    grasp_map: np.ndarray = field(repr=False, default=None)
+
+    def summary(self) -> dict:
+        return {"kind": self.kind, "rotation": self.rotation, "cell": [self.row, self.col], "q": self.q,
+                "best_push": self.best_push, "best_grasp": self.best_grasp}
+
+
+def select_action(push_q: np.ndarray, grasp_q: np.ndarray, mask: np.ndarray | None, height: np.ndarray,
+                  net_grid) -> QChoice:
+    """The highest Q over both primitives, every rotation and cell, the GRASP maps restricted
+    to `mask` (the sequenced object, on the 4 mm grid; None: anywhere). Grasp height from the
+    heightmap: 3 cm below the highest point within 1 cm of the cell."""
+    g = np.where(mask[None], grasp_q, -np.inf) if mask is not None else grasp_q
+    p = push_q
+    gi = np.unravel_index(int(np.nanargmax(g)), g.shape)
+    pi = np.unravel_index(int(np.nanargmax(p)), p.shape)
+    best_g, best_p = float(g[gi]), float(p[pi])
+    kind, (r, row, col) = ("GRASP", gi) if best_g >= best_p else ("PUSH", pi)
+    x, y = net_grid.to_world(row, col)
+    if kind == "GRASP":
+        k = max(1, int(round(0.01 / net_grid.resolution)))
+        top = float(height[max(row - k, 0):row + k + 1, max(col - k, 0):col + k + 1].max())
+        z, theta = max(MIN_GRASP_Z, top - GRASP_DEPTH), float(grasp_angles()[r])
+    else:
+        z, theta = 0.0, float(push_angles()[r])
+    return QChoice(kind, int(r), int(row), int(col), best_g if kind == "GRASP" else best_p, float(x), float(y), z,
+                   theta, best_p, best_g if np.isfinite(best_g) else float("-inf"), push_q, grasp_q)
+
+
+def describe_architecture(trunk: str = "compact") -> str:
+    return (f"input 4 mm RGB-D heightmap padded to {PAD}x{PAD}; trunk {trunk} {TRUNKS[trunk]} (ResNet-style, "
+            f"stride 4); heads: 3 x (BN, ReLU, 1x1 conv) for PUSH and GRASP; bilinear upsampling; 16 grasp rotations "
+            f"over [0, pi), 16 push rotations over [0, 2 pi); {parameter_count(QNet(trunk))} parameters")

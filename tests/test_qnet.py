@@ -1,0 +1,89 @@
+"""Push/grasp Q-maps: shapes, the 16-rotation round trip, masking, and that it can learn."""
+
+import numpy as np
+import pytest
+import torch
+from torch.nn import functional as F
+
+from tamp_rearr.perception.heightmap import HeightmapGrid
+from tamp_rearr.policy.nets import coarse_grid
+from tamp_rearr.policy.qnet import NUM_ROTATIONS, QNet, grasp_angles, pad_to_square, push_angles, rotate, select_action
+
+GRID = coarse_grid(HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002))
+
+
+def test_sixteen_push_and_sixteen_grasp_maps_on_the_heightmap_grid():
+    net = QNet().eval()
+    h, w = GRID.shape
+    with torch.no_grad():
+        push, grasp = net(torch.randn(1, 4, h, w))
+    assert push.shape == grasp.shape == (1, NUM_ROTATIONS, h, w)
+    assert torch.isfinite(push).all() and torch.isfinite(grasp).all()
+    assert grasp_angles()[-1] < np.pi and push_angles()[-1] < 2 * np.pi
+
+
+def test_a_map_rotated_in_and_out_lands_where_it_started():
+    h, w = GRID.shape
+    x = torch.zeros(1, 1, h, w)
+    x[0, 0, 40, 30] = 1.0
+    padded, (top, left) = pad_to_square(x)
+    for a in push_angles():
+        angle = torch.tensor([float(a)])
+        out = rotate(rotate(padded, -angle), angle)[0, 0, top:top + h, left:left + w]
+        row, col = np.unravel_index(int(out.argmax()), out.shape)
+        assert abs(row - 40) <= 1 and abs(col - 30) <= 1, a
+
+
+def test_a_quarter_turn_moves_a_point_from_plus_x_to_plus_y():
+    x = torch.zeros(1, 1, 192, 192)
+    x[0, 0, 96, 116] = 1.0  # 20 cells along +x (columns) of the centre
+    out = rotate(x, torch.tensor([np.pi / 2]))[0, 0]
+    row, col = np.unravel_index(int(out.argmax()), out.shape)
+    assert abs(row - 116) <= 1 and abs(col - 96) <= 1
+
+
+def test_grasps_are_restricted_to_the_chosen_object():
+    h, w = GRID.shape
+    rng = np.random.default_rng(0)
+    push = rng.normal(size=(NUM_ROTATIONS, h, w)) - 10.0
+    grasp = rng.normal(size=(NUM_ROTATIONS, h, w))
+    grasp[3, 10, 10] = 50.0  # the best grasp anywhere is off the object
+    mask = np.zeros((h, w), bool)
+    mask[60:70, 40:50] = True
+    choice = select_action(push, grasp, mask, np.full((h, w), 0.05), GRID)
+    assert choice.kind == "GRASP" and mask[choice.row, choice.col]
+    assert choice.theta == pytest.approx(grasp_angles()[choice.rotation])
+    assert choice.z == pytest.approx(0.02)
+    free = select_action(push, grasp, None, np.zeros((h, w)), GRID)
+    assert (free.row, free.col, free.rotation) == (10, 10, 3)
+
+
+def test_a_short_training_run_on_a_fixed_replay_lowers_the_huber_loss():
+    torch.manual_seed(0)
+    h, w = 48, 40
+    net = QNet()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    rng = np.random.default_rng(1)
+    replay = []
+    for _ in range(6):
+        hm = torch.randn(1, 4, h, w)
+        r, row, col = int(rng.integers(16)), int(rng.integers(h)), int(rng.integers(w))
+        replay.append((hm, ("GRASP", r), row, col, float(rng.integers(2))))
+
+    def loss_on(batch):
+        total = 0.0
+        for hm, (prim, r), row, col, y in batch:
+            push, grasp = net(hm, which=[(prim, r)])
+            q = (grasp if prim == "GRASP" else push)[0, r, row, col]
+            total = total + F.smooth_l1_loss(q, torch.tensor(y))
+        return total / len(batch)
+
+    first = loss_on(replay).item()
+    for _ in range(40):
+        loss = loss_on(replay)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    net.eval()
+    with torch.no_grad():
+        assert loss_on(replay).item() < 0.5 * first
