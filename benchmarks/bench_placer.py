@@ -129,7 +129,21 @@ def main():
                   f"{m['position_error_cm'] if m['position_error_cm'] is not None else float('nan'):7.2f} "
                   f"{m['yaw_error_deg'] if m['yaw_error_deg'] is not None else float('nan'):8.1f} "
                   f"{100 * m['target_classification']:8.2f}")
-    print(f"learned placer: {1000 * np.mean(times):.1f} ms per call (batched per episode, 1 thread); "
+    # One decision as the agent makes it: a single crop against the goal, maps and occupancy included.
+    ep = eps[0]
+    occupancy = np.zeros(ep.goal.shape[1:], bool)
+    goal = ep.goal.astype(np.float32)
+    from tamp_rearr.perception.heightmap import HeightmapGrid
+    from tamp_rearr.policy.nets import NET_RESOLUTION
+
+    grid = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), NET_RESOLUTION)
+    placer.decide(ep.crops[0].astype(np.float32), goal, occupancy, grid)
+    t0 = time.perf_counter()
+    for i in range(10):
+        placer.decide(ep.crops[i % len(ep.crops)].astype(np.float32), goal, occupancy, grid)
+    single = (time.perf_counter() - t0) / 10
+    print(f"learned placer: {1000 * single:.0f} ms per decision (Placer.decide, one crop, 1 thread); "
+          f"{1000 * np.mean(times):.1f} ms per crop batched per episode; "
           f"thresholds: learned {placer.threshold:.3f}, raw {base_threshold:.3f}")
     print("paper anchors: 93.33 % match success, 2.04 cm, 98.58 % target classification")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

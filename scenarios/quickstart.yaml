@@ -4,7 +4,7 @@ name: quickstart
 seed: 0
 episodes: 1
 step_budget: 20
-policy: oracle
+policy: agent
 output_dir: runs/quickstart
 objects: {source: builtin, split: all}
 episode:

@@ -3,7 +3,7 @@ name: table2_16to20_clutter_selective_swap
 seed: 0
 episodes: 100
 step_budget: 90
-policy: oracle
+policy: agent
 output_dir: runs/table2_16to20_clutter_selective_swap
 objects: {source: builtin, split: all}
 episode:

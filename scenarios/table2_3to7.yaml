@@ -3,7 +3,7 @@ name: table2_3to7
 seed: 0
 episodes: 100
 step_budget: 30
-policy: oracle
+policy: agent
 output_dir: runs/table2_3to7
 objects: {source: builtin, split: all}
 episode:

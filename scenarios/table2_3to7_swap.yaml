@@ -3,7 +3,7 @@ name: table2_3to7_swap
 seed: 0
 episodes: 100
 step_budget: 40
-policy: oracle
+policy: agent
 output_dir: runs/table2_3to7_swap
 objects: {source: builtin, split: all}
 episode:

@@ -5,7 +5,7 @@ name: table3_10objects
 seed: 0
 episodes: 100
 step_budget: 80
-policy: oracle
+policy: agent
 output_dir: runs/table3_10objects
 objects: {source: builtin, split: all}
 episode:

@@ -4,7 +4,7 @@ name: table3_20objects
 seed: 0
 episodes: 100
 step_budget: 100
-policy: oracle
+policy: agent
 output_dir: runs/table3_20objects
 objects: {source: builtin, split: all}
 episode:

@@ -4,7 +4,7 @@ name: ycb_shared
 seed: 0
 episodes: 2
 step_budget: 20
-policy: oracle
+policy: agent
 output_dir: runs/ycb_shared
 objects: {source: folder, folder: ../../shared/assets/drake_models/ycb}
 episode:

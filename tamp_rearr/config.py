@@ -146,7 +146,7 @@ class Scenario:
     seed: int = 0
     episodes: int = 1
     step_budget: int = 40
-    policy: Literal["oracle", "agent"] = "oracle"
+    policy: Literal["oracle", "agent"] = "agent"
     output_dir: str = "runs/scenario"
     world: WorldConfig = field(default_factory=WorldConfig)
     objects: ObjectsConfig = field(default_factory=ObjectsConfig)

@@ -44,5 +44,5 @@ def test_the_agent_reads_no_simulator_state():
     from tamp_rearr.policy import agent
 
     source = inspect.getsource(agent)
-    for forbidden in ("privileged_", ".world.", "episode.spec", "planar_pose"):
+    for forbidden in ("privileged_", "env.world", "env.episode", "env.robot", "env.models", "planar_pose"):
         assert forbidden not in source, forbidden

@@ -8,7 +8,7 @@ from tamp_rearr.cli import main
 
 def test_oracle_completes_a_small_episode_with_a_swap(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["run", str(SCENARIOS / "quickstart.yaml"), "--episodes", "1", "--out", str(out)]) == 0
+    assert main(["run", str(SCENARIOS / "quickstart.yaml"), "--episodes", "1", "--out", str(out), "--policy", "oracle"]) == 0
     row = json.loads((out / "episode_0000" / "result.json").read_text())
     assert row["swaps"] >= 1 and row["targets"] < row["objects"]
     assert row["completed"], row

@@ -100,6 +100,13 @@ def run_job(job) -> dict:
     return {"cell": cell.name, "seed": seed_offset, **row}
 
 
+def _worker_init():
+    """One torch thread per worker: the workers already share the cores."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _finished(out, cell, seed, index):
     f = episode_folder(out, cell, seed, index) / "result.json"
     return json.loads(f.read_text()) if f.is_file() else None
@@ -124,7 +131,7 @@ def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: 
         else:
             import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(workers, maxtasksperchild=8) as pool:
+            with mp.get_context("spawn").Pool(workers, initializer=_worker_init, maxtasksperchild=8) as pool:
                 for _ in pool.imap_unordered(run_job, todo):
                     bar.update(1)
     bar.close()
@@ -143,11 +150,16 @@ def _run_ray(todo, address, bar):
 
         raise TampRearrError("--ray-address needs Ray: pip install -c constraints.txt -e '.[cluster]'") from exc
     ray.init(address=address)
-    remote = ray.remote(run_job)
+    remote = ray.remote(num_cpus=1)(_ray_job)
     pending = [remote.remote(j) for j in todo]
     while pending:
         done, pending = ray.wait(pending)
         bar.update(len(done))
+
+
+def _ray_job(job):
+    _worker_init()
+    return run_job(job)
 
 
 def aggregate(cells, seeds, episodes, out) -> dict:

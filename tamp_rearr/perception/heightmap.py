@@ -61,6 +61,9 @@ class Heightmap:
     color: np.ndarray = field(repr=False)
     height: np.ndarray = field(repr=False)
     label: np.ndarray = field(repr=False)
+    # Cells that a depth pixel fell into (the rest were filled from a neighbour: gaps between
+    # pixels, and the shadows tall objects cast away from the camera). None: not recorded.
+    observed: np.ndarray | None = field(default=None, repr=False)
 
 
 def back_project(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +100,7 @@ def make_heightmap(obs: Observation, grid: HeightmapGrid) -> Heightmap:
     missing = np.isnan(height)
     if missing.any():
         height, color, label = _fill_nearest(missing, height, color, label)
-    return Heightmap(grid, color, height.astype(np.float32), label)
+    return Heightmap(grid, color, height.astype(np.float32), label, observed=~missing)
 
 
 def _fill_nearest(missing, *maps):

@@ -246,6 +246,9 @@ class SelectiveRearrangementAgent:
             spot = self._buffer_spot(net_hm, seg, grasp)
             if spot is not None:
                 plan.append(("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
+            # A goal object must not end in the bin because a placement failed: put it back
+            # where it was picked up (that spot is free now), unturned.
+            plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
         plan.append(("DISCARD", ("bin",)))
         return plan
 
@@ -255,7 +258,9 @@ class SelectiveRearrangementAgent:
             return Action("DISCARD"), "no match in the goal image (or no placement left): to the bin"
         _, x, y, yaw = then
         yaw = yaw + (grasp_yaw - grasp.theta)  # the executed grasp may be theta + pi
-        why = "goal spot free: place it" if kind == "PLACE" else "goal spot occupied (or placing failed): buffer it"
+        why = {"PLACE": "goal spot free: place it",
+               "BUFFER": "goal spot occupied (or placing failed): buffer it",
+               "RETURN": "no placement reachable: put it back where it was"}[kind]
         return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why
 
     def _buffer_spot(self, net_hm, seg, grasp):

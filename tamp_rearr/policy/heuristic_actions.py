@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-JAW_LIMIT = 0.075  # m: the widest object the open jaw (2 x 40 mm, less margins) takes
+# m: the widest span measured in the heightmap that the open jaw (80 mm between the pads) is
+# sent around. Spans read from the heightmap run 2-4 mm over the true width (cell size, the
+# sides seen in perspective), so a 73 mm box measures ~77 mm and must still be tried.
+JAW_LIMIT = 0.079
 GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
 MIN_Z = 0.012  # m: fingertips above the table
 PUSH_BACK = 0.03  # m behind the object's edge where a push starts
@@ -38,25 +41,38 @@ def _top(hm, mask) -> float:
 def grasp_proposals(hm, segment) -> list[Proposal]:
     """Top-down grasps of a segment, best first."""
     mask = segment.mask
-    rows, cols = np.nonzero(mask)
+    top = _top(hm, mask)
+    # Spans from the cells the camera saw: the heightmap fills an object's occlusion shadow
+    # from its top, which widens the mask away from the camera by up to a centimetre.
+    seen = mask
+    if hm.observed is not None:
+        from scipy.ndimage import binary_closing
+
+        closed = binary_closing(mask & hm.observed, iterations=1)  # gaps between pixels
+        if closed.sum() >= 0.5 * mask.sum():
+            seen = closed
+    rows, cols = np.nonzero(seen)
     xs, ys = hm.grid.to_world(rows, cols)
-    cx, cy = segment.world_xy
-    major = np.array([np.cos(segment.angle), np.sin(segment.angle)])
-    minor = np.array([-major[1], major[0]])
+    cx, cy = float(xs.mean()), float(ys.mean())  # the seen part's centre (no shadow bias)
     pts = np.stack([xs - cx, ys - cy], axis=1)
+    # The narrowest direction near the mask's principal axes (second moments are a few degrees
+    # off for a near-square box, and a few degrees cost millimetres of jaw clearance).
+    angle = min(segment.angle + np.radians(np.arange(-15.0, 15.1, 1.5)),
+                key=lambda a: np.ptp(pts @ np.array([-np.sin(a), np.cos(a)])))
+    major = np.array([np.cos(angle), np.sin(angle)])
+    minor = np.array([-major[1], major[0]])
     span_minor = float(np.ptp(pts @ minor)) + hm.grid.resolution
     span_major = float(np.ptp(pts @ major)) + hm.grid.resolution
-    top = _top(hm, mask)
     out = []
     # The jaw closes along the TCP's y axis, at yaw - pi/2: across the minor axis is yaw = major angle.
     if span_minor <= JAW_LIMIT:
         z = max(MIN_Z, top - GRASP_DEPTH)
         for t in (0.0, -0.25, 0.25):
             p = np.array([cx, cy]) + t * 0.5 * span_major * major
-            out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(segment.angle), f"minor axis, {t:+.2f}"))
+            out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle), f"minor axis, {t:+.2f}"))
     if span_major <= JAW_LIMIT:
         z = max(MIN_Z, top - GRASP_DEPTH)
-        out.append(Proposal("GRASP", cx, cy, z, float(segment.angle + np.pi / 2), "major axis"))
+        out.append(Proposal("GRASP", cx, cy, z, float(angle + np.pi / 2), "major axis"))
     if span_minor > JAW_LIMIT:
         # Too wide for the jaw: straddle the rim, the fingers across the wall.
         z = max(MIN_Z, top - 0.012)
