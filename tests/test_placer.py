@@ -108,11 +108,12 @@ def _decide(world, sc, current, goal, name):
 @needs_weights
 def test_the_place_lands_near_the_goal_of_a_translated_and_turned_object(scene_world):
     world, sc = scene_world
-    goal = _render(world, {"mustard_bottle": (0.56, 0.14, 1.4)})
-    goal_pose = world.planar_pose("mustard_bottle")
-    current = _render(world, {"mustard_bottle": (0.38, -0.14, 0.2), "banana": (0.60, -0.18, 0.5)})
-    start = world.planar_pose("mustard_bottle")
-    decision, seg = _decide(world, sc, current, goal, "mustard_bottle")
+    # The banana: no symmetry seen from above, so the turn is unambiguous.
+    goal = _render(world, {"banana": (0.56, 0.14, 1.4)})
+    goal_pose = world.planar_pose("banana")
+    current = _render(world, {"banana": (0.38, -0.14, 0.2), "mustard_bottle": (0.60, -0.18, 0.5)})
+    start = world.planar_pose("banana")
+    decision, seg = _decide(world, sc, current, goal, "banana")
     assert decision.kind == "PLACE", decision.summary()
     # Where the grasp point (the segment's centre) lands when the object goes to its goal.
     turn = goal_pose.yaw - start.yaw
