@@ -13,7 +13,6 @@ episodes are kept in --out and skipped on a rerun, so an interrupted benchmark r
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

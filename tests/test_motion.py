@@ -127,9 +127,6 @@ def test_transfer_keeps_the_carried_object_clear_of_a_tall_obstacle():
 
 
 def test_planning_an_impossible_transfer_returns_a_failed_plan():
-    lib = builtin_library()
-    from pydrake.math import RigidTransform
-
     scene = build_planning_scene(WORLD, [])
     q0 = np.array(Q_READY)
     q_bad = q0.copy()

@@ -162,18 +162,11 @@ class SimGNNSimilarity:
 
 def load_simgnn(path) -> SimGNNSimilarity:
     """Load trained weights; a missing or corrupt file says which file and how to make it."""
-    from pathlib import Path
+    from tamp_rearr.assets.weights import load_weights
 
-    from tamp_rearr.errors import AssetError
-
-    path = Path(path)
-    hint = "train it with: tamp-rearr train simgnn"
-    if not path.is_file():
-        raise AssetError(f"{path}: SimGNN weights not found; {hint}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+    def build(state):
         model = SimGNN()
         model.load_state_dict(state)
-    except Exception as exc:  # torch raises many types for a bad file
-        raise AssetError(f"{path}: cannot load SimGNN weights ({exc}); {hint}") from exc
-    return SimGNNSimilarity(model)
+        return SimGNNSimilarity(model)
+
+    return load_weights(path, "SimGNN", "tamp-rearr train simgnn", build)

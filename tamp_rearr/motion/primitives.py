@@ -13,7 +13,6 @@ never looks at images: success signals that need the camera are the environment'
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -329,7 +328,7 @@ class PandaPrimitives:
         if not self._still_holding(out):
             out.reason = out.reason or "nothing held"
             return self._finish(out)
-        (bx, by), (lx, ly, h) = self.wcfg.bin_center, self.wcfg.bin_size
+        (bx, by), (_, _, h) = self.wcfg.bin_center, self.wcfg.bin_size
         scene = self._scene()
         yaw_now = float(np.arctan2(self.world.tcp_pose().rotation().matrix()[1, 0],
                                    self.world.tcp_pose().rotation().matrix()[0, 0]))

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -217,20 +216,14 @@ class Placer:
 
 def load_placer(path) -> Placer:
     """Load trained weights; a missing or corrupt file says which file and how to make it."""
-    from tamp_rearr.errors import AssetError
+    from tamp_rearr.assets.weights import load_weights
 
-    path = Path(path)
-    hint = "train it with: tamp-rearr train placer"
-    if not path.is_file():
-        raise AssetError(f"{path}: placer weights not found; {hint}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+    def build(state):
         net = PlacerNet()
         net.load_state_dict(state["model"])
-        threshold = float(state["threshold"])
-    except Exception as exc:  # torch raises many types for a bad file
-        raise AssetError(f"{path}: cannot load placer weights ({exc}); {hint}") from exc
-    return Placer(net, threshold)
+        return Placer(net, float(state["threshold"]))
+
+    return load_weights(path, "placer", "tamp-rearr train placer", build)
 
 
 def describe_architecture() -> str:
