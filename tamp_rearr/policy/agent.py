@@ -219,18 +219,18 @@ class SelectiveRearrangementAgent:
         return self.placer.decide(crop, self._goal_input, occupied, self.net_grid, goal_region=region)
 
     def _occupant(self, place: PlaceDecision, segments: dict, held_seg) -> int | None:
-        """The segment that covers most of the matched goal spot (not the object itself)."""
-        x0, y0 = place.x, place.y
-        best, best_overlap = None, 0
-        gx, gy = self.grid.to_cell(x0, y0)
+        """The segment covering most of the 8 cm square around the matched goal spot (other
+        than the object itself): what must go before the object can."""
+        row, col = self.grid.to_cell(place.x, place.y)
         radius = int(0.04 / self.grid.resolution)
         h, w = self.grid.shape
-        rs, re = max(gx - radius, 0), min(gx + radius + 1, h)
-        cs, ce = max(gy - radius, 0), min(gy + radius + 1, w)
+        window = (slice(max(row - radius, 0), min(row + radius + 1, h)),
+                  slice(max(col - radius, 0), min(col + radius + 1, w)))
+        best, best_overlap = None, 0
         for i, s in segments.items():
             if s is held_seg:
                 continue
-            overlap = int(s.mask[rs:re, cs:ce].sum())
+            overlap = int(s.mask[window].sum())
             if overlap > best_overlap:
                 best, best_overlap = i, overlap
         return best
@@ -285,10 +285,12 @@ class SelectiveRearrangementAgent:
         return float(gx[r, c]), float(gy[r, c])
 
     def _key(self, seg, goal) -> str:
+        """Who an object is, across steps: its goal object, or for an object not in the goal its
+        look (mean colour and height, coarsely), which survives being pushed around."""
         if goal is not None:
             return f"goal:{int(goal)}"
-        x, y = seg.world_xy
-        return f"at:{round(x / 0.05)},{round(y / 0.05)}"
+        r, g, b = (int(round(c / 40)) for c in seg.mean_color)
+        return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
 
 
 def _dilate(mask: np.ndarray, cells: int) -> np.ndarray:

@@ -64,15 +64,23 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
     span_minor = float(np.ptp(pts @ minor)) + hm.grid.resolution
     span_major = float(np.ptp(pts @ major)) + hm.grid.resolution
     out = []
-    # The jaw closes along the TCP's y axis, at yaw - pi/2: across the minor axis is yaw = major angle.
+    z = max(MIN_Z, top - GRASP_DEPTH)
+
+    def span_across(a):  # the width the jaw closes on at jaw yaw a (closing along a - pi/2)
+        return float(np.ptp(pts @ np.array([np.sin(a), -np.cos(a)]))) + hm.grid.resolution
+
+    # The jaw closes along the TCP's y axis, at yaw - pi/2: across the minor axis is yaw = major
+    # angle. Alternatives turn the jaw first (another yaw may be reachable where this one is
+    # not), then slide along the object.
     if span_minor <= JAW_LIMIT:
-        z = max(MIN_Z, top - GRASP_DEPTH)
-        for t in (0.0, -0.25, 0.25):
+        out.append(Proposal("GRASP", cx, cy, z, float(angle), "minor axis"))
+    for turn, why in ((np.pi / 2, "major axis"), (np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")):
+        if span_across(angle + turn) <= JAW_LIMIT:
+            out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
+    if span_minor <= JAW_LIMIT:
+        for t in (-0.25, 0.25):
             p = np.array([cx, cy]) + t * 0.5 * span_major * major
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle), f"minor axis, {t:+.2f}"))
-    if span_major <= JAW_LIMIT:
-        z = max(MIN_Z, top - GRASP_DEPTH)
-        out.append(Proposal("GRASP", cx, cy, z, float(angle + np.pi / 2), "major axis"))
     if span_minor > JAW_LIMIT:
         # Too wide for the jaw: straddle the rim, the fingers across the wall.
         z = max(MIN_Z, top - 0.012)

@@ -100,8 +100,9 @@ def action_overlay(hm, action: dict, scale: int = 3, title: str | None = None) -
 
 def placement_overlay(goal_hm, score_map: np.ndarray, decision: dict, scale: int = 3,
                       title: str | None = None) -> np.ndarray:
-    """The goal image blended with the placer's best-rotation score map, the chosen place
-    (or the best match, for BUFFER / BIN) marked."""
+    """The goal image blended with one of the placer's maps (R, h, w) at the decision's
+    rotation (blue low, red high), the chosen place (or the best match, for BUFFER / BIN)
+    marked."""
     import cv2
 
     base = cv2.resize(goal_hm.color, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)

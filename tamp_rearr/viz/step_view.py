@@ -3,8 +3,8 @@
 Left: the observation the step was decided on, with segments (green targets, red
 non-targets, yellow the chosen object) and the current scene graph. Middle: the executed
 action marked on it (GRASP: where and the closing direction; PUSH: start and direction).
-Right: for a grasp and what follows it, the placer's score map over the goal image with the
-chosen place (green PLACE, yellow BUFFER, red BIN).
+Right: for a grasp and what follows it, the placer's similarity map (the best rotation) over
+the goal image with the chosen place (green PLACE, yellow BUFFER, red BIN).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def step_panels(trace, goal_heightmap, scale: int = 2) -> dict:
         panels["action"] = action_overlay(nxt.heightmap, record.action, scale=scale,
                                           title=f"{kind}: {'success' if record.success else record.reason[:40]}")
     if place is not None:
-        panels["placement"] = placement_overlay(goal_heightmap, place.score_map, place.summary(), scale=scale,
+        panels["placement"] = placement_overlay(goal_heightmap, place.similarity_map, place.summary(), scale=scale,
                                                 title=f"placer on the goal image: {place.kind}")
     return panels
 
