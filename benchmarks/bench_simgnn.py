@@ -31,8 +31,11 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--astar-pairs", type=int, default=6, help="A* pairs timed per size (it is slow)")
     args = ap.parse_args(argv)
+    from tamp_rearr.errors import EpisodeError
+
     simgnn = make_similarity("simgnn")
     rows = []
+    skipped = {}
     for size in (5, 10, 20):
         sampler = sampler_for(size, size, swap=False)
         errors, agree, decisions = [], 0, 0
@@ -40,7 +43,12 @@ def main(argv=None) -> int:
         t_dec_sim, t_dec_fast = [], []
         for e in range(args.episodes):
             rng = np.random.default_rng([SEED0, size, e])
-            for current, goal, _ in episode_states(sampler, rng, states=2):
+            try:
+                states = list(episode_states(sampler, rng, states=2))
+            except EpisodeError:
+                skipped[size] = skipped.get(size, 0) + 1  # no layout within the sampler's budget
+                continue
+            for current, goal, _ in states:
                 cands = [n for n, d in current.nodes(data=True) if n != ROBOT and not d.get("at_goal")]
                 if not cands:
                     continue
@@ -79,6 +87,8 @@ def main(argv=None) -> int:
           "A* ms/pair | A* / SimGNN | SimGNN ms/decision | identity ms/decision |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
+    if skipped:
+        print(f"episodes skipped (no layout within the sampler's attempts): {skipped}")
     return 0
 
 

@@ -206,8 +206,9 @@ def markdown(report) -> str:
         for c in t2:
             p, o = c["pooled"], oracle.get((c["scenario"], None))
             paper = c["paper"] or (None, None, None)
+            spread = f" +- {_f(c['completion_std'])}" if report["seeds"] > 1 else ""  # no spread from one seed
             lines.append(
-                f"| {c['scenario']} ({c['policy']}) | {c['episodes']} | {_f(c['completion_mean'])} +- {_f(c['completion_std'])} "
+                f"| {c['scenario']} ({c['policy']}) | {c['episodes']} | {_f(c['completion_mean'])}{spread} "
                 f"| {_f(paper[0])} +- {_f(paper[1])} | {_f(o['completion_mean']) if o else '-'} "
                 f"| {_f(p.get('position_error_cm'))} | {_f(paper[2])} | {_f(p.get('rotation_error_deg'))} "
                 f"| {_f(p.get('planning_steps'), 1)} | {_f(100 * p['grasp_success'] if p.get('grasp_success') is not None else None, 1)} |")
