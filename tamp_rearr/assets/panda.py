@@ -23,7 +23,7 @@ import numpy as np
 from tamp_rearr.assets.cache import cache_root
 from tamp_rearr.errors import AssetError
 
-CONVERTER_VERSION = 7
+CONVERTER_VERSION = 9
 # Visual meshes are decimated to this many triangles per link: the package's 20 000-triangle
 # links made a 48 MB Meshcat replay and slowed every rendered frame; 5000 look the same.
 VISUAL_FACES = 5000
@@ -107,7 +107,11 @@ def _convert(source: Path, out: Path) -> None:
         except Exception as exc:  # trimesh raises many types for bad files
             raise AssetError(f"could not convert Panda mesh {src}: {exc}") from exc
         if "/visual/" in f"/{rel}" and len(loaded.faces) > VISUAL_FACES:
+            # The Collada meshes are triangle soups (every face has its own vertices): weld them
+            # first, or the decimation tears the surface into speckles.
+            loaded.merge_vertices()
             loaded = loaded.simplify_quadric_decimation(face_count=VISUAL_FACES)
+            loaded.fix_normals()
         # Normals: VTK refuses OBJ without them. No texture: the URDF material gives the colour.
         loaded.export(dst, include_normals=True, include_texture=False, digits=6)
         mesh.set("filename", f"meshes/{dst.name}")  # relative: the folder is renamed below
