@@ -141,3 +141,20 @@ def test_an_occupied_goal_spot_is_a_buffer_decision_not_a_place_on_the_occupant(
     decision, _ = _decide(world, sc, current, goal, "mustard_bottle")
     assert decision.kind == "BUFFER", decision.summary()
     assert decision.occupied_fraction > 0.15
+
+
+@pytest.mark.slow
+def test_training_from_generated_episodes_writes_loadable_weights_and_a_model_card(tmp_path):
+    import json
+
+    from tamp_rearr.train.placer import PlacerTrainConfig, train_placer
+
+    cfg = PlacerTrainConfig(train_episodes=1, val_episodes=1, val_first=1, steps=4, eval_every=2,
+                            episodes_per_batch=1, samples_per_episode=2, cache_dir=str(tmp_path / "data"),
+                            checkpoint=str(tmp_path / "ckpt.pt"), out=str(tmp_path / "placer.pt"))
+    card = train_placer(cfg, log=lambda line: None)
+    assert (tmp_path / "data" / "episode_00000.npz").is_file()
+    assert card["training_data"]["samples"] > 0 and len(card["history"]) == 2
+    assert json.loads((tmp_path / "placer.json").read_text())["command"].startswith("tamp-rearr train placer")
+    placer = load_placer(tmp_path / "placer.pt")
+    assert 0.0 <= placer.threshold <= 1.0

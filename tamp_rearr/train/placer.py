@@ -30,7 +30,8 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from tamp_rearr.policy.placer import FEATURE_STRIDE, NUM_ROTATIONS, PlacerNet, describe_architecture, rotate_crops
+from tamp_rearr.policy.placer import (FEATURE_STRIDE, NUM_ROTATIONS, PlacerNet, cross_correlate, describe_architecture,
+                                      rotate_crops)
 from tamp_rearr.policy.nets import NET_RESOLUTION
 from tamp_rearr.train.placer_data import PlacerSamples
 
@@ -117,8 +118,6 @@ def make_batch(episodes, rng, cfg: PlacerTrainConfig, augment: bool = True):
 
 
 def forward(net: PlacerNet, crops, goals, per_goal: int):
-    from tamp_rearr.policy.placer import cross_correlate
-
     g = net.goal_features(goals).repeat_interleave(per_goal, dim=0)
     return cross_correlate(g, net.templates(crops)) * net.scale + net.bias
 
@@ -143,8 +142,6 @@ def evaluate(net: PlacerNet, episodes, threshold: float | None = None) -> dict:
             g = net.goal_features(goal)
             for i0 in range(0, len(ep.crops), 16):
                 crops = torch.from_numpy(ep.crops[i0:i0 + 16].astype(np.float32))
-                from tamp_rearr.policy.placer import cross_correlate
-
                 logits = cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias
                 prob = torch.sigmoid(logits)
                 for j in range(len(crops)):

@@ -90,6 +90,8 @@ def label_for(model, pose, goal, grasp_xy, fgrid) -> np.ndarray:
 
 def state_samples(world, hm_fine, hm_net, present, spec, models, goal_channels, rng):
     """Samples for every object visible in one rendered state."""
+    from scipy.ndimage import binary_erosion
+
     from tamp_rearr.perception.heightmap import HeightmapGrid
 
     net_grid = hm_net.grid
@@ -102,8 +104,6 @@ def state_samples(world, hm_fine, hm_net, present, spec, models, goal_channels, 
         mask = downsample_mask(fine, 2, net_grid.shape)
         if mask.sum() < MIN_MASK_CELLS:
             continue
-        from scipy.ndimage import binary_erosion
-
         inner = binary_erosion(mask, iterations=1)
         rows, cols = np.nonzero(inner if inner.sum() >= 4 else mask)
         k = int(rng.integers(len(rows)))
