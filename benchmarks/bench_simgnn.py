@@ -1,6 +1,6 @@
 """SimGNN benchmark on held-out episodes (seeds never used in training).
 
-    python benchmarks/bench_simgnn.py [--episodes 20]
+    python benchmarks/bench_simgnn.py [--episodes 20] [--sizes 5 10 20]
 
 For sampled episode states of 5, 10 and 20 objects (tamp_rearr/train/simgnn_data.py), on
 the pairs Algorithm 2 scores, prints: the mean squared error of SimGNN's similarity against
@@ -30,13 +30,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--astar-pairs", type=int, default=6, help="A* pairs timed per size (it is slow)")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 20], help="objects per scene")
     args = ap.parse_args(argv)
     from tamp_rearr.errors import EpisodeError
 
     simgnn = make_similarity("simgnn")
     rows = []
     skipped = {}
-    for size in (5, 10, 20):
+    for size in args.sizes:
         sampler = sampler_for(size, size, swap=False)
         errors, agree, decisions = [], 0, 0
         t_sim, t_fast, t_astar, astar_timeouts, n_pairs = [], [], [], 0, 0
