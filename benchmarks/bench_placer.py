@@ -21,7 +21,8 @@ from torch.nn import functional as F
 
 from tamp_rearr.assets.builtin_objects import builtin_library
 from tamp_rearr.policy.placer import FEATURE_STRIDE, NUM_ROTATIONS, cross_correlate, load_placer, rotate_crops, rotation_angles
-from tamp_rearr.train.placer import CELL, MATCH_RADIUS, calibrate_threshold, load_episodes
+from tamp_rearr.train.placer import (calibrate_threshold, episode_probabilities, load_episodes, match_metrics,
+                                     score_samples)
 from tamp_rearr.train.placer_data import generate_dataset
 
 SIZES = {"1-5": (1, 5), "6-12": (6, 12), "13-20": (13, 20)}
@@ -46,46 +47,6 @@ def raw_scores(ep):
     return torch.exp(-msd)
 
 
-def learned_scores(placer, ep):
-    net = placer.net
-    with torch.no_grad():
-        g = net.goal_features(torch.from_numpy(ep.goal.astype(np.float32))[None])
-        crops = torch.from_numpy(ep.crops.astype(np.float32))
-        return torch.sigmoid(cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias)
-
-
-def per_sample(prob, ep):
-    rows = []
-    for i in range(len(prob)):
-        p = prob[i]
-        r, a, b = np.unravel_index(int(torch.argmax(p)), p.shape)
-        pos = ep.positives[i]
-        ok = np.nonzero(pos[:, 0] >= 0)[0]
-        row = {"best": float(p.max()), "target": bool(ep.is_target[i]), "name": str(ep.names[i]),
-               "n": int(ep.n_objects[i])}
-        if len(ok):
-            d = np.hypot(pos[ok, 0] - a, pos[ok, 1] - b) * CELL
-            rot = np.abs(((ok - r) + NUM_ROTATIONS / 2) % NUM_ROTATIONS - NUM_ROTATIONS / 2)
-            row.update(pos_err=float(d.min()), yaw_err=float(rot.min()) * 360 / NUM_ROTATIONS,
-                       near=bool(d.min() <= MATCH_RADIUS))
-        rows.append(row)
-    return rows
-
-
-def metrics(rows, threshold):
-    if not rows:
-        return None
-    t = np.array([r["target"] for r in rows])
-    pred = np.array([r["best"] >= threshold for r in rows])
-    near = np.array([r.get("near", False) for r in rows])
-    classified = pred == t
-    match = np.where(t, classified & near, classified)
-    tr = [r for r in rows if r["target"]]
-    return {"samples": len(rows), "match_success": float(match.mean()), "target_classification": float(classified.mean()),
-            "position_error_cm": float(np.mean([r["pos_err"] for r in tr]) * 100) if tr else None,
-            "yaw_error_deg": float(np.mean([r["yaw_err"] for r in tr])) if tr else None}
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=40)
@@ -102,10 +63,11 @@ def main():
     # The baseline's threshold, calibrated like the learned one's: on the training split's validation episodes.
     val_ids = range(card["config"]["val_first"], card["config"]["val_first"] + card["config"]["val_episodes"])
     val = load_episodes([p for p in (Path(args.val_cache) / f"episode_{i:05d}.npz" for i in val_ids) if p.is_file()])
-    base_val = [r for ep in val for r in per_sample(raw_scores(ep), ep)]
+    base_val = [r for ep in val for r in score_samples(raw_scores(ep), ep)]
     base_threshold = calibrate_threshold(np.array([r["best"] for r in base_val]), np.array([r["target"] for r in base_val]))
     results, times = {}, []
-    for name, fn, thr in (("learned", lambda ep: learned_scores(placer, ep), placer.threshold),
+    placer.net.eval()
+    for name, fn, thr in (("learned", lambda ep: episode_probabilities(placer.net, ep), placer.threshold),
                           ("raw RGB-D", raw_scores, base_threshold)):
         rows = []
         for ep in eps:
@@ -113,11 +75,11 @@ def main():
             prob = fn(ep)
             if name == "learned":
                 times.append((time.perf_counter() - t0) / max(len(ep.crops), 1))
-            rows += per_sample(prob, ep)
-        res = {"all": metrics(rows, thr), "threshold": thr,
-               "unseen objects": metrics([r for r in rows if r["name"] in unseen], thr)}
+            rows += score_samples(prob, ep)
+        res = {"all": match_metrics(rows, thr), "threshold": thr,
+               "unseen objects": match_metrics([r for r in rows if r["name"] in unseen], thr)}
         for label, (lo, hi) in SIZES.items():
-            res[f"{label} objects"] = metrics([r for r in rows if lo <= r["n"] <= hi], thr)
+            res[f"{label} objects"] = match_metrics([r for r in rows if lo <= r["n"] <= hi], thr)
         results[name] = res
     print(f"held-out episodes: {len(eps)} (seed 300, all 23 objects, 1-20 per scene); samples: {results['learned']['all']['samples']}")
     print(f"{'model':10s} {'subset':15s} {'samples':>7s} {'match %':>8s} {'pos cm':>7s} {'yaw deg':>8s} {'class %':>8s}")

@@ -132,50 +132,66 @@ def loss_fn(logits, labels, is_target, kind: str):
     return (lse - pos)[keep].mean() if keep.any() else flat.sum() * 0.0
 
 
-def evaluate(net: PlacerNet, episodes, threshold: float | None = None) -> dict:
-    """Validation metrics over every sample of the given episodes (no augmentation)."""
-    net.eval()
-    best, correct_cell, pos_err, yaw_err, target = [], [], [], [], []
+def episode_probabilities(net: PlacerNet, ep, chunk: int = 16) -> torch.Tensor:
+    """Similarity probabilities (N, R, h, w) of every crop of one episode against its goal."""
     with torch.no_grad():
-        for ep in episodes:
-            goal = torch.from_numpy(ep.goal.astype(np.float32))[None]
-            g = net.goal_features(goal)
-            for i0 in range(0, len(ep.crops), 16):
-                crops = torch.from_numpy(ep.crops[i0:i0 + 16].astype(np.float32))
-                logits = cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias
-                prob = torch.sigmoid(logits)
-                for j in range(len(crops)):
-                    i = i0 + j
-                    p = prob[j]
-                    best.append(float(p.max()))
-                    target.append(bool(ep.is_target[i]))
-                    r, a, b = np.unravel_index(int(torch.argmax(p)), p.shape)
-                    pos = ep.positives[i]
-                    ok = np.nonzero(pos[:, 0] >= 0)[0]
-                    if len(ok):
-                        d = np.hypot(pos[ok, 0] - a, pos[ok, 1] - b) * CELL
-                        rot = np.abs(((ok - r) + NUM_ROTATIONS / 2) % NUM_ROTATIONS - NUM_ROTATIONS / 2)
-                        pos_err.append(float(d.min()))
-                        yaw_err.append(float(rot.min()) * 360.0 / NUM_ROTATIONS)
-                        correct_cell.append(bool(d.min() <= MATCH_RADIUS))
-                    else:
-                        pos_err.append(np.nan)
-                        yaw_err.append(np.nan)
-                        correct_cell.append(False)
-    best, target, correct_cell = np.array(best), np.array(target), np.array(correct_cell)
-    pos_err, yaw_err = np.array(pos_err), np.array(yaw_err)
+        g = net.goal_features(torch.from_numpy(ep.goal.astype(np.float32))[None])
+        out = []
+        for i0 in range(0, len(ep.crops), chunk):
+            crops = torch.from_numpy(ep.crops[i0:i0 + chunk].astype(np.float32))
+            logits = cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias
+            out.append(torch.sigmoid(logits))
+    return torch.cat(out) if out else torch.zeros(0)
+
+
+def score_samples(prob, ep) -> list[dict]:
+    """Per crop: the best similarity, whether it is a target, and for a target how far the
+    best cell and rotation are from the nearest positive (m, degrees) and whether the cell is
+    within MATCH_RADIUS."""
+    rows = []
+    for i in range(len(prob)):
+        p = prob[i]
+        r, a, b = np.unravel_index(int(torch.argmax(p)), p.shape)
+        pos = ep.positives[i]
+        ok = np.nonzero(pos[:, 0] >= 0)[0]
+        row = {"best": float(p.max()), "target": bool(ep.is_target[i]), "name": str(ep.names[i]),
+               "n": int(ep.n_objects[i]), "pos_err": np.nan, "yaw_err": np.nan, "near": False}
+        if len(ok):
+            d = np.hypot(pos[ok, 0] - a, pos[ok, 1] - b) * CELL
+            rot = np.abs(((ok - r) + NUM_ROTATIONS / 2) % NUM_ROTATIONS - NUM_ROTATIONS / 2)
+            row.update(pos_err=float(d.min()), yaw_err=float(rot.min()) * 360.0 / NUM_ROTATIONS,
+                       near=bool(d.min() <= MATCH_RADIUS))
+        rows.append(row)
+    return rows
+
+
+def match_metrics(rows: list[dict], threshold: float | None = None) -> dict | None:
+    """Match success, target classification, position and yaw error over scored crops; the
+    threshold is calibrated on these rows when not given."""
+    if not rows:
+        return None
+    best = np.array([r["best"] for r in rows])
+    target = np.array([r["target"] for r in rows])
+    near = np.array([r["near"] for r in rows])
+    pos_err, yaw_err = np.array([r["pos_err"] for r in rows]), np.array([r["yaw_err"] for r in rows])
     if threshold is None:
         threshold = calibrate_threshold(best, target)
-    predicted_target = best >= threshold
-    classified = predicted_target == target
-    match = np.where(target, classified & correct_cell, classified)
-    net.train()
+    classified = (best >= threshold) == target
+    match = np.where(target, classified & near, classified)
     return {"samples": int(len(best)), "targets": int(target.sum()), "threshold": float(threshold),
             "match_success": float(match.mean()), "target_classification": float(classified.mean()),
             "position_error_cm": float(np.nanmean(pos_err[target]) * 100) if target.any() else None,
             "position_error_cm_median": float(np.nanmedian(pos_err[target]) * 100) if target.any() else None,
             "yaw_error_deg": float(np.nanmean(yaw_err[target])) if target.any() else None,
-            "within_5cm": float(correct_cell[target].mean()) if target.any() else None}
+            "within_5cm": float(near[target].mean()) if target.any() else None}
+
+
+def evaluate(net: PlacerNet, episodes, threshold: float | None = None) -> dict:
+    """Validation metrics over every sample of the given episodes (no augmentation)."""
+    net.eval()
+    rows = [row for ep in episodes for row in score_samples(episode_probabilities(net, ep), ep)]
+    net.train()
+    return match_metrics(rows, threshold)
 
 
 def calibrate_threshold(best: np.ndarray, target: np.ndarray) -> float:
