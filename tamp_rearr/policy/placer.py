@@ -182,15 +182,10 @@ class Placer:
             masks = rotate_crops(mask.repeat(NUM_ROTATIONS, 1, 1, 1),
                                  torch.tensor(rotation_angles(), dtype=torch.float32))[:, 0]
             masks = F.avg_pool2d(masks[:, None], FEATURE_STRIDE)[:, 0]
-            occ = F.avg_pool2d(torch.from_numpy(occupancy.astype(np.float32))[None, None], FEATURE_STRIDE)[0, 0]
-            occ = occ[:prob.shape[1], :prob.shape[2]]
-            if occ.shape != prob.shape[1:]:
-                occ = F.pad(occ, (0, prob.shape[2] - occ.shape[1], 0, prob.shape[1] - occ.shape[0]))
-            overlap = correlate_masks(masks, occ)
+            overlap = correlate_masks(masks, _on_feature_grid(occupancy, prob.shape[1:], F.avg_pool2d))
+        region = None
         if goal_region is not None:
-            region = F.max_pool2d(torch.from_numpy(goal_region.astype(np.float32))[None, None], FEATURE_STRIDE)[0, 0]
-            region = F.pad(region, (0, max(0, prob.shape[2] - region.shape[1]), 0, max(0, prob.shape[1] - region.shape[0])))
-            region = region[:prob.shape[1], :prob.shape[2]] > 0
+            region = _on_feature_grid(goal_region, prob.shape[1:], F.max_pool2d) > 0
             prob = torch.where(region[None], prob, torch.zeros_like(prob))
         score = prob - OCCUPANCY_WEIGHT * overlap
         best_sim = float(prob.max())
@@ -205,13 +200,21 @@ class Placer:
         else:
             kind = "PLACE"
             # Among free placements, the best score (the paper's similarity minus depth term).
-            masked = score if goal_region is None else torch.where(prob > 0, score, torch.full_like(score, -2.0))
+            masked = score if region is None else torch.where(region[None], score, torch.full_like(score, -2.0))
             r, i, j = np.unravel_index(int(torch.argmax(masked)), score.shape)
             x, y = fgrid.to_world(i, j)
             occupied = float(overlap[r, i, j])
         return PlaceDecision(kind=kind, x=float(x), y=float(y), rotation=float(rotation_angles()[r]),
                              similarity=best_sim, occupied_fraction=occupied, score_map=score.numpy(),
                              similarity_map=prob.numpy(), cell=(int(r), int(i), int(j)))
+
+
+def _on_feature_grid(cells: np.ndarray, shape, pool) -> torch.Tensor:
+    """A (H, W) map of 4 mm cells pooled to the score maps' 8 mm cells, cut or zero-padded to
+    `shape` (an odd number of cells leaves the last one out)."""
+    m = pool(torch.from_numpy(cells.astype(np.float32))[None, None], FEATURE_STRIDE)[0, 0]
+    m = F.pad(m, (0, max(0, shape[1] - m.shape[1]), 0, max(0, shape[0] - m.shape[0])))
+    return m[:shape[0], :shape[1]]
 
 
 def load_placer(path) -> Placer:
