@@ -104,7 +104,14 @@ def _train(args) -> int:
                                 generate=not args.cached_only)
         train_placer(cfg, log=log)
         return 0
-    print(f"tamp-rearr: error: unknown model {args.model!r}; available: simgnn, placer", file=sys.stderr)
+    if args.model == "qnet":
+        from tamp_rearr.train.qnet import QTrainConfig, train_qnet
+
+        cfg = QTrainConfig(iterations=args.iterations, out_dir=args.run_dir or "runs/qnet",
+                           models_dir=str(Path(args.out).parent) if args.out else "models")
+        train_qnet(cfg, log=log)
+        return 0
+    print(f"tamp-rearr: error: unknown model {args.model!r}; available: simgnn, placer, qnet", file=sys.stderr)
     return 2
 
 
@@ -145,8 +152,8 @@ def main(argv=None) -> int:
     run.add_argument("--record", action="store_true",
                      help="save each episode as a self-contained Meshcat replay (episode_NNNN/replay.html)")
     run.set_defaults(func=_run)
-    tr = sub.add_parser("train", help="train a learned module (simgnn, placer)")
-    tr.add_argument("model", help="which module: simgnn or placer")
+    tr = sub.add_parser("train", help="train a learned module (simgnn, placer, qnet)")
+    tr.add_argument("model", help="which module: simgnn, placer or qnet")
     tr.add_argument("--episodes", type=int, default=None,
                     help="training episodes (default: 240 for simgnn, 600 for placer)")
     tr.add_argument("--val-episodes", type=int, default=None, help="held-out validation episodes (default 40 / 80)")
@@ -156,6 +163,10 @@ def main(argv=None) -> int:
     tr.add_argument("--cached-only", action="store_true",
                     help="placer: train on the episodes already generated (another process makes the rest) and "
                          "add new ones at every evaluation")
+    tr.add_argument("--iterations", type=int, default=2000,
+                    help="qnet: actions to train on in total (a rerun resumes from the checkpoint)")
+    tr.add_argument("--run-dir", default=None,
+                    help="qnet: checkpoints and replay memory (default runs/qnet; a rerun resumes there)")
     tr.add_argument("--out", default=None, help="weights file (default models/NAME.pt; the model card beside it)")
     tr.set_defaults(func=_train)
     b = sub.add_parser("bench", help="run the Table 2 settings and the Table 3 ablation (parallel, resumable)")

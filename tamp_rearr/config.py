@@ -129,6 +129,9 @@ class PerceptionConfig:
     # placer: the paper's way, the placer alone, anywhere on the goal image, BIN below its
     #   calibrated threshold.
     target_classification: Literal["matching", "placer"] = "matching"
+    # Which action on the sequenced object: the learned push/grasp Q-maps (models/qnet.pt,
+    # policy/qnet.py) or the image-geometry heuristic (policy/heuristic_actions.py).
+    actions: Literal["qnet", "heuristic"] = "heuristic"
 
 
 @dataclass(frozen=True)

@@ -61,3 +61,29 @@ def test_overlays_for_grasp_push_place_and_bin_steps():
         img = placement_overlay(hm, score, {"kind": kind, "x": 0.49, "y": 0.02, "rotation": 1.0,
                                             "similarity": 0.8, "cell": [3, 40, 30]}, title=kind)
         assert img.shape[:2] == (h * 3, w * 3)
+
+
+def test_q_map_overlays_mark_the_chosen_action_where_it_is():
+    from tamp_rearr.perception.heightmap import Heightmap, HeightmapGrid
+    from tamp_rearr.policy.nets import coarse_grid
+    from tamp_rearr.policy.qnet import select_action
+    from tamp_rearr.viz.overlays import YELLOW, qmap_overlay
+
+    grid = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    net_grid = coarse_grid(grid)
+    h, w = grid.shape
+    hm = Heightmap(grid, np.full((h, w, 3), 120, np.uint8), np.zeros((h, w), np.float32), np.zeros((h, w), np.int32))
+    nh, nw = net_grid.shape
+    push, grasp = np.zeros((16, nh, nw), np.float32), np.zeros((16, nh, nw), np.float32)
+    grasp[5, 100, 30] = 2.0  # the chosen grasp
+    push[2, 20, 80] = 1.0
+    choice = select_action(push, grasp, None, np.full((nh, nw), 0.05), net_grid)
+    assert choice.kind == "GRASP"
+    scale = 3
+    for kind in ("GRASP", "PUSH"):
+        img = qmap_overlay(hm, choice, kind, net_grid, scale=scale, title=kind)
+        assert img.shape[:2] == (h * scale, w * scale)
+    img = qmap_overlay(hm, choice, "GRASP", net_grid, scale=scale)
+    row, col = grid.to_cell(choice.x, choice.y)
+    ring = img[int(row * scale) - 10:int(row * scale) + 12, int(col * scale) - 10:int(col * scale) + 12]
+    assert (ring == np.array(YELLOW, np.uint8)).all(axis=2).any(), "the chosen grasp is marked yellow at its cell"

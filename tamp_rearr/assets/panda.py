@@ -212,6 +212,8 @@ def filter_self_collisions(plant, scene_graph, model) -> int:
     manager = scene_graph.collision_filter_manager()
     count = 0
     for a, b in disabled_collision_pairs(files.srdf):
+        if not (plant.HasBodyNamed(a, model) and plant.HasBodyNamed(b, model)):
+            continue  # the gantry hand has the hand's links only
         ga = plant.GetCollisionGeometriesForBody(plant.GetBodyByName(a, model))
         gb = plant.GetCollisionGeometriesForBody(plant.GetBodyByName(b, model))
         if ga and gb:

@@ -34,6 +34,41 @@ FINGERS_CLOSED = 0.0
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 
 
+def move_fingers(world, finger: float, duration: float) -> None:
+    """Move both fingers to `finger` within `duration` s, at most FINGER_SPEED (the real
+    gripper's pace: a step command would slam the jaw shut and fling a light object away),
+    the rest of the robot held where it is. Shared by the Panda and the gantry hand."""
+    q = world.arm_positions()
+    still = np.zeros(len(q))
+    start = world.finger_width() / 2
+    ramp = min(duration, abs(finger - start) / FINGER_SPEED)
+    t = 0.0
+    while t < ramp:
+        t = min(ramp, t + CONTROL_DT)
+        world.command(q, still, start + (finger - start) * t / ramp)
+        world.advance(CONTROL_DT)
+    world.command(q, still, finger)
+    if duration > ramp:
+        world.advance(duration - ramp)
+
+
+def object_between_fingers(world, width_threshold: float) -> str | None:
+    """The object between the fingers (simulator truth, for bookkeeping and the planning
+    scene's held object), if the jaw is held open wider than `width_threshold`."""
+    if world.finger_width() < width_threshold:
+        return None
+    tcp = world.tcp_pose().translation()
+    # Lifted (its origin, at its base, above 2 cm) and within 12 cm: a bowl taken by its rim
+    # has its centre 7-8 cm from the jaw.
+    best, dist = None, 0.12
+    for name in world.in_scene():
+        p = world.pose(name).translation()
+        d = np.linalg.norm(p[:2] - tcp[:2])
+        if d < dist and p[2] > 0.02:
+            best, dist = name, d
+    return best
+
+
 @dataclass
 class MotionOutcome:
     primitive: str
@@ -103,20 +138,7 @@ class PandaPrimitives:
         return not halted
 
     def _fingers(self, finger: float, duration: float, outcome: MotionOutcome) -> None:
-        """Move both fingers to `finger`, at most FINGER_SPEED (the real gripper's pace: a
-        step command would slam the jaw shut and fling a light object away)."""
-        world = self.world
-        q = world.arm_positions()
-        start = world.finger_width() / 2
-        ramp = min(duration, abs(finger - start) / FINGER_SPEED)
-        t = 0.0
-        while t < ramp:
-            t = min(ramp, t + CONTROL_DT)
-            world.command(q, np.zeros(7), start + (finger - start) * t / ramp)
-            world.advance(CONTROL_DT)
-        world.command(q, np.zeros(7), finger)
-        if duration > ramp:
-            world.advance(duration - ramp)
+        move_fingers(self.world, finger, duration)
         outcome.sim_time += duration
 
     def _transfer(self, scene, q_goal, finger, outcome, yaw_goal=None) -> Plan:
@@ -184,17 +206,7 @@ class PandaPrimitives:
         return best
 
     def _which_is_held(self) -> str | None:
-        """The object between the fingers (simulator truth), if the jaw is held open."""
-        if self.world.finger_width() < self.cfg.grasp_width_threshold:
-            return None
-        tcp = self.world.tcp_pose().translation()
-        best, dist = None, 0.08
-        for name in self.world.in_scene():
-            d = np.linalg.norm(self.world.pose(name).translation()[:2] - tcp[:2])
-            z = self.world.pose(name).translation()[2]
-            if d < dist and z > 0.02:
-                best, dist = name, d
-        return best
+        return object_between_fingers(self.world, self.cfg.grasp_width_threshold)
 
     # -- grasp yaw ---------------------------------------------------------------------------
     def choose_grasp_yaw(self, x, y, z, theta, then=None) -> tuple[float | None, str]:

@@ -1,7 +1,7 @@
 """The selective rearrangement agent: the paper's three stages, from images alone.
 
 Every step: observe; segment the current and goal images and match them (perception);
-build both scene graphs and pick the next object by Algorithm 2 (graphs); propose a GRASP
+build both scene graphs and pick the next object by Algorithm 2 (graphs); choose a GRASP
 or PUSH for it (the action selector); for a GRASP, ask the placer where the object goes,
 from the pre-grasp image and the grasp cell, before grasping, so that the grasp's yaw
 (theta or theta + pi) is chosen for a reachable placement; execute; after a successful
@@ -29,12 +29,11 @@ import numpy as np
 from tamp_rearr.graphs.sequencing import MODELS, make_similarity, next_object
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
-from tamp_rearr.policy.heuristic_actions import grasp_proposals, push_proposals
+from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
 
-MAX_GRASP_FAILURES = 3  # per object before it is pushed instead
 MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
@@ -58,12 +57,16 @@ class StepTrace:
     record: object  # StepRecord
     sequencing: object = None  # NextObject of the observation the step was decided on
     place: PlaceDecision | None = None
+    qmaps: object = None  # QChoice (the push and grasp Q-maps and the chosen cell) when Q-maps chose
 
 
 @dataclass
 class AgentMemory:
     attempts: dict = field(default_factory=dict)  # object key -> actions spent on it
-    grasp_failures: dict = field(default_factory=dict)
+    histories: dict = field(default_factory=dict)  # object key -> ObjectHistory
+
+    def history(self, key: str) -> ObjectHistory:
+        return self.histories.setdefault(key, ObjectHistory())
 
 
 class SelectiveRearrangementAgent:
@@ -78,6 +81,7 @@ class SelectiveRearrangementAgent:
         self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
         self.classify_by_matching = scenario.perception.target_classification == "matching"
+        self.actions = make_action_selector(scenario.perception.actions, models_dir, self.net_grid)
 
     # -- episode ----------------------------------------------------------------------------
     def run(self, env) -> None:
@@ -114,10 +118,10 @@ class SelectiveRearrangementAgent:
                     return
             yield from self.trace[seen:]
 
-    def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None):
+    def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
         """Execute through the Env and keep the step's full account (maps included) in the trace."""
         record = env.execute(action, decision)
-        self.trace.append(StepTrace(record, getattr(self, "_nxt", None), place))
+        self.trace.append(StepTrace(record, getattr(self, "_nxt", None), place, qmaps))
         return record
 
     # -- one decision -----------------------------------------------------------------------
@@ -138,18 +142,18 @@ class SelectiveRearrangementAgent:
                 "at_goal": sorted(int(i) for i in nxt.at_goal), "timings": nxt.timings}
         net_hm = make_heightmap(obs, self.net_grid)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
-        if memory.grasp_failures.get(key, 0) >= MAX_GRASP_FAILURES:
-            return self._push(env, nxt.heightmap, seg, base, memory, key)
-        proposals = grasp_proposals(nxt.heightmap, seg)
-        if not proposals:
-            return self._push(env, nxt.heightmap, seg, base, memory, key)
-        grasp = proposals[memory.grasp_failures.get(key, 0) % len(proposals)]
+        action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key))
+        if action is None:
+            return None
+        if action.kind == "PUSH":
+            return self._push(env, action, why, base, memory, key)
         goal_segments = {g.index: g for g in nxt.goal_segments}
 
         def place_for(i, s, g):
             goal = nxt.goal_of.get(i)
             return self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
 
+        grasp = action
         place = place_for(index, seg, grasp)
         occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" else None
         if occupant is not None:
@@ -160,33 +164,36 @@ class SelectiveRearrangementAgent:
                 oseg = segments[occupant]
                 base = {**base, "chosen_segment": int(occupant), "object_key": okey,
                         "redirected_from": int(index), "why": "clear the goal spot of the sequenced object first"}
-                proposals = grasp_proposals(nxt.heightmap, oseg) or []
-                if not proposals:
-                    return self._push(env, nxt.heightmap, oseg, base, memory, okey)
-                grasp = proposals[memory.grasp_failures.get(okey, 0) % len(proposals)]
-                seg, key = oseg, okey
+                action, why = self.actions.decide(nxt.heightmap, net_hm, oseg, memory.history(okey))
+                if action is None:
+                    return None
+                if action.kind == "PUSH":
+                    return self._push(env, action, why, base, memory, okey)
+                grasp, seg, key = action, oseg, okey
                 place = place_for(occupant, seg, grasp)
         plan = self._held_plan(place, grasp, net_hm, seg)
         then = plan[0][1]
-        decision = {**base, "action": "GRASP", "proposal": grasp.why, "place": place.summary()}
-        record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision, place)
+        decision = {**base, "action": "GRASP", **_loggable(why), "place": place.summary()}
+        record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision, place,
+                               why.get("qchoice"))
+        history = memory.history(key)
         if not record.success:
-            memory.grasp_failures[key] = memory.grasp_failures.get(key, 0) + 1
+            history.grasp_failures += 1
+            history.failed_grasps.append((grasp.x, grasp.y, why.get("q", {}).get("rotation")))
             return None
-        memory.grasp_failures[key] = 0
+        history.grasp_failures = 0
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
 
-    def _push(self, env, hm, seg, base, memory, key):
-        proposals = push_proposals(hm, seg)
-        if not proposals:
-            return None
-        push = proposals[(memory.attempts.get(key, 1) - 1) % min(3, len(proposals))]
+    def _push(self, env, push, why, base, memory, key):
         record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
-                             {**base, "action": "PUSH", "proposal": push.why})
+                               {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
+        history = memory.history(key)
+        history.pushes += 1
         if record.success:
-            memory.grasp_failures[key] = 0  # it moved: grasps get a fresh chance
+            history.grasp_failures = 0  # it moved: grasps get a fresh chance
+            history.failed_grasps.clear()
         return None
 
     def _handle_held(self, env, held: HeldPlan | None):
@@ -291,6 +298,11 @@ class SelectiveRearrangementAgent:
             return f"goal:{int(goal)}"
         r, g, b = (int(round(c / 40)) for c in seg.mean_color)
         return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
+
+
+def _loggable(why: dict) -> dict:
+    """The selector's account without its maps (those stay in the trace, not the JSON log)."""
+    return {k: v for k, v in why.items() if k != "qchoice"}
 
 
 def _dilate(mask: np.ndarray, cells: int) -> np.ndarray:

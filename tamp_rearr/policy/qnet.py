@@ -135,26 +135,70 @@ class QChoice:
                 "best_push": self.best_push, "best_grasp": self.best_grasp}
 
 
+# m: a heightmap cell higher than this is on an object (a grasp candidate); push starts are
+# free cells within PUSH_REACH of one (a push from farther away moves nothing).
+OBJECT_HEIGHT = 0.01
+PUSH_REACH = 0.06
+
+
+def action_masks(height: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cells where each primitive may act, from the heightmap alone: (push, grasp). A fixed
+    prior, not learned: a grasp of bare table or a push that starts on top of an object or
+    in empty space is never worth a trial."""
+    from scipy.ndimage import binary_dilation
+
+    occupied = height > OBJECT_HEIGHT
+    near = binary_dilation(occupied, iterations=max(1, int(round(PUSH_REACH / resolution))))
+    free = ~binary_dilation(occupied, iterations=2)
+    return near & free, occupied
+
+
+def grasp_height(height: np.ndarray, row: int, col: int, resolution: float) -> float:
+    """TCP height for a grasp at a cell: GRASP_DEPTH below the highest point within 1 cm."""
+    k = max(1, int(round(0.01 / resolution)))
+    top = float(height[max(row - k, 0):row + k + 1, max(col - k, 0):col + k + 1].max())
+    return max(MIN_GRASP_Z, top - GRASP_DEPTH)
+
+
 def select_action(push_q: np.ndarray, grasp_q: np.ndarray, mask: np.ndarray | None, height: np.ndarray,
-                  net_grid) -> QChoice:
-    """The highest Q over both primitives, every rotation and cell, the GRASP maps restricted
-    to `mask` (the sequenced object, on the 4 mm grid; None: anywhere). Grasp height from the
-    heightmap: 3 cm below the highest point within 1 cm of the cell."""
+                  net_grid, push_mask: np.ndarray | None = None) -> QChoice:
+    """The highest Q over both primitives, every rotation and cell: the GRASP maps restricted
+    to `mask` (the sequenced object, on the 4 mm grid; None: anywhere), the PUSH maps to
+    `push_mask` (None: anywhere). Grasp height from the heightmap (`grasp_height`)."""
     g = np.where(mask[None], grasp_q, -np.inf) if mask is not None else grasp_q
-    p = push_q
+    p = np.where(push_mask[None], push_q, -np.inf) if push_mask is not None else push_q
     gi = np.unravel_index(int(np.nanargmax(g)), g.shape)
     pi = np.unravel_index(int(np.nanargmax(p)), p.shape)
     best_g, best_p = float(g[gi]), float(p[pi])
     kind, (r, row, col) = ("GRASP", gi) if best_g >= best_p else ("PUSH", pi)
     x, y = net_grid.to_world(row, col)
     if kind == "GRASP":
-        k = max(1, int(round(0.01 / net_grid.resolution)))
-        top = float(height[max(row - k, 0):row + k + 1, max(col - k, 0):col + k + 1].max())
-        z, theta = max(MIN_GRASP_Z, top - GRASP_DEPTH), float(grasp_angles()[r])
+        z, theta = grasp_height(height, row, col, net_grid.resolution), float(grasp_angles()[r])
     else:
         z, theta = 0.0, float(push_angles()[r])
     return QChoice(kind, int(r), int(row), int(col), best_g if kind == "GRASP" else best_p, float(x), float(y), z,
-                   theta, best_p, best_g if np.isfinite(best_g) else float("-inf"), push_q, grasp_q)
+                   theta, best_p if np.isfinite(best_p) else float("-inf"),
+                   best_g if np.isfinite(best_g) else float("-inf"), push_q, grasp_q)
+
+
+def q_maps(net: "QNet", channels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inference: (4, H, W) network input -> push Q (16, H, W), grasp Q (16, H, W)."""
+    net.eval()
+    with torch.no_grad():
+        push, grasp = net(torch.from_numpy(np.ascontiguousarray(channels, np.float32))[None])
+    return push[0].numpy(), grasp[0].numpy()
+
+
+def load_qnet(path) -> "QNet":
+    """The shipped Q-network (`models/qnet.pt`); a missing or corrupt file names the command."""
+    from tamp_rearr.assets.weights import load_weights
+
+    def build(state):
+        net = QNet(state.get("trunk", "compact"))
+        net.load_state_dict(state["model"])
+        return net.eval()
+
+    return load_weights(path, "Q-network", "tamp-rearr train qnet", build)
 
 
 def describe_architecture(trunk: str = "compact") -> str:

@@ -25,6 +25,13 @@ from tamp_rearr.types import Observation
 ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
 
 
+def push_signal(before_depth: np.ndarray, after_depth: np.ndarray, motion) -> tuple[int, bool]:
+    """The paper's push signal: (depth pixels that changed by more than push_depth_change,
+    whether at least push_changed_pixels did)."""
+    changed = int(np.count_nonzero(np.abs(after_depth - before_depth) > motion.push_depth_change))
+    return changed, changed >= motion.push_changed_pixels
+
+
 @dataclass(frozen=True)
 class Action:
     """One primitive in world coordinates. GRASP: TCP at (x, y, z), jaw yaw theta; `then` is
@@ -127,10 +134,7 @@ class SimEnv:
         changed = None
         if action.kind == "PUSH" and out.executed:
             # The paper's push signal: enough of the depth image changed.
-            after = self.world.render().depth
-            diff = np.abs(after - before_depth)
-            changed = int(np.count_nonzero(diff > self.scenario.motion.push_depth_change))
-            success = changed >= self.scenario.motion.push_changed_pixels
+            changed, success = push_signal(before_depth, self.world.render().depth, self.scenario.motion)
         record = StepRecord(
             step=len(self.log), action=asdict(action), executed=out.executed, success=success, reason=out.reason,
             finger_width=out.finger_width, depth_changed_pixels=changed, plan_times=list(out.plan_times),

@@ -255,11 +255,12 @@ class LayoutSampler:
 class EpisodeGenerator(LayoutSampler):
     """Generates a scenario's episodes in one reusable world holding its whole object pool."""
 
-    def __init__(self, scenario: Scenario, pool: list[ObjectModel] | None = None, meshcat=None):
+    def __init__(self, scenario: Scenario, pool: list[ObjectModel] | None = None, meshcat=None,
+                 robot: str = "panda"):
         from tamp_rearr.sim.world import World
 
         super().__init__(scenario, pool)
-        self.world = World(scenario.world, self.pool, meshcat=meshcat)
+        self.world = World(scenario.world, self.pool, meshcat=meshcat, robot=robot)
 
     # -- public ------------------------------------------------------------------------------
     def generate(self, index: int) -> Episode:

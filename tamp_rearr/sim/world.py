@@ -13,6 +13,7 @@ import numpy as np
 
 from tamp_rearr.assets.object_folder import make_parser
 from tamp_rearr.assets.object_model import ObjectModel
+from tamp_rearr.assets.gantry_hand import HAND_REST, add_gantry_hand
 from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, add_panda, filter_self_collisions
 from tamp_rearr.config import WorldConfig
 from tamp_rearr.types import Observation, PlanarPose
@@ -25,6 +26,9 @@ RENDERER = "vtk"
 # Parked objects (not in the current scene) wait below the table, in a grid 25 cm apart,
 # hidden from the camera (and from Meshcat's view from above) by the table.
 PARK_Z = -1.0
+# The robots a world can hold: the Panda arm, or its hand alone on a gantry (Q-net training).
+# Each: (builder, rest pose of its positioning joints).
+ROBOTS = {"panda": (add_panda, Q_OBSERVE), "gantry_hand": (add_gantry_hand, HAND_REST)}
 # Below this an object has fallen off the table.
 FLOOR_Z = -0.3
 
@@ -127,9 +131,13 @@ class ObjectHandle:
 
 
 class World:
-    """A built workcell with a live simulator. Objects are addressed by model name."""
+    """A built workcell with a live simulator. Objects are addressed by model name.
 
-    def __init__(self, config: WorldConfig, objects: list[ObjectModel], meshcat=None):
+    `robot`: "panda" (the arm; the default) or "gantry_hand" (the hand alone, see
+    assets/gantry_hand.py). The robot's positioning joints are its "arm": seven joint angles
+    for the Panda, the TCP's (x, y, z, yaw) for the gantry hand; both end in two fingers."""
+
+    def __init__(self, config: WorldConfig, objects: list[ObjectModel], meshcat=None, robot: str = "panda"):
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
         from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
         from pydrake.systems.analysis import Simulator
@@ -144,7 +152,11 @@ class World:
             penetration_allowance=p.penetration_allowance), builder)
         self.plant, self.scene_graph = plant, scene_graph
         _add_table_and_bin(plant, config)
-        self.panda = add_panda(plant)
+        if robot not in ROBOTS:
+            raise ValueError(f"unknown robot {robot!r}; expected one of {sorted(ROBOTS)}")
+        self.robot_kind = robot
+        add_robot, self.rest_pose = ROBOTS[robot]
+        self.panda = add_robot(plant)  # the robot's model instance (the name predates the hand)
         handles = {}
         for model in objects:
             if model.name in handles:
@@ -158,7 +170,7 @@ class World:
             h.label = int(h.body.index())  # MultibodyPlant labels each body's geometry by index
         self.objects = handles
         self._parked: set[str] = set()
-        # Velocity indices of the Panda's nine joints, in actuator order.
+        # Velocity indices of the robot's joints, in actuator order.
         self._panda_dofs = np.array([plant.get_joint_actuator(a).joint().velocity_start()
                                      for a in plant.GetJointActuatorIndices(self.panda)])
         self._slot = {name: i for i, name in enumerate(sorted(handles))}
@@ -186,7 +198,7 @@ class World:
         """Time 0, every object parked, the arm at the observation pose, open, at rest."""
         self.context.SetTime(0.0)
         self.park(self.objects)
-        self.hold_arm(Q_OBSERVE, FINGERS_OPEN)
+        self.hold_arm(self.rest_pose, FINGERS_OPEN)
         self.simulator.Initialize()
 
     def _filter_scene_pairs_in_scratch(self) -> None:
@@ -207,8 +219,8 @@ class World:
         """Put the arm at q_arm (fingers at `finger` each) and hold it there by PD."""
         q = np.r_[q_arm, finger, finger]
         self.plant.SetPositions(self.plant_context, self.panda, q)
-        self.plant.SetVelocities(self.plant_context, self.panda, np.zeros(9))
-        self.command(q_arm, np.zeros(7), finger)
+        self.plant.SetVelocities(self.plant_context, self.panda, np.zeros(len(q)))
+        self.command(q_arm, np.zeros(len(q_arm)), finger)
 
     def command(self, q_arm, v_arm, finger: float) -> None:
         """Set the PD targets (arm joint positions and velocities, both fingers at `finger`) and
@@ -219,12 +231,12 @@ class World:
         self.diagram.get_input_port(1).FixValue(self.context, -tau_g[self._panda_dofs])
 
     def arm_positions(self) -> np.ndarray:
-        return self.plant.GetPositions(self.plant_context, self.panda)[:7].copy()
+        return self.plant.GetPositions(self.plant_context, self.panda)[:-2].copy()
 
     def finger_width(self) -> float:
         """Distance between the finger pads (m): the sum of the two finger joints."""
         q = self.plant.GetPositions(self.plant_context, self.panda)
-        return float(q[7] + q[8])
+        return float(q[-2] + q[-1])
 
     def hand_pose(self):
         return self.plant.EvalBodyPoseInWorld(self.plant_context, self.plant.GetBodyByName("panda_hand", self.panda))

@@ -116,6 +116,32 @@ def placement_overlay(goal_hm, score_map: np.ndarray, decision: dict, scale: int
     return img
 
 
+def qmap_overlay(hm, choice, kind: str, net_grid, scale: int = 3, title: str | None = None) -> np.ndarray:
+    """The observation blended with the best `kind` ("PUSH" or "GRASP") Q-map of a Q-map
+    decision (`qnet.QChoice`, maps on `net_grid` over the same workspace as `hm`), at the
+    rotation of its best cell (blue low, red high); that cell marked with its direction:
+    yellow when it is the chosen action, white otherwise."""
+    import cv2
+
+    from tamp_rearr.policy.qnet import grasp_angles, push_angles
+
+    maps = choice.grasp_map if kind == "GRASP" else choice.push_map
+    if choice.kind == kind:
+        r, row, col = choice.rotation, choice.row, choice.col
+    else:
+        r, row, col = np.unravel_index(int(np.nanargmax(maps)), maps.shape)
+    base = cv2.resize(hm.color, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    img = (0.5 * base + 0.5 * heat(maps[r], base.shape[:2])).astype(np.uint8)
+    theta = float((grasp_angles() if kind == "GRASP" else push_angles())[r])
+    if kind == "GRASP":
+        theta -= np.pi / 2  # draw the direction the jaw closes in
+    x, y = net_grid.to_world(row, col)
+    _mark(img, hm.grid, float(x), float(y), scale, YELLOW if choice.kind == kind else WHITE, theta,
+          f"{kind} Q {float(maps[r, row, col]):.2f}")
+    _title(img, title)
+    return img
+
+
 def _title(img, title):
     import cv2
 

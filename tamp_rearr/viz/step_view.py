@@ -3,15 +3,17 @@
 Left: the observation the step was decided on, with segments (green targets, red
 non-targets, yellow the chosen object) and the current scene graph. Middle: the executed
 action marked on it (GRASP: where and the closing direction; PUSH: start and direction).
-Right: for a grasp and what follows it, the placer's similarity map (the best rotation) over
-the goal image with the chosen place (green PLACE, yellow BUFFER, red BIN).
+Then, when the learned Q-maps chose the action, the best PUSH and GRASP Q-maps over the
+observation with their best cells (the chosen one yellow). Right: for a grasp and what
+follows it, the placer's similarity map (the best rotation) over the goal image with the
+chosen place (green PLACE, yellow BUFFER, red BIN).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from tamp_rearr.viz.overlays import action_overlay, decision_overlay, placement_overlay
+from tamp_rearr.viz.overlays import action_overlay, decision_overlay, placement_overlay, qmap_overlay
 
 
 def step_panels(trace, goal_heightmap, scale: int = 2) -> dict:
@@ -25,6 +27,14 @@ def step_panels(trace, goal_heightmap, scale: int = 2) -> dict:
                                                 title=f"step {record.step}: scene graph, chosen object")
         panels["action"] = action_overlay(nxt.heightmap, record.action, scale=scale,
                                           title=f"{kind}: {'success' if record.success else record.reason[:40]}")
+    q = getattr(trace, "qmaps", None)
+    if nxt is not None and q is not None:
+        from tamp_rearr.policy.nets import coarse_grid
+
+        net_grid = coarse_grid(nxt.heightmap.grid)
+        for k in ("PUSH", "GRASP"):
+            panels[f"q_{k.lower()}"] = qmap_overlay(nxt.heightmap, q, k, net_grid, scale=scale,
+                                                    title=f"best {k} Q-map" + (" (chosen)" if q.kind == k else ""))
     if place is not None:
         panels["placement"] = placement_overlay(goal_heightmap, place.similarity_map, place.summary(), scale=scale,
                                                 title=f"placer on the goal image: {place.kind}")

@@ -1,0 +1,236 @@
+"""Q-map benchmark: clearing clutter with the shipped Q-network, an untrained one, and the
+image-geometry heuristic, each inside the full agent (same sequencing, same objects).
+
+Task: cluttered scenes of 10 and 20 objects drawn from all 23 objects (6 of them never seen
+in training), nothing in the goal image (an empty table), so the agent sequences objects by
+Algorithm 2 and sends every one to the bin; only the action selector
+(`perception.actions`) differs. Prints, per selector and size: grasp success (grasps whose
+jaw stays open after the lift / grasps executed), pushes per object cleared, actions (grasps
+and pushes) per object cleared, objects cleared and lost (pushed off the workspace), and
+the selector's time per decision.
+
+    python benchmarks/bench_qnet.py --robot panda --episodes 20 --sizes 10 20
+    python benchmarks/bench_qnet.py --robot hand --episodes 20      # the cheap gantry hand
+    python benchmarks/bench_qnet.py --agreement 40                  # hand vs arm, same actions
+
+`--agreement N` executes N actions (grasps and pushes, alternately, chosen by the shipped
+Q-network on the sequenced object) from identical scenes once with the gantry hand and once
+with the Panda, and prints how often the outcome (success or not) is the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SCENE = """
+name: qnet_bench_{n}
+seed: {seed}
+episodes: 1000
+step_budget: {budget}
+policy: agent
+objects: {{source: builtin, split: all}}
+perception: {{actions: {actions}}}
+episode: {{initial_objects: [{n}, {n}], goal_objects: [1, 1], clutter: true, selective: true}}
+"""
+
+
+def scenario(n: int, actions: str, seed: int):
+    from tamp_rearr.config import load_scenario
+
+    path = Path(tempfile.mkdtemp()) / f"qnet_bench_{n}.yaml"
+    # Budget: a grasp and a drop per object, and as many again for failures and pushes.
+    path.write_text(SCENE.format(n=n, seed=seed, budget=4 * n, actions=actions))
+    return load_scenario(path)
+
+
+class ClearTheTable:
+    """An env whose goal image is the empty table: every object is to go to the bin."""
+
+    def __init__(self, env):
+        self.env = env
+        env.world.reset()  # everything parked
+        self._empty = env.world.render()
+
+    def goal_observation(self):
+        return self._empty
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+class TimedSelector:
+    def __init__(self, selector):
+        self.selector, self.times = selector, []
+
+    def decide(self, *args, **kwargs):
+        start = time.perf_counter()
+        out = self.selector.decide(*args, **kwargs)
+        self.times.append(time.perf_counter() - start)
+        return out
+
+
+def make_env(robot: str, sc):
+    if robot == "hand":
+        from tamp_rearr.sim.hand_env import HandEnv
+
+        return HandEnv(sc)
+    from tamp_rearr.sim.env import SimEnv
+
+    return SimEnv(sc)
+
+
+def selector_for(name: str, agent):
+    from tamp_rearr.policy.action_selection import QMapActions
+    from tamp_rearr.policy.qnet import QNet
+
+    if name == "untrained":
+        import torch
+
+        torch.manual_seed(0)
+        return QMapActions(QNet().eval(), agent.net_grid)
+    return agent.actions
+
+
+def lost_objects(env) -> int:
+    if hasattr(env, "lost"):
+        return len(env.lost)
+    return sum(1 for s in env.log for e in s.events if "fell off" in e or "left the workspace" in e)
+
+
+def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first: int) -> dict:
+    from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+
+    sc = scenario(n, "heuristic" if selector == "heuristic" else "qnet", seed)
+    agent = SelectiveRearrangementAgent(sc)
+    timed = TimedSelector(selector_for(selector, agent))
+    agent.actions = timed
+    env = make_env(robot, sc)
+    task = ClearTheTable(env)  # renders the empty table first: before any episode is posed
+    rows = []
+    for index in range(first, first + episodes):
+        env.reset(index)
+        start = time.perf_counter()
+        try:
+            agent.run(task)
+            error = None
+        except Exception as exc:  # a benchmark records a crash and goes on
+            error = f"{type(exc).__name__}: {exc}"
+        log = env.log
+        grasps = [s for s in log if s.action["kind"] == "GRASP" and s.executed]
+        pushes = [s for s in log if s.action["kind"] == "PUSH" and s.executed]
+        cleared = sum(1 for s in log if s.action["kind"] == "DISCARD" and s.success)
+        rows.append({"index": index, "objects": len(env.episode.spec.objects), "grasps": len(grasps),
+                     "grasp_successes": sum(s.success for s in grasps), "pushes": len(pushes), "cleared": cleared,
+                     "lost": lost_objects(env), "stop": getattr(agent, "stop_reason", None), "error": error,
+                     "wall_s": time.perf_counter() - start})
+        print(json.dumps({"robot": robot, "selector": selector, **rows[-1]}), flush=True)
+    g = sum(r["grasps"] for r in rows)
+    cleared = sum(r["cleared"] for r in rows)
+    return {"robot": robot, "selector": selector, "objects": n, "episodes": len(rows),
+            "grasp_success": sum(r["grasp_successes"] for r in rows) / g if g else None,
+            "pushes_per_object": sum(r["pushes"] for r in rows) / cleared if cleared else None,
+            "actions_per_object": (g + sum(r["pushes"] for r in rows)) / cleared if cleared else None,
+            "cleared_fraction": cleared / sum(r["objects"] for r in rows),
+            "lost_fraction": sum(r["lost"] for r in rows) / sum(r["objects"] for r in rows),
+            "errors": sum(r["error"] is not None for r in rows),
+            "decision_ms": 1000 * float(np.median(timed.times)) if timed.times else None,
+            "wall_s_per_episode": float(np.mean([r["wall_s"] for r in rows]))}
+
+
+def agreement(count: int, n: int, seed: int) -> dict:
+    """The same action from the same scene with the gantry hand and with the Panda."""
+    from tamp_rearr.graphs.sequencing import next_object
+    from tamp_rearr.perception.heightmap import make_heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory
+    from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+    from tamp_rearr.sim.env import Action
+
+    sc = scenario(n, "qnet", seed)
+    agent = SelectiveRearrangementAgent(sc)
+    hand, arm = ClearTheTable(make_env("hand", sc)), ClearTheTable(make_env("panda", sc))
+    pairs = []
+    index = 10_000
+    while len(pairs) < count:
+        index += 1
+        want_push = len(pairs) % 2 == 1
+        arm.env.reset(index)
+        hand.env.reset(index)
+        obs = arm.observe()
+        nxt = next_object(obs, arm.goal_observation(), agent.grid, agent.segmenter, "accessibility", agent.similarity)
+        if nxt.chosen is None:
+            continue
+        seg = {s.index: s for s in nxt.current_segments}[nxt.chosen]
+        action, why = agent.actions.decide(nxt.heightmap, make_heightmap(obs, agent.net_grid), seg, ObjectHistory(),
+                                           force_push=want_push)
+        if action is None:
+            continue
+        a = Action(action.kind, action.x, action.y, action.z, action.theta, ("bin",) if action.kind == "GRASP" else None)
+        r_arm, r_hand = arm.execute(a), hand.execute(a)
+        if not r_arm.executed:  # the arm could not plan it: no outcome to compare
+            pairs.append({"kind": a.kind, "arm": None, "hand": r_hand.success, "arm_reason": r_arm.reason})
+            continue
+        pairs.append({"kind": a.kind, "arm": r_arm.success, "hand": r_hand.success})
+        print(json.dumps({"index": index, **pairs[-1]}), flush=True)
+    out = {"actions": len(pairs)}
+    for kind in ("GRASP", "PUSH", None):
+        rows = [p for p in pairs if (kind is None or p["kind"] == kind) and p["arm"] is not None]
+        name = kind or "all"
+        out[name] = {"compared": len(rows), "same_outcome": float(np.mean([p["arm"] == p["hand"] for p in rows]))
+                     if rows else None, "arm_success": float(np.mean([p["arm"] for p in rows])) if rows else None,
+                     "hand_success": float(np.mean([p["hand"] for p in rows])) if rows else None,
+                     "arm_unplannable": sum(1 for p in pairs if (kind is None or p["kind"] == kind) and p["arm"] is None)}
+    return out
+
+
+def pct(v):
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
+def num(v, f="{:.2f}"):
+    return "-" if v is None else f.format(v)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--robot", choices=["panda", "hand"], default="panda")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 20])
+    parser.add_argument("--selectors", default="qnet,untrained,heuristic")
+    parser.add_argument("--seed", type=int, default=11, help="scenario seed (training scenes use seed 7)")
+    parser.add_argument("--first", type=int, default=0, help="first episode index")
+    parser.add_argument("--agreement", type=int, default=0, help="compare hand and arm on this many actions instead")
+    parser.add_argument("--json", default=None, help="also write the results here")
+    args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    if args.agreement:
+        out = agreement(args.agreement, args.sizes[0], args.seed)
+        print("\n| primitive | compared | same outcome % | arm success % | hand success % | arm could not plan |")
+        print("|---|---|---|---|---|---|")
+        for k in ("GRASP", "PUSH", "all"):
+            r = out[k]
+            print(f"| {k} | {r['compared']} | {pct(r['same_outcome'])} | {pct(r['arm_success'])} | "
+                  f"{pct(r['hand_success'])} | {r['arm_unplannable']} |")
+    else:
+        out = [run_cell(args.robot, s.strip(), n, args.episodes, args.seed, args.first)
+               for n in args.sizes for s in args.selectors.split(",")]
+        print(f"\n| robot | objects | selector | episodes | grasp success % | pushes / object | actions / object | "
+              f"cleared % | lost % | decision ms | s / episode |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in out:
+            print(f"| {r['robot']} | {r['objects']} | {r['selector']} | {r['episodes']} | {pct(r['grasp_success'])} | "
+                  f"{num(r['pushes_per_object'])} | {num(r['actions_per_object'])} | {pct(r['cleared_fraction'])} | "
+                  f"{pct(r['lost_fraction'])} | {num(r['decision_ms'], '{:.0f}')} | {r['wall_s_per_episode']:.0f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""Which action on the sequenced object: GRASP or PUSH, where, at which rotation.
+
+Two selectors with one interface (`perception.actions` in a scenario):
+
+- `QMapActions` (the paper's way): the learned push and grasp Q-maps (policy/qnet.py) of the
+  current 4 mm heightmap, the GRASP maps masked to the sequenced object, the PUSH maps to free
+  cells within reach of it (a push elsewhere would not serve the object sequencing chose),
+  highest Q over both. Grasps that already failed on this object are masked out around their
+  cell (2 cm) and rotation (+-1), so a repeated observation does not repeat a failed action.
+- `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
+  proposals across the segment's minor axis in turn, a push after `MAX_GRASP_FAILURES`.
+
+`decide` returns a `Proposal` and a dict for the step record (the Q-map choice carries its
+maps, for the overlays).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tamp_rearr.policy.heuristic_actions import Proposal, grasp_proposals, push_proposals
+from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
+
+MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
+PUSH_NEAR_OBJECT = 0.08  # m: a Q-map push starts this close to the sequenced object at most
+FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves alone
+
+
+@dataclass
+class ObjectHistory:
+    """What was tried on one object (by the agent's object key)."""
+
+    grasp_failures: int = 0
+    pushes: int = 0
+    failed_grasps: list = field(default_factory=list)  # (x, y, rotation index or None)
+
+
+class HeuristicActions:
+    name = "heuristic"
+
+    def decide(self, hm, net_hm, seg, history: ObjectHistory, force_push: bool = False):
+        proposals = [] if force_push or history.grasp_failures >= MAX_GRASP_FAILURES else grasp_proposals(hm, seg)
+        if proposals:
+            p = proposals[history.grasp_failures % len(proposals)]
+            return p, {"selector": self.name, "proposal": p.why}
+        pushes = push_proposals(hm, seg)
+        if not pushes:
+            return None, {"selector": self.name, "proposal": "nothing to push"}
+        p = pushes[history.pushes % min(3, len(pushes))]
+        return p, {"selector": self.name, "proposal": p.why}
+
+
+class QMapActions:
+    name = "qnet"
+
+    def __init__(self, net, net_grid):
+        self.net = net
+        self.net_grid = net_grid
+        self._cache = None  # (id of the heightmap, maps): the occupant redirect reuses them
+
+    def maps(self, net_hm):
+        from tamp_rearr.policy.qnet import q_maps
+
+        if self._cache is None or self._cache[0] is not net_hm:
+            self._cache = (net_hm, q_maps(self.net, heightmap_channels(net_hm.color, net_hm.height)))
+        return self._cache[1]
+
+    def decide(self, hm, net_hm, seg, history: ObjectHistory, force_push: bool = False):
+        from scipy.ndimage import binary_dilation
+
+        from tamp_rearr.policy.qnet import action_masks, grasp_angles, select_action
+
+        push_q, grasp_q = self.maps(net_hm)
+        res = self.net_grid.resolution
+        mask = downsample_mask(seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
+        push_ok, occupied = action_masks(net_hm.height, res)
+        push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res)))) if mask.any() else mask
+        grasp_ok = np.broadcast_to(mask & occupied, grasp_q.shape).copy()
+        for x, y, r in history.failed_grasps:
+            rows, cols = np.indices(mask.shape)
+            gx, gy = self.net_grid.to_world(rows, cols)
+            near = np.hypot(gx - x, gy - y) <= FAILED_RADIUS
+            turns = range(len(grasp_angles())) if r is None else [(r + k) % len(grasp_angles()) for k in (-1, 0, 1)]
+            for k in turns:
+                grasp_ok[k] &= ~near
+        if force_push:
+            grasp_ok[:] = False
+        if not grasp_ok.any() and not push_ok.any():
+            return None, {"selector": self.name, "proposal": "no valid cell"}
+        g = np.where(grasp_ok, grasp_q, -np.inf)
+        p = np.where(push_ok[None], push_q, -np.inf)
+        choice = select_action(p, g, None, net_hm.height, self.net_grid)
+        choice.push_map, choice.grasp_map = push_q, grasp_q
+        why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
+        proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)
+        return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
+
+
+def make_action_selector(kind: str, models_dir: Path, net_grid):
+    if kind == "heuristic":
+        return HeuristicActions()
+    if kind == "qnet":
+        from tamp_rearr.policy.qnet import load_qnet
+
+        return QMapActions(load_qnet(Path(models_dir) / "qnet.pt"), net_grid)
+    raise ValueError(f"unknown action selector {kind!r}; expected heuristic or qnet")

@@ -1,0 +1,107 @@
+"""Q-network training: the gantry hand's primitives, mirrored actions, and a resumable run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tamp_rearr.config import load_scenario
+from tamp_rearr.policy.qnet import NUM_ROTATIONS, grasp_angles, push_angles
+from tamp_rearr.sim.env import Action
+from tamp_rearr.train.qnet import flip_action
+
+SMALL = """
+name: qnet_small
+seed: 3
+episodes: 10
+step_budget: 10
+objects: {source: builtin, split: all, include: [tomato_soup_can, gelatin_box, foam_brick]}
+episode: {initial_objects: [3, 3], goal_objects: [1, 1], selective: true}
+"""
+
+
+@pytest.fixture(scope="module")
+def small_scenario(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scenario") / "small.yaml"
+    path.write_text(SMALL)
+    return path
+
+
+@pytest.fixture(scope="module")
+def hand_env(small_scenario):
+    from tamp_rearr.sim.hand_env import HandEnv
+
+    return HandEnv(load_scenario(small_scenario))
+
+
+def test_the_gantry_hand_lifts_a_can_and_closes_on_nothing_above_bare_table(hand_env):
+    env = hand_env
+    env.reset(0)
+    world, models = env.world, env.generator.models
+    can = world.planar_pose("tomato_soup_can")
+    top = can.z + models["tomato_soup_can"].height
+    record = env.execute(Action("GRASP", can.x, can.y, top - 0.03, 0.3))
+    assert record.success and env.holding, record.reason
+    assert world.pose("tomato_soup_can").translation()[2] > 0.05  # in the air, between the jaws
+    env.execute(Action("DISCARD"))
+    assert "tomato_soup_can" not in env.objects_left() and not env.holding
+    empty = env.execute(Action("GRASP", 0.30, 0.25, 0.02, 0.0))  # a corner of bare table
+    assert not empty.success and not env.holding
+
+
+def test_a_push_into_an_object_changes_the_depth_image(hand_env):
+    env = hand_env
+    env.reset(1)
+    p = env.world.planar_pose("gelatin_box")
+    others = [env.world.planar_pose(n) for n in env.objects_left() if n != "gelatin_box"]
+
+    def clearance(theta):  # of the push's start, 8 cm behind the box, from the other objects
+        sx, sy = p.x - 0.08 * np.cos(theta), p.y - 0.08 * np.sin(theta)
+        return min(np.hypot(o.x - sx, o.y - sy) for o in others)
+
+    theta = max(np.arange(4) * np.pi / 2, key=clearance)
+    record = env.execute(Action("PUSH", p.x - 0.08 * np.cos(theta), p.y - 0.08 * np.sin(theta), 0.0, theta))
+    assert record.success and record.depth_changed_pixels >= env.scenario.motion.push_changed_pixels, record.reason
+    after = env.world.planar_pose("gelatin_box")
+    assert (after.x - p.x) * np.cos(theta) + (after.y - p.y) * np.sin(theta) > 0.01  # moved along the push
+
+
+@pytest.mark.parametrize("kind", ["GRASP", "PUSH"])
+def test_a_mirrored_action_is_the_mirror_of_the_action(kind):
+    angles = grasp_angles() if kind == "GRASP" else push_angles()
+    period = np.pi if kind == "GRASP" else 2 * np.pi
+    h, w = 150, 112
+    for r in range(NUM_ROTATIONS):
+        a = angles[r]
+        rr, row, col = flip_action(kind, r, 10, 20, (h, w), True, False)
+        s = (angles[rr] + a) % period
+        assert (row, col) == (h - 11, 20) and (np.isclose(s, 0.0) or np.isclose(s, period))  # y mirrored: -a
+        rc, row, col = flip_action(kind, r, 10, 20, (h, w), False, True)
+        d = (angles[rc] - (np.pi - a)) % period
+        assert (row, col) == (10, w - 21) and (np.isclose(d, 0.0) or np.isclose(d, period))  # x mirrored: pi - a
+        assert flip_action(kind, *flip_action(kind, r, 10, 20, (h, w), True, True), (h, w), True, True) == (r, 10, 20)
+
+
+def test_training_checkpoints_exports_and_resumes(small_scenario, tmp_path):
+    from tamp_rearr.policy.qnet import load_qnet
+    from tamp_rearr.train.qnet import QTrainConfig, QTrainer
+
+    cfg = QTrainConfig(iterations=3, scenario=str(small_scenario), out_dir=str(tmp_path / "run"),
+                       models_dir=str(tmp_path / "models"), checkpoint_every=3, epsilon_start=1.0)
+    first = QTrainer(cfg, log=lambda line: None)
+    first.run()
+    assert (tmp_path / "run" / "checkpoint.pt").is_file()
+    for name in ("qnet.pt", "qnet.json", "qnet.png"):
+        assert (tmp_path / "models" / name).is_file()
+    card = json.loads((tmp_path / "models" / "qnet.json").read_text())
+    assert card["training"]["discount"] == 0.5 and card["metrics"]["iterations"] == 3
+    lines = []
+    cfg.iterations = 5
+    second = QTrainer(cfg, log=lines.append)
+    assert second.iteration == 3 and len(second.history) == 3 and any("resumed" in line for line in lines)
+    second.run()
+    assert second.iteration == 5 and [r["iteration"] for r in second.history] == list(range(5))
+    # every labelled transition is in the replay memory with its input on disk
+    assert all((tmp_path / "run" / "replay" / f"{t.index:06d}.npz").is_file() for t in second.replay)
+    assert all(np.isfinite(t.label) for t in second.replay)
+    load_qnet(tmp_path / "models" / "qnet.pt")
