@@ -87,3 +87,45 @@ def test_a_short_training_run_on_a_fixed_replay_lowers_the_huber_loss():
     net.eval()
     with torch.no_grad():
         assert loss_on(replay).item() < 0.5 * first
+
+
+class _FixedMaps(torch.nn.Module):
+    """Stands in for the network: the same push and grasp maps for any input."""
+
+    def __init__(self, push, grasp):
+        super().__init__()
+        self.push, self.grasp = torch.from_numpy(push)[None], torch.from_numpy(grasp)[None]
+
+    def forward(self, x):
+        return self.push, self.grasp
+
+
+def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_failed():
+    from types import SimpleNamespace
+
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    h, w = GRID.shape
+    height = np.zeros((h, w), np.float32)
+    height[60:70, 40:50] = 0.05  # the sequenced object
+    height[10:20, 10:20] = 0.05  # another one, with the best grasp Q of all
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), height, np.zeros((h, w), np.int32))
+    fine_mask = np.zeros(fine.shape, bool)
+    fine_mask[120:140, 80:100] = True
+    grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
+    grasp[4, 15, 15] = 5.0
+    grasp[7, 65, 45] = 2.0  # the best on the sequenced object
+    grasp[2, 61, 41] = 1.5  # the next best, 2.2 cm away
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    selector = QMapActions(_FixedMaps(push, grasp), GRID)
+    seg = SimpleNamespace(mask=fine_mask)
+    history = ObjectHistory()
+    action, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history)
+    assert action.kind == "GRASP" and (why["q"]["rotation"], *why["q"]["cell"]) == (7, 65, 45)
+    history.failed_grasps.append((action.x, action.y, why["q"]["rotation"]))
+    again, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history)
+    assert (why["q"]["rotation"], *why["q"]["cell"]) == (2, 61, 41), "the failed grasp is not repeated"
+    pushed, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history, force_push=True)
+    assert pushed.kind == "PUSH" and np.hypot(pushed.x - action.x, pushed.y - action.y) < 0.12
