@@ -167,24 +167,27 @@ def agreement(count: int, n: int, seed: int) -> dict:
             continue
         seg = {s.index: s for s in nxt.current_segments}[nxt.chosen]
         action, why = agent.actions.decide(nxt.heightmap, make_heightmap(obs, agent.net_grid), seg, ObjectHistory(),
-                                           force_push=want_push)
+                                           force="PUSH" if want_push else "GRASP")
         if action is None:
             continue
         a = Action(action.kind, action.x, action.y, action.z, action.theta, ("bin",) if action.kind == "GRASP" else None)
         r_arm, r_hand = arm.execute(a), hand.execute(a)
-        if not r_arm.executed:  # the arm could not plan it: no outcome to compare
-            pairs.append({"kind": a.kind, "arm": None, "hand": r_hand.success, "arm_reason": r_arm.reason})
-            continue
-        pairs.append({"kind": a.kind, "arm": r_arm.success, "hand": r_hand.success})
+        # An action the arm cannot plan is a failed one (nothing moved): the hand, with no
+        # joint limits or links, may still succeed at it; counted apart as well.
+        pairs.append({"kind": a.kind, "arm": bool(r_arm.success), "hand": bool(r_hand.success),
+                      "arm_planned": bool(r_arm.executed), "arm_reason": r_arm.reason, "hand_reason": r_hand.reason})
         print(json.dumps({"index": index, **pairs[-1]}), flush=True)
     out = {"actions": len(pairs)}
     for kind in ("GRASP", "PUSH", None):
-        rows = [p for p in pairs if (kind is None or p["kind"] == kind) and p["arm"] is not None]
-        name = kind or "all"
-        out[name] = {"compared": len(rows), "same_outcome": float(np.mean([p["arm"] == p["hand"] for p in rows]))
-                     if rows else None, "arm_success": float(np.mean([p["arm"] for p in rows])) if rows else None,
-                     "hand_success": float(np.mean([p["hand"] for p in rows])) if rows else None,
-                     "arm_unplannable": sum(1 for p in pairs if (kind is None or p["kind"] == kind) and p["arm"] is None)}
+        rows = [p for p in pairs if kind is None or p["kind"] == kind]
+        planned = [p for p in rows if p["arm_planned"]]
+        mean = lambda xs: float(np.mean(xs)) if xs else None  # noqa: E731
+        out[kind or "all"] = {"compared": len(rows), "same_outcome": mean([p["arm"] == p["hand"] for p in rows]),
+                              "same_outcome_planned": mean([p["arm"] == p["hand"] for p in planned]),
+                              "arm_success": mean([p["arm"] for p in rows]),
+                              "hand_success": mean([p["hand"] for p in rows]),
+                              "arm_unplannable": len(rows) - len(planned)}
+    out["pairs"] = pairs
     return out
 
 
@@ -212,12 +215,13 @@ def main():
     torch.set_num_threads(1)
     if args.agreement:
         out = agreement(args.agreement, args.sizes[0], args.seed)
-        print("\n| primitive | compared | same outcome % | arm success % | hand success % | arm could not plan |")
-        print("|---|---|---|---|---|---|")
+        print("\n| primitive | actions | same outcome % | same outcome, arm-planned only % | arm success % | "
+              "hand success % | arm could not plan |")
+        print("|---|---|---|---|---|---|---|")
         for k in ("GRASP", "PUSH", "all"):
             r = out[k]
-            print(f"| {k} | {r['compared']} | {pct(r['same_outcome'])} | {pct(r['arm_success'])} | "
-                  f"{pct(r['hand_success'])} | {r['arm_unplannable']} |")
+            print(f"| {k} | {r['compared']} | {pct(r['same_outcome'])} | {pct(r['same_outcome_planned'])} | "
+                  f"{pct(r['arm_success'])} | {pct(r['hand_success'])} | {r['arm_unplannable']} |")
     else:
         out = [run_cell(args.robot, s.strip(), n, args.episodes, args.seed, args.first)
                for n in args.sizes for s in args.selectors.split(",")]

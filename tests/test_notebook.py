@@ -10,7 +10,8 @@ NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "step_through.ipy
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (MODELS / "placer.pt").is_file(), reason="models/placer.pt not trained yet")
+@pytest.mark.skipif(not ((MODELS / "placer.pt").is_file() and (MODELS / "qnet.pt").is_file()),
+                    reason="models/placer.pt or models/qnet.pt not trained yet")
 def test_the_step_through_notebook_runs_headless_and_ends_with_the_metrics(tmp_path):
     import nbformat
     from nbclient import NotebookClient

@@ -127,5 +127,5 @@ def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_fa
     history.failed_grasps.append((action.x, action.y, why["q"]["rotation"]))
     again, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history)
     assert (why["q"]["rotation"], *why["q"]["cell"]) == (2, 61, 41), "the failed grasp is not repeated"
-    pushed, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history, force_push=True)
+    pushed, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history, force="PUSH")
     assert pushed.kind == "PUSH" and np.hypot(pushed.x - action.x, pushed.y - action.y) < 0.12

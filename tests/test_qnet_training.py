@@ -94,7 +94,7 @@ def test_training_checkpoints_exports_and_resumes(small_scenario, tmp_path):
     for name in ("qnet.pt", "qnet.json", "qnet.png"):
         assert (tmp_path / "models" / name).is_file()
     card = json.loads((tmp_path / "models" / "qnet.json").read_text())
-    assert card["training"]["discount"] == 0.5 and card["metrics"]["iterations"] == 3
+    assert card["training"]["discount"] == 0.2 and card["metrics"]["iterations"] == 3
     lines = []
     cfg.iterations = 5
     second = QTrainer(cfg, log=lines.append)

@@ -41,12 +41,14 @@ class ObjectHistory:
 class HeuristicActions:
     name = "heuristic"
 
-    def decide(self, hm, net_hm, seg, history: ObjectHistory, force_push: bool = False):
-        proposals = [] if force_push or history.grasp_failures >= MAX_GRASP_FAILURES else grasp_proposals(hm, seg)
+    def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None):
+        """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the selector's choice)."""
+        proposals = [] if force == "PUSH" or (history.grasp_failures >= MAX_GRASP_FAILURES and force != "GRASP") \
+            else grasp_proposals(hm, seg)
         if proposals:
             p = proposals[history.grasp_failures % len(proposals)]
             return p, {"selector": self.name, "proposal": p.why}
-        pushes = push_proposals(hm, seg)
+        pushes = push_proposals(hm, seg) if force != "GRASP" else []
         if not pushes:
             return None, {"selector": self.name, "proposal": "nothing to push"}
         p = pushes[history.pushes % min(3, len(pushes))]
@@ -68,7 +70,8 @@ class QMapActions:
             self._cache = (net_hm, q_maps(self.net, heightmap_channels(net_hm.color, net_hm.height)))
         return self._cache[1]
 
-    def decide(self, hm, net_hm, seg, history: ObjectHistory, force_push: bool = False):
+    def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None):
+        """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the higher Q)."""
         from scipy.ndimage import binary_dilation
 
         from tamp_rearr.policy.qnet import action_masks, grasp_angles, select_action
@@ -86,8 +89,10 @@ class QMapActions:
             turns = range(len(grasp_angles())) if r is None else [(r + k) % len(grasp_angles()) for k in (-1, 0, 1)]
             for k in turns:
                 grasp_ok[k] &= ~near
-        if force_push:
+        if force == "PUSH":
             grasp_ok[:] = False
+        if force == "GRASP":
+            push_ok[:] = False
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)

@@ -55,11 +55,15 @@ class QTrainConfig:
     trunk: str = "compact"
     lr: float = 2e-4
     weight_decay: float = 2e-5
-    discount: float = 0.5  # VPG's future-reward discount
+    # Future-reward discount. VPG's 0.5 overestimates badly from scratch: the max over ~500 000
+    # noisy cells and rotations of the next state feeds back into every label, and after 550
+    # actions greedy grasps were valued 2.2 whether they held or not. 0.2 keeps a future term
+    # while the immediate reward dominates the label.
+    discount: float = 0.2
     epsilon_start: float = 0.6
     epsilon_end: float = 0.15
     epsilon_iterations: int = 1500
-    replay_samples: int = 6
+    replay_samples: int = 10
     # Of the exploring actions, this fraction is the heuristic's grasp of a random object (a
     # demonstrator: clutter gives random grasps ~10 % success, too few positives to learn from).
     demonstrated_fraction: float = 0.5
@@ -174,6 +178,11 @@ class QTrainer:
         for t in self.replay:
             with np.load(self.out / "replay" / f"{t.index:06d}.npz") as f:
                 self.inputs[t.index] = f["x"]
+        old = state.get("config", {}).get("discount", self.cfg.discount)
+        if old != self.cfg.discount:  # relabel: y = r + new * future, the stored future kept
+            for t in self.replay:
+                t.label = t.reward + (self.cfg.discount / old) * (t.label - t.reward) if old else t.reward
+            self.log(f"relabelled the replay for discount {self.cfg.discount} (was {old})")
         self.rng = np.random.default_rng([self.cfg.seed, self.iteration])
         self.log(f"resumed from {self.checkpoint_path} at iteration {self.iteration}, scene {self.scene}, "
                  f"{len(self.replay)} transitions in replay")
