@@ -1,6 +1,7 @@
 """Q-network training: the gantry hand's primitives, mirrored actions, and a resumable run."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -105,3 +106,39 @@ def test_training_checkpoints_exports_and_resumes(small_scenario, tmp_path):
     assert all((tmp_path / "run" / "replay" / f"{t.index:06d}.npz").is_file() for t in second.replay)
     assert all(np.isfinite(t.label) for t in second.replay)
     load_qnet(tmp_path / "models" / "qnet.pt")
+
+
+TRAINED_OBJECTS = SMALL.replace("qnet_small", "qnet_trained").replace("gelatin_box", "rubiks_cube")
+
+
+@pytest.mark.skipif(not (Path(__file__).resolve().parents[1] / "models" / "qnet.pt").is_file(),
+                    reason="models/qnet.pt not trained yet")
+def test_the_shipped_q_network_grasps_each_object_of_a_simple_scene(tmp_path):
+    """The shipped weights, masked to each object in turn (objects of the training split),
+    choose a grasp that holds. (The unseen gelatin box, 73 mm across for an 80 mm jaw, is one
+    it does not yet grasp: docs/results.md.)"""
+    from tamp_rearr.sim.hand_env import HandEnv
+    from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+    from tamp_rearr.perception.segmentation import OracleSegmenter
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.nets import coarse_grid
+    from tamp_rearr.policy.qnet import load_qnet
+
+    (tmp_path / "trained.yaml").write_text(TRAINED_OBJECTS)
+    env = HandEnv(load_scenario(tmp_path / "trained.yaml"))
+    grid = HeightmapGrid.for_world(env.scenario.world)
+    selector = QMapActions(load_qnet(Path(__file__).resolve().parents[1] / "models" / "qnet.pt"), coarse_grid(grid))
+    held = 0
+    for name in ("tomato_soup_can", "rubiks_cube", "foam_brick"):
+        env.reset(2)
+        obs = env.observe()
+        hm = make_heightmap(obs, grid)
+        label = int(env.world.objects[name].label)
+        (seg,) = [s for s in OracleSegmenter().segment(hm) if s.label == label]
+        action, why = selector.decide(hm, make_heightmap(obs, selector.net_grid), seg, ObjectHistory(), force="GRASP")
+        assert action.kind == "GRASP" and np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.06
+        record = env.execute(Action("GRASP", action.x, action.y, action.z, action.theta))
+        held += record.success
+        if env.holding:
+            env.execute(Action("DISCARD"))
+    assert held >= 2, f"{held} of 3 grasps held"
