@@ -100,7 +100,8 @@ def selector_for(name: str, agent):
 def lost_objects(env) -> int:
     if hasattr(env, "lost"):
         return len(env.lost)
-    return sum(1 for s in env.log for e in s.events if "fell off" in e or "left the workspace" in e)
+    # The Panda env reports an object outside the workspace after every step it stays there.
+    return len({e.split(" ")[0] for s in env.log for e in s.events if "fell off" in e or "left the workspace" in e})
 
 
 def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first: int) -> dict:

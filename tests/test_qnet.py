@@ -129,3 +129,15 @@ def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_fa
     assert (why["q"]["rotation"], *why["q"]["cell"]) == (2, 61, 41), "the failed grasp is not repeated"
     pushed, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history, force="PUSH")
     assert pushed.kind == "PUSH" and np.hypot(pushed.x - action.x, pushed.y - action.y) < 0.12
+
+
+def test_no_push_carries_an_object_out_of_the_workspace():
+    from tamp_rearr.policy.qnet import pushes_kept_inside
+
+    h, w = GRID.shape
+    inside = pushes_kept_inside((h, w), GRID.resolution, 0.15, 0.0)
+    east = int(np.argmin(np.abs(push_angles() - 0.0)))  # along +x: the columns
+    north = int(np.argmin(np.abs(push_angles() - np.pi / 2)))  # along +y: the rows
+    assert inside[east, h // 2, 5] and not inside[east, h // 2, w - 5]
+    assert inside[north, 5, w // 2] and not inside[north, h - 5, w // 2]
+    assert inside[:, h // 2, w // 2].all()  # from the centre every direction is fine

@@ -5,7 +5,7 @@ Two selectors with one interface (`perception.actions` in a scenario):
 - `QMapActions` (the paper's way): the learned push and grasp Q-maps (policy/qnet.py) of the
   current 4 mm heightmap, the GRASP maps masked to the sequenced object, the PUSH maps to free
   cells within reach of it (a push elsewhere would not serve the object sequencing chose),
-  highest Q over both. Grasps that already failed on this object are masked out around their
+  highest Q over both; no push whose stroke would carry an object out of the workspace. Grasps that already failed on this object are masked out around their
   cell (2 cm) and rotation (+-1), so a repeated observation does not repeat a failed action.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals across the segment's minor axis in turn, a push after `MAX_GRASP_FAILURES`.
@@ -27,6 +27,11 @@ from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
 PUSH_NEAR_OBJECT = 0.08  # m: a Q-map push starts this close to the sequenced object at most
 FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves alone
+# A Q-map push must end this far inside the workspace after its 10 cm stroke (the object it
+# moves is ahead of the fingers): in the first benchmark 15 % of the objects left the
+# workspace by pushes, which training rewarded as successful pushes (the depth changed).
+PUSH_LENGTH = 0.10
+PUSH_EDGE_MARGIN = 0.05
 
 
 @dataclass
@@ -74,7 +79,7 @@ class QMapActions:
         """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the higher Q)."""
         from scipy.ndimage import binary_dilation
 
-        from tamp_rearr.policy.qnet import action_masks, grasp_angles, select_action
+        from tamp_rearr.policy.qnet import action_masks, grasp_angles, pushes_kept_inside, select_action
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
@@ -93,10 +98,11 @@ class QMapActions:
             grasp_ok[:] = False
         if force == "GRASP":
             push_ok[:] = False
+        push_ok = push_ok[None] & pushes_kept_inside(push_ok.shape, res, PUSH_LENGTH + PUSH_EDGE_MARGIN, 0.0)
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)
-        p = np.where(push_ok[None], push_q, -np.inf)
+        p = np.where(push_ok, push_q, -np.inf)
         choice = select_action(p, g, None, net_hm.height, self.net_grid)
         choice.push_map, choice.grasp_map = push_q, grasp_q
         why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"

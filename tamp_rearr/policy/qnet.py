@@ -153,6 +153,22 @@ def action_masks(height: np.ndarray, resolution: float) -> tuple[np.ndarray, np.
     return near & free, occupied
 
 
+def pushes_kept_inside(shape: tuple[int, int], resolution: float, length: float, margin: float) -> np.ndarray:
+    """(16, H, W) bool: the push of each rotation from each cell ends at least `margin` inside
+    the heightmap (the workspace), so the object it moves stays in view. A fixed prior: the
+    training reward never saw the edge (an object pushed out of the workspace reads as a
+    successful push: the depth image changed)."""
+    h, w = shape
+    rows, cols = np.indices(shape)
+    out = np.zeros((NUM_ROTATIONS, h, w), bool)
+    m = margin / resolution
+    for r, a in enumerate(push_angles()):
+        end_c = cols + np.cos(a) * length / resolution  # columns are x
+        end_r = rows + np.sin(a) * length / resolution  # rows are y
+        out[r] = (end_c >= m) & (end_c <= w - 1 - m) & (end_r >= m) & (end_r <= h - 1 - m)
+    return out
+
+
 def grasp_height(height: np.ndarray, row: int, col: int, resolution: float) -> float:
     """TCP height for a grasp at a cell: GRASP_DEPTH below the highest point within 1 cm."""
     k = max(1, int(round(0.01 / resolution)))
