@@ -14,7 +14,8 @@ about two seconds instead of the arm's fifteen. One iteration, as in VPG:
    succeed ~10 % of the time, too rarely to learn from in the few thousand actions this
    machine affords), else a random primitive, cell and rotation; execute it;
 4. reward by the paper's signals: 1.0 for a grasp whose jaw stays open after the lift, 0.5
-   for a push that changes enough of the depth image, 0 otherwise;
+   for a push that changes enough of the depth image, 0 otherwise, and 0 for a push that
+   sends an object out of the workspace (the depth changes, but nothing was gained);
 5. replay: `replay_samples` past transitions, half successes and half failures, each class
    drawn with probability growing with its surprise |Q - y| (prioritised replay), flipped
    left-right and/or top-bottom at random (the actions' cells and angles flipped with them).
@@ -277,7 +278,12 @@ class QTrainer:
             if self.env.holding:
                 self.env.execute(Action("DISCARD"))
             return (1.0 if record.success else 0.0), record.success, record.reason
+        lost_before = len(self.env.lost)
         record = self.env.execute(Action("PUSH", x, y, 0.0, float(push_angles()[r])))
+        if len(self.env.lost) > lost_before:
+            # The depth changed because an object left the workspace: no reward (from iteration
+            # 1400 on; before, such pushes earned 0.5 and the network learned to make them).
+            return 0.0, False, record.reason + "; pushed an object out of the workspace"
         return (0.5 if record.success else 0.0), record.success, record.reason
 
     def _replay_step(self, exclude: int) -> list[float]:
