@@ -392,7 +392,8 @@ def export(net: QNet, history: list[dict], cfg: QTrainConfig, models_dir: Path, 
                      "robot": "gantry-mounted Panda hand (assets/gantry_hand.py) with the Panda's fingers and gains",
                      "scenes": cfg.scenario, "objects": "training split only",
                      "reward": "grasp 1.0 (jaw open > grasp_width_threshold after the lift), push 0.5 (depth "
-                               "changed, push_changed_pixels), else 0",
+                               "changed, push_changed_pixels), else 0; from iteration 1400 on, 0 for a push that "
+                               "sends an object out of the workspace",
                      "discount": cfg.discount, "loss": "Huber on the executed cell and rotation",
                      "replay": f"prioritised by surprise (power {cfg.surprise_power}), balanced successes / failures, "
                                f"{cfg.replay_samples} samples per iteration, random mirror flips",
