@@ -5,8 +5,9 @@ Two selectors with one interface (`perception.actions` in a scenario):
 - `QMapActions` (the paper's way): the learned push and grasp Q-maps (policy/qnet.py) of the
   current 4 mm heightmap, the GRASP maps masked to the sequenced object, the PUSH maps to free
   cells within reach of it (a push elsewhere would not serve the object sequencing chose),
-  highest Q over both; no push whose stroke would carry an object out of the workspace. Grasps that already failed on this object are masked out around their
-  cell (2 cm) and rotation (+-1), so a repeated observation does not repeat a failed action.
+  highest Q over both; no push whose stroke would carry an object out of the workspace.
+  Grasps that already failed on this object are masked out around their cell (2 cm) and
+  rotation (+-1), so a repeated observation does not repeat a failed action.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals across the segment's minor axis in turn, a push after `MAX_GRASP_FAILURES`.
 
@@ -67,6 +68,9 @@ class QMapActions:
         self.net = net
         self.net_grid = net_grid
         self._cache = None  # (id of the heightmap, maps): the occupant redirect reuses them
+        # Fixed per grid: the world (x, y) of every cell, and the pushes whose stroke stays inside.
+        self._cell_xy = net_grid.to_world(*np.indices(net_grid.shape))
+        self._pushes_inside = None
 
     def maps(self, net_hm):
         from tamp_rearr.policy.qnet import q_maps
@@ -87,9 +91,8 @@ class QMapActions:
         push_ok, occupied = action_masks(net_hm.height, res)
         push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res)))) if mask.any() else mask
         grasp_ok = np.broadcast_to(mask & occupied, grasp_q.shape).copy()
+        gx, gy = self._cell_xy
         for x, y, r in history.failed_grasps:
-            rows, cols = np.indices(mask.shape)
-            gx, gy = self.net_grid.to_world(rows, cols)
             near = np.hypot(gx - x, gy - y) <= FAILED_RADIUS
             turns = range(len(grasp_angles())) if r is None else [(r + k) % len(grasp_angles()) for k in (-1, 0, 1)]
             for k in turns:
@@ -98,7 +101,9 @@ class QMapActions:
             grasp_ok[:] = False
         if force == "GRASP":
             push_ok[:] = False
-        push_ok = push_ok[None] & pushes_kept_inside(push_ok.shape, res, PUSH_LENGTH + PUSH_EDGE_MARGIN, 0.0)
+        if self._pushes_inside is None:
+            self._pushes_inside = pushes_kept_inside(push_ok.shape, res, PUSH_LENGTH + PUSH_EDGE_MARGIN, 0.0)
+        push_ok = push_ok[None] & self._pushes_inside
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)

@@ -42,7 +42,7 @@ import torch
 from torch.nn import functional as F
 
 from tamp_rearr.policy.qnet import (NUM_ROTATIONS, QNet, action_masks, describe_architecture, grasp_angles,
-                                    grasp_height, push_angles, q_maps)
+                                    grasp_height, push_angles, q_maps, select_action)
 
 REPLAY_LIMIT = 20000  # transitions kept for replay (the oldest drop out beyond it)
 
@@ -150,7 +150,6 @@ class QTrainer:
         torch.manual_seed(cfg.seed)
         self.scenario = load_scenario(cfg.scenario)
         self.env = HandEnv(self.scenario)
-        self.world = self.env.world
         self.grid = coarse_grid(HeightmapGrid.for_world(self.scenario.world))
         self.net = QNet(cfg.trunk)
         self.optim = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -221,9 +220,8 @@ class QTrainer:
         from tamp_rearr.perception.heightmap import make_heightmap
         from tamp_rearr.policy.nets import heightmap_channels
 
-        obs = self.world.render()
-        hm = make_heightmap(obs, self.grid)
-        return obs, hm, heightmap_channels(hm.color, hm.height)
+        hm = make_heightmap(self.env.observe(), self.grid)
+        return hm, heightmap_channels(hm.color, hm.height)
 
     # -- acting ------------------------------------------------------------------------------
     def _choose(self, push_q, grasp_q, push_mask, grasp_mask, eps: float, hm):
@@ -240,12 +238,8 @@ class QTrainer:
             i = int(self.rng.integers(len(rows)))
             r = int(self.rng.integers(NUM_ROTATIONS))
             return kind, r, int(rows[i]), int(cols[i]), "random"
-        g = np.where(grasp_mask[None], grasp_q, -np.inf)
-        p = np.where(push_mask[None], push_q, -np.inf) if push_mask.any() else np.full_like(push_q, -np.inf)
-        gi = np.unravel_index(int(np.argmax(g)), g.shape)
-        pi = np.unravel_index(int(np.argmax(p)), p.shape)
-        kind, (r, row, col) = ("GRASP", gi) if g[gi] >= p[pi] else ("PUSH", pi)
-        return kind, int(r), int(row), int(col), "greedy"
+        best = select_action(push_q, grasp_q, grasp_mask, hm.height, self.grid, push_mask=push_mask)
+        return best.kind, best.rotation, best.row, best.col, "greedy"
 
     def _demonstration(self, hm, grasp_mask):
         """The image-geometry heuristic's grasp of a random object (segments from the render's
@@ -306,7 +300,7 @@ class QTrainer:
         cfg = self.cfg
         pending, pending_x = None, None
         objects, actions, failures = self._new_scene(), 0, 0
-        obs, hm, x = self._observe()
+        hm, x = self._observe()
         t0 = time.perf_counter()
         while self.iteration < cfg.iterations:
             push_mask, grasp_mask = action_masks(hm.height, self.grid.resolution)
@@ -322,7 +316,7 @@ class QTrainer:
                 pending = None
             if cleared or actions >= cfg.actions_per_object * objects or failures >= cfg.failures_in_row:
                 objects, actions, failures = self._new_scene(), 0, 0
-                obs, hm, x = self._observe()
+                hm, x = self._observe()
                 continue
             eps = epsilon(cfg, self.iteration)
             kind, r, row, col, how = self._choose(push_q, grasp_q, push_mask, grasp_mask, eps, hm)
@@ -336,7 +330,7 @@ class QTrainer:
             failures = 0 if reward > 0 else failures + 1
             self._replay_step(exclude=self.iteration)
             self.iteration += 1
-            obs, hm, x = self._observe()
+            hm, x = self._observe()
             if self.iteration % 10 == 0:
                 self.log(progress_line(self.history, self.iteration, cfg.iterations,
                                        (time.perf_counter() - t0) / 10))
