@@ -45,6 +45,8 @@ def test_two_episodes_in_two_workers_then_a_rerun_resumes_without_redoing_them(t
     assert files[0].stat().st_mtime_ns == stamps[0] and files[1].is_file()
     md = (out / "bench.md").read_text()
     assert "table2_3to7 (oracle)" in md and "96.67" in md
+    # Each episode says which commit it ran on, and the table counts them.
+    assert json.loads(files[0].read_text())["code_version"] and "Episodes by commit" in md
     assert json.loads((out / "bench.json").read_text())["cells"][0]["episodes"] == 2
     assert (out / "completion.png").is_file()
 

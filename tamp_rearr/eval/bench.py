@@ -79,6 +79,22 @@ def episode_folder(out: Path, cell: Cell, seed_offset: int, index: int) -> Path:
     return Path(out) / cell.name / f"seed_{seed_offset}" / f"episode_{index:04d}"
 
 
+def code_version() -> str:
+    """The commit the episode ran on (`+dirty` when the tree had changes), so a benchmark that
+    resumes across code changes says which episodes ran on what; "unknown" outside a checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "tamp_rearr",
+                                "models", "scenarios"], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
 def run_job(job) -> dict:
     """One episode in a worker: (cell, seed offset, index, out, scenarios_dir) -> its result row.
     Never raises: a failure comes back as a row with `error`."""
@@ -94,9 +110,10 @@ def run_job(job) -> dict:
     except Exception as exc:  # the worker must survive whatever one episode does
         row = {"index": index, "completed": False, "error": "".join(traceback.format_exception(exc)),
                "wall_s": time.perf_counter() - start}
-        folder = episode_folder(out, cell, seed_offset, index)
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "result.json").write_text(json.dumps(row, indent=1))
+    row.setdefault("code_version", code_version())
+    folder = episode_folder(out, cell, seed_offset, index)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "result.json").write_text(json.dumps(row, indent=1))
     return {"cell": cell.name, "seed": seed_offset, **row}
 
 
@@ -116,7 +133,9 @@ def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: 
               ray_address: str | None = None, scenarios_dir: Path = SCENARIOS, progress: bool = True) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(c, s, i, str(out), str(scenarios_dir)) for c in cells for s in range(seeds) for i in range(episodes)]
+    # Episode-major order: every cell gets its i-th episode before any gets its (i+1)-th, so a
+    # benchmark stopped early still has a comparable count in every cell.
+    jobs = [(c, s, i, str(out), str(scenarios_dir)) for s in range(seeds) for i in range(episodes) for c in cells]
     todo = [j for j in jobs if _finished(out, j[0], j[1], j[2]) is None]
     from tqdm import tqdm
 
@@ -165,7 +184,7 @@ def _ray_job(job):
 def aggregate(cells, seeds, episodes, out) -> dict:
     from tamp_rearr.eval.runner import summarise
 
-    report = {"seeds": seeds, "episodes_per_seed": episodes, "cells": []}
+    report = {"seeds": seeds, "episodes_per_seed": episodes, "cells": [], "code_versions": {}}
     for c in cells:
         per_seed, rows = [], []
         for s in range(seeds):
@@ -174,6 +193,9 @@ def aggregate(cells, seeds, episodes, out) -> dict:
             rows += got
             if got:
                 per_seed.append(summarise(got))
+        for r in rows:
+            v = r.get("code_version", "unknown")
+            report["code_versions"][v] = report["code_versions"].get(v, 0) + 1
         pooled = summarise(rows) if rows else {}
         comp = [p["completion"] for p in per_seed if p.get("completion") is not None]
         report["cells"].append({
@@ -199,6 +221,8 @@ def markdown(report) -> str:
     oracle = {(c["scenario"], c["scene_graph"]): c for c in cells if c["policy"] == "oracle"}
     lines = [f"Seeds: {report['seeds']}, episodes per seed: {report['episodes_per_seed']}. Completion over all "
              "episodes (mean +- std over seeds); errors and steps over completed episodes.", ""]
+    if report.get("code_versions"):
+        lines += ["Episodes by commit: " + ", ".join(f"{v} ({n})" for v, n in sorted(report["code_versions"].items())) + ".", ""]
     t2 = [c for c in cells if c["table"] == "table2" and c["policy"] != "oracle"] or [c for c in cells if c["table"] == "table2"]
     if t2:
         lines += ["| setting | episodes | completion % | paper % | oracle % | position error cm | paper cm | "
