@@ -83,7 +83,10 @@ class EpisodeConfig:
     initial_objects: tuple[int, int] = (3, 7)
     goal_objects: tuple[int, int] = (3, 7)
     rotation: bool = True
-    swap: bool = False
+    # true: some targets' goals lie on other objects' starting places (swaps planned); false: no
+    # goal covers a starting place; "any": goals are drawn without regard to the starting places
+    # (swaps happen where they fall: dense scenes, e.g. 20 objects with 10 goals, need it).
+    swap: Literal[False, True, "any"] = False
     clutter: bool = False
     selective: bool = False
     # Minimum gap between objects when they are posed, metres.
@@ -207,7 +210,8 @@ def _convert(tp, value, path: str, file: str):
         kwargs = {k: _convert(hints[k], v, f"{path}.{k}" if path else k, file) for k, v in value.items()}
         return tp(**kwargs)
     if origin is Literal:
-        if value not in typing.get_args(tp):
+        # `is`/type match: YAML 1 must not pass for true, nor 0 for false
+        if not any(value is a or (type(value) is type(a) and value == a) for a in typing.get_args(tp)):
             raise _fail(file, path, value, tp)
         return value
     if origin is typing.Union:
@@ -291,7 +295,7 @@ def validate(s: Scenario, file: str) -> None:
         raise _fail(file, "episode.goal_objects", [glo, ghi],
                     f"a maximum of at most {ihi - 1}: a selective goal keeps a proper subset of the "
                     f"at most {ihi} initial objects (episode.initial_objects)")
-    if e.swap and ilo < 2:
+    if e.swap is True and ilo < 2:
         raise _fail(file, "episode.initial_objects", [ilo, ihi], "at least 2 objects when swap is on")
     if not e.clutter_length_unit > 0:
         raise _fail(file, "episode.clutter_length_unit", e.clutter_length_unit, "a length in metres > 0")

@@ -120,3 +120,10 @@ def test_folder_source_needs_a_folder():
     with pytest.raises(ScenarioError) as info:
         scenario_from_dict({"objects": {"source": "folder"}}, "x.yaml")
     assert "'objects.folder'" in str(info.value)
+
+
+def test_swap_takes_true_false_or_any_and_nothing_that_only_compares_equal(tmp_path):
+    ok = write(tmp_path, "episode: {initial_objects: [3, 5], goal_objects: [3, 5], swap: any}\n", "ok.yaml")
+    assert load_scenario(ok).episode.swap == "any"
+    msg = error_of(write(tmp_path, "episode: {swap: 1}\n"))
+    assert "'episode.swap'" in msg and "'any'" in msg

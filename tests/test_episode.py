@@ -93,3 +93,16 @@ def test_saved_episode_round_trips(generators, tmp_path):
     back = load_episode(folder)
     assert back.spec == ep.spec
     assert np.array_equal(back.initial.depth, ep.initial.depth)
+
+
+def test_table3_twenty_objects_generate_with_goals_drawn_over_the_starting_places(generators):
+    # 10 goal spots clear of 20 cluttered footprints do not fit the workspace; with swap "any"
+    # the goals may fall on starting places, and every covered goal is recorded as a swap.
+    gen = generators("table3_20objects")
+    assert gen.scenario.episode.swap == "any"
+    s = gen.generate(0).spec
+    assert len(s.objects) == 20 and len(s.targets) == 10
+    assert set(map(tuple, s.swaps)) == covered_goals(gen, s)
+    for t in s.targets:  # goals still keep clear of each other
+        assert not any(overlap(footprint(gen, t, s.goal_poses[t]), footprint(gen, u, s.goal_poses[u]))
+                       for u in s.targets if u != t)

@@ -4,7 +4,8 @@ Pick N objects; choose the targets (all when not selective, a proper subset when
 selective); lay out the initial scene (a heap when cluttered, a spread when not, judged by
 the clutter coefficient); give each target a goal pose away from where it starts (random
 yaw when rotation is on), with at least one goal footprint covered by another object's
-initial footprint when swap is on and none covered when it is off; then, in physics,
+initial footprint when swap is true, none covered when it is false, and goals drawn
+without regard to the starting places when it is "any"; then, in physics,
 settle the targets at their goals and render the goal image, and settle the full initial
 scene and render it. A sample whose settled scene breaks a rule (something fell, tipped,
 interpenetrates, or a swap/no-swap promise no longer holds) is rejected and resampled.
@@ -202,7 +203,7 @@ class LayoutSampler:
         w = self.scenario.world
         goals: dict = {}
         order = rng.permutation(targets).tolist()
-        swapped = order[:1 if len(order) < 5 else int(rng.integers(1, 3))] if e.swap else []
+        swapped = order[:1 if len(order) < 5 else int(rng.integers(1, 3))] if e.swap is True else []
         for target in swapped:
             # This target's goal lands on another object's starting place; the other targets'
             # goals stay clear of every starting footprint, so the swaps are exactly these.
@@ -221,7 +222,7 @@ class LayoutSampler:
             for _ in range(1000):  # geometry only: cheap, and a big heap leaves little room
                 yaw = rng.uniform(-np.pi, np.pi) if e.rotation else initial[target].yaw
                 pose = self._pose_at(target, rng.uniform(*w.workspace_x), rng.uniform(*w.workspace_y), yaw)
-                if self._goal_ok(target, pose, initial, goals, check_cover=True):
+                if self._goal_ok(target, pose, initial, goals, check_cover=e.swap != "any"):
                     goals[target] = pose
                     break
             else:
@@ -312,9 +313,9 @@ class EpisodeGenerator(LayoutSampler):
         initial_settled = self._settle(initial)
         initial_obs = self.world.render()
         swaps = self._covers(goal_settled, initial_settled)
-        if e.swap and not swaps:
+        if e.swap is True and not swaps:
             raise _Reject("swap lost in settling")
-        if not e.swap and swaps:
+        if e.swap is False and swaps:
             raise _Reject("a goal became covered in settling")
         spec = EpisodeSpec(
             scenario=self.scenario.name, seed=self.scenario.seed, index=index, objects=tuple(names),
