@@ -79,9 +79,20 @@ def episode_folder(out: Path, cell: Cell, seed_offset: int, index: int) -> Path:
     return Path(out) / cell.name / f"seed_{seed_offset}" / f"episode_{index:04d}"
 
 
+_WORKER_CODE_VERSION: str | None = None
+
+
 def code_version() -> str:
-    """The commit the episode ran on (`+dirty` when the tree had changes), so a benchmark that
-    resumes across code changes says which episodes ran on what; "unknown" outside a checkout."""
+    """The commit this worker's code came from (`+dirty` when the tree had changes), so a
+    benchmark that resumes across code changes says which episodes ran on what; "unknown"
+    outside a checkout. Read once per worker, at its first episode, when it imports the code."""
+    global _WORKER_CODE_VERSION
+    if _WORKER_CODE_VERSION is None:
+        _WORKER_CODE_VERSION = _git_version()
+    return _WORKER_CODE_VERSION
+
+
+def _git_version() -> str:
     import subprocess
 
     root = Path(__file__).resolve().parents[2]
@@ -100,6 +111,7 @@ def run_job(job) -> dict:
     Never raises: a failure comes back as a row with `error`."""
     cell, seed_offset, index, out, scenarios_dir = job
     start = time.perf_counter()
+    version = code_version()
     try:
         from tamp_rearr.eval.runner import run_scenario
 
@@ -110,7 +122,7 @@ def run_job(job) -> dict:
     except Exception as exc:  # the worker must survive whatever one episode does
         row = {"index": index, "completed": False, "error": "".join(traceback.format_exception(exc)),
                "wall_s": time.perf_counter() - start}
-    row.setdefault("code_version", code_version())
+    row.setdefault("code_version", version)
     folder = episode_folder(out, cell, seed_offset, index)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "result.json").write_text(json.dumps(row, indent=1))
