@@ -38,7 +38,10 @@ def main(argv=None) -> int:
     rows = []
     skipped = {}
     for size in args.sizes:
-        sampler = sampler_for(size, size, swap=False)
+        # No goal may cover a starting place up to 13 objects; past that the goals do not fit
+        # clear of the starting footprints, so they are drawn over them (swap "any", as in
+        # scenarios/table3_20objects.yaml).
+        sampler = sampler_for(size, size, swap=False if size < 14 else "any")
         errors, agree, decisions = [], 0, 0
         t_sim, t_fast, t_astar, astar_timeouts, n_pairs = [], [], [], 0, 0
         t_dec_sim, t_dec_fast = [], []

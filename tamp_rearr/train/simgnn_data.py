@@ -85,7 +85,7 @@ def episode_pairs(sampler, seed: int, rng: np.random.Generator, states: int = 4,
     return out
 
 
-def sampler_for(lo: int, hi: int, swap: bool):
+def sampler_for(lo: int, hi: int, swap):
     from tamp_rearr.config import scenario_from_dict
     from tamp_rearr.sim.episode import LayoutSampler
 
