@@ -59,4 +59,19 @@ def test_an_episode_that_raises_is_a_failed_episode_and_the_benchmark_goes_on(tm
     row = report["cells"][0]
     assert row["episodes"] == 1 and row["completion_mean"] == 0.0
     assert any("episode.swap" in e for e in row["errors"])
-    assert "Episodes that raised" in (out / "bench.md").read_text()
+    md = (out / "bench.md").read_text()
+    assert "Episodes that raised" in md
+    # The not-completed list says why, per episode.
+    assert "table2_3to7_swap_oracle, seed 0 episode 0: raised:" in md and "episode.swap" in md
+
+
+def test_shortfalls_name_each_object_that_kept_an_episode_from_completing():
+    from tamp_rearr.eval.bench import shortfalls
+
+    row = {"completed": False, "budget_reached": True, "planning_steps": 90, "outcomes": [
+        {"name": "mug", "target": True, "in_bin": False, "position_error": 0.083, "placed": False},
+        {"name": "pear", "target": True, "in_bin": False, "position_error": 0.01, "placed": True},
+        {"name": "plum", "target": False, "in_bin": False, "position_error": None, "placed": None},
+        {"name": "lemon", "target": False, "in_bin": True, "position_error": None, "placed": None}]}
+    assert shortfalls(row) == ["target mug 8.3 cm from its goal", "non-target plum not in the bin",
+                               "step budget reached (90 actions)"]

@@ -201,7 +201,7 @@ def aggregate(cells, seeds, episodes, out) -> dict:
         per_seed, rows = [], []
         for s in range(seeds):
             got = [r for r in (_finished(out, c, s, i) for i in range(episodes)) if r is not None]
-            got = [{"grasps": 0, "grasp_successes": 0, **r} for r in got]
+            got = [{"grasps": 0, "grasp_successes": 0, **r, "seed": s} for r in got]
             rows += got
             if got:
                 per_seed.append(summarise(got))
@@ -219,9 +219,29 @@ def aggregate(cells, seeds, episodes, out) -> dict:
             "completion_std": float(np.std(comp)) * 100 if comp else None,
             "pooled": pooled, "per_seed": per_seed,
             "errors": [r["error"].strip().splitlines()[-1] for r in rows if r.get("error")],
+            "not_completed": {f"seed {r['seed']} episode {r['index']}": shortfalls(r)
+                              for r in rows if not r.get("completed")},
             "paper": PAPER_TABLE2.get(c.scenario) if c.table == "table2" else PAPER_TABLE3.get((c.scenario, c.scene_graph)),
         })
     return report
+
+
+def shortfalls(row: dict) -> list[str]:
+    """Why an episode did not complete, in the paper's terms: each target off its goal by more
+    than the tolerance, each non-target left out of the bin, the step budget, an error."""
+    out = []
+    if row.get("error"):
+        out.append("raised: " + row["error"].strip().splitlines()[-1])
+    for o in row.get("outcomes", []):
+        if o["target"] and not o.get("placed"):
+            err = o.get("position_error")
+            out.append(f"target {o['name']} " + (f"{100 * err:.1f} cm from its goal" if err is not None else "lost")
+                       + (" (in the bin)" if o.get("in_bin") else ""))
+        elif not o["target"] and not o["in_bin"]:
+            out.append(f"non-target {o['name']} not in the bin")
+    if row.get("budget_reached"):
+        out.append(f"step budget reached ({row.get('planning_steps')} actions)")
+    return out
 
 
 def _f(v, digits=2):
@@ -256,6 +276,10 @@ def markdown(report) -> str:
             lines.append(f"| {c['scenario']}, graph {c['scene_graph']} ({c['policy']}) | {c['episodes']} "
                          f"| {_f(c['completion_mean'])} | {_f(c['pooled'].get('planning_steps'), 1)} | {_f(c['paper'])} |")
         lines.append("")
+    missed = [(c["cell"], k, v) for c in cells for k, v in c.get("not_completed", {}).items()]
+    if missed:
+        lines += ["Episodes not completed, and why:", ""]
+        lines += [f"- {cell}, {k}: {'; '.join(v) or 'no shortfall recorded'}" for cell, k, v in missed] + [""]
     errs = [(c["cell"], e) for c in cells for e in c["errors"]]
     if errs:
         lines += ["Episodes that raised (recorded as failed):", ""] + [f"- {n}: {e}" for n, e in errs] + [""]
