@@ -35,6 +35,8 @@ from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, loa
 from tamp_rearr.sim.env import Action
 
 MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
+# Pushes spent on an occupant that grasps could not move, to free a buffered object's goal spot.
+MAX_OCCUPANT_PUSHES = 2
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 
@@ -64,6 +66,11 @@ class StepTrace:
 class AgentMemory:
     attempts: dict = field(default_factory=dict)  # object key -> actions spent on it
     histories: dict = field(default_factory=dict)  # object key -> ObjectHistory
+    buffered: set = field(default_factory=set)  # keys of objects sitting in a buffer spot
+    # Keys of buffered objects whose goal spot is still blocked by something the agent cannot
+    # move: skipped until some action changes the scene (picking them up again would only
+    # carry them from one buffer to the next).
+    deferred: set = field(default_factory=set)
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -103,7 +110,7 @@ class SelectiveRearrangementAgent:
         while env.budget_left > 0:
             seen = len(self.trace)
             if env.holding:
-                held = self._handle_held(env, held)
+                held = self._handle_held(env, held, memory)
             else:
                 obs = env.observe()
                 nxt = next_object(obs, goal_obs, self.grid, self.segmenter, self.graph_kind, self.similarity,
@@ -114,8 +121,11 @@ class SelectiveRearrangementAgent:
                     return
                 held = self._act(env, obs, nxt, memory)
                 if held is False:
-                    self.stop_reason = "gave up: every object left has had its share of attempts"
+                    self.stop_reason = ("gave up: every object left has had its share of attempts or waits for a "
+                                        "goal spot that nothing can clear")
                     return
+            if any(t.record.executed for t in self.trace[seen:]):
+                memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
             yield from self.trace[seen:]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
@@ -130,7 +140,7 @@ class SelectiveRearrangementAgent:
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
         for index in order:
             key = self._key(segments[index], nxt.goal_of.get(index))
-            if memory.attempts.get(key, 0) < MAX_ATTEMPTS_PER_OBJECT:
+            if memory.attempts.get(key, 0) < MAX_ATTEMPTS_PER_OBJECT and key not in memory.deferred:
                 break
         else:
             return False
@@ -156,8 +166,25 @@ class SelectiveRearrangementAgent:
         grasp = action
         place = place_for(index, seg, grasp)
         occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" else None
+        okey = None if occupant is None else self._key(segments[occupant], nxt.goal_of.get(occupant))
+        if place.kind == "BUFFER":
+            base = {**base, "occupant": None if occupant is None else int(occupant), "occupant_key": okey}
+        if place.kind == "BUFFER" and key in memory.buffered and (
+                okey is None or memory.attempts.get(okey, 0) >= MAX_ATTEMPTS_PER_OBJECT):
+            # Already in a buffer, and its goal spot is held by something grasps could not move
+            # (or by nothing the segmentation sees): push the occupant off the spot, a couple
+            # of times at most, else leave this object where it is until the scene changes.
+            memory.attempts[key] -= 1
+            if okey is not None and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
+                push, why = self.actions.decide(nxt.heightmap, net_hm, segments[occupant], memory.history(okey),
+                                                force="PUSH")
+                if push is not None:
+                    base = {**base, "chosen_segment": int(occupant), "object_key": okey, "redirected_from": int(index),
+                            "why": "push the occupant that grasps could not move off a buffered object's goal spot"}
+                    return self._push(env, push, why, base, memory, okey)
+            memory.deferred.add(key)
+            return None
         if occupant is not None:
-            okey = self._key(segments[occupant], nxt.goal_of.get(occupant))
             if memory.attempts.get(okey, 0) < MAX_ATTEMPTS_PER_OBJECT:
                 memory.attempts[key] -= 1  # not spent on this object after all
                 memory.attempts[okey] = memory.attempts.get(okey, 0) + 1
@@ -196,13 +223,15 @@ class SelectiveRearrangementAgent:
             history.failed_grasps.clear()
         return None
 
-    def _handle_held(self, env, held: HeldPlan | None):
+    def _handle_held(self, env, held: HeldPlan | None, memory: AgentMemory):
         """Execute the next action of the held object's plan; RELEASE when nothing is left."""
         if held is None or not held.actions:
             self._execute(env, Action("RELEASE"), {"policy": "agent", "why": "no placement left for the held object"})
             return None
-        action, why = held.actions.pop(0)
-        self._execute(env, action, {**held.decision, "action": action.kind, "why": why}, held.place)
+        action, why, kind = held.actions.pop(0)
+        record = self._execute(env, action, {**held.decision, "action": action.kind, "why": why}, held.place)
+        if record.success:
+            (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
         return held
 
     # -- placement ----------------------------------------------------------------------------
@@ -262,13 +291,13 @@ class SelectiveRearrangementAgent:
     @staticmethod
     def _concrete(kind, then, grasp, grasp_yaw):
         if kind == "DISCARD":
-            return Action("DISCARD"), "no match in the goal image (or no placement left): to the bin"
+            return Action("DISCARD"), "no match in the goal image (or no placement left): to the bin", kind
         _, x, y, yaw = then
         yaw = yaw + (grasp_yaw - grasp.theta)  # the executed grasp may be theta + pi
         why = {"PLACE": "goal spot free: place it",
                "BUFFER": "goal spot occupied (or placing failed): buffer it",
                "RETURN": "no placement reachable: put it back where it was"}[kind]
-        return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why
+        return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why, kind
 
     def _buffer_spot(self, net_hm, seg, grasp):
         """The free cell nearest the object where its footprint (a disc about the grasp
