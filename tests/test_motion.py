@@ -133,3 +133,22 @@ def test_planning_an_impossible_transfer_returns_a_failed_plan():
     q_bad[1] = 1.7  # shoulder folded forward: the arm would be inside the table
     plan = plan_transfer(scene, q0, q_bad, 0.04)
     assert not plan.success and plan.trajectory is None and plan.reason
+
+
+def test_push_turns_the_closed_jaw_by_a_half_turn_when_the_wrist_needs_it(cell):
+    world, models, robot = cell
+    theta = -2.75  # the wrist cannot take this yaw here (see the grasp test); the closed jaw
+    start = np.array([0.65, 0.25])  # pushes just as well turned by pi
+    d = np.array([np.cos(theta), np.sin(theta)])
+    can = start + 0.06 * d
+    reset(world, robot, {"tomato_soup_can": PlanarPose(float(can[0]), float(can[1]), 0.0, 0.0)})
+    scene = build_planning_scene(WORLD, [])
+    z = MotionConfig().push_height + MotionConfig().approach_height
+    r = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda,
+                          (*start, z), theta, q_seed=Q_READY)
+    assert not r.success
+    out = robot.push(float(start[0]), float(start[1]), theta)
+    assert out.executed, out.reason
+    world.advance(0.3)
+    moved = np.array([world.planar_pose("tomato_soup_can").x, world.planar_pose("tomato_soup_can").y]) - can
+    assert moved @ d > 0.02  # along the push direction

@@ -386,21 +386,29 @@ class PandaPrimitives:
         z = c.push_height
         end = (x + c.push_length * np.cos(theta), y + c.push_length * np.sin(theta))
         scene = self._scene()
-        pre = self._ik(scene, (x, y, z + c.approach_height), theta, Q_READY, 0.005, FINGERS_CLOSED, out)
-        if not pre.success:
-            out.reason = f"push start unreachable: {pre.reason}"
-            return self._finish(out)
         above = (x, y, z + c.approach_height)
-        down = self._straight(scene, above, (x, y, z), theta, pre.q_arm, FINGERS_CLOSED, out, pieces=3)
-        stroke = down and self._straight(scene, (x, y, z), (end[0], end[1], z), theta, down[-1], FINGERS_CLOSED,
-                                         out, pieces=4)
-        lift = stroke and self._straight(scene, (end[0], end[1], z), (end[0], end[1], z + c.approach_height),
-                                         theta, stroke[-1], FINGERS_CLOSED, out, pieces=2)
-        if not (down and stroke and lift):
-            out.reason = "push path beyond the joint limits"
+        # The closed jaw is the same pusher turned by pi: either hand yaw will do, and the
+        # wrist's joint limit often leaves only one of them reachable.
+        reasons = []
+        for yaw in (theta, theta + np.pi):
+            yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+            pre = self._ik(scene, above, yaw, Q_READY, 0.005, FINGERS_CLOSED, out)
+            if not pre.success:
+                reasons.append(f"push start unreachable: {pre.reason}")
+                continue
+            down = self._straight(scene, above, (x, y, z), yaw, pre.q_arm, FINGERS_CLOSED, out, pieces=3)
+            stroke = down and self._straight(scene, (x, y, z), (end[0], end[1], z), yaw, down[-1], FINGERS_CLOSED,
+                                             out, pieces=4)
+            lift = stroke and self._straight(scene, (end[0], end[1], z), (end[0], end[1], z + c.approach_height),
+                                             yaw, stroke[-1], FINGERS_CLOSED, out, pieces=2)
+            if down and stroke and lift:
+                break
+            reasons.append(f"yaw {yaw:.2f}: push path beyond the joint limits")
+        else:
+            out.reason = "; ".join(reasons)
             return self._finish(out)
         self._fingers(FINGERS_CLOSED, 0.3, out)
-        plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, theta)
+        plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, yaw)
         if not plan.success:
             out.reason = plan.reason
             return self._finish(out)
