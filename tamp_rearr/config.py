@@ -151,6 +151,8 @@ class Scenario:
     name: str = "scenario"
     seed: int = 0
     episodes: int = 1
+    # Executed actions per episode (plans that fail before anything moves cost none; see
+    # sim/env.py's budget_left).
     step_budget: int = 40
     policy: Literal["oracle", "agent"] = "agent"
     output_dir: str = "runs/scenario"

@@ -21,12 +21,12 @@ execute, holding, budget_left); every decision goes into its step's `StepRecord.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.graphs.sequencing import MODELS, make_similarity, next_object
+from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, make_similarity, next_object
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
@@ -37,6 +37,9 @@ from tamp_rearr.sim.env import Action
 MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
 # Pushes spent on an occupant that grasps could not move, to free a buffered object's goal spot.
 MAX_OCCUPANT_PUSHES = 2
+# Proposals tried in one decision when planning fails before anything moves (an unreachable
+# grasp pose): the scene is unchanged, so the next proposal needs no new image.
+MAX_PLANS_PER_DECISION = 4
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 
@@ -156,14 +159,15 @@ class SelectiveRearrangementAgent:
         if action is None:
             return None
         if action.kind == "PUSH":
-            return self._push(env, action, why, base, memory, key)
+            return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg))
         goal_segments = {g.index: g for g in nxt.goal_segments}
 
         def place_for(i, s, g):
             goal = nxt.goal_of.get(i)
-            return self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
+            place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
+            return _centre_on_goal(place, s, g, goal_segments.get(goal))
 
-        grasp = action
+        grasp, seg_index = action, index
         place = place_for(index, seg, grasp)
         occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" else None
         okey = None if occupant is None else self._key(segments[occupant], nxt.goal_of.get(occupant))
@@ -181,7 +185,7 @@ class SelectiveRearrangementAgent:
                 if push is not None:
                     base = {**base, "chosen_segment": int(occupant), "object_key": okey, "redirected_from": int(index),
                             "why": "push the occupant that grasps could not move off a buffered object's goal spot"}
-                    return self._push(env, push, why, base, memory, okey)
+                    return self._push(env, push, why, base, memory, okey, (nxt.heightmap, net_hm, segments[occupant]))
             memory.deferred.add(key)
             return None
         if occupant is not None:
@@ -195,29 +199,51 @@ class SelectiveRearrangementAgent:
                 if action is None:
                     return None
                 if action.kind == "PUSH":
-                    return self._push(env, action, why, base, memory, okey)
-                grasp, seg, key = action, oseg, okey
+                    return self._push(env, action, why, base, memory, okey, (nxt.heightmap, net_hm, oseg))
+                grasp, seg, key, seg_index = action, oseg, okey, occupant
                 place = place_for(occupant, seg, grasp)
-        plan = self._held_plan(place, grasp, net_hm, seg)
-        then = plan[0][1]
-        decision = {**base, "action": "GRASP", **_loggable(why), "place": place.summary()}
-        record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision, place,
-                               why.get("qchoice"))
         history = memory.history(key)
-        if not record.success:
+        for _ in range(MAX_PLANS_PER_DECISION):
+            plan = self._held_plan(place, grasp, net_hm, seg)
+            then = plan[0][1]
+            decision = {**base, "action": "GRASP", **_loggable(why), "place": place.summary()}
+            record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision,
+                                   place, why.get("qchoice"))
+            if record.success:
+                break
             history.grasp_failures += 1
             history.failed_grasps.append((grasp.x, grasp.y, why.get("q", {}).get("rotation")))
+            if record.executed or env.budget_left <= 0:
+                return None  # the hand went down and came back empty: look again
+            # Planning failed before anything moved: the selector's next proposal, same image.
+            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history)
+            if action is None:
+                return None
+            if action.kind == "PUSH":
+                return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg))
+            grasp = action
+            place = place_for(seg_index, seg, grasp)
+        else:
             return None
         history.grasp_failures = 0
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
 
-    def _push(self, env, push, why, base, memory, key):
-        record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
-                               {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
+    def _push(self, env, push, why, base, memory, key, seen):
+        """Push; a push whose plan fails before anything moves gives way to the selector's
+        next push on the same image (`seen`: the heightmaps and the segment it decided on)."""
         history = memory.history(key)
-        history.pushes += 1
+        for _ in range(MAX_PLANS_PER_DECISION):
+            record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
+                                   {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
+            history.pushes += 1
+            if record.executed or env.budget_left <= 0:
+                break
+            tried = (push.x, push.y, push.theta)
+            push, why = self.actions.decide(*seen, history, force="PUSH")
+            if push is None or (push.x, push.y, push.theta) == tried:
+                break  # no other push to offer
         if record.success:
             history.grasp_failures = 0  # it moved: grasps get a fresh chance
             history.failed_grasps.clear()
@@ -327,6 +353,26 @@ class SelectiveRearrangementAgent:
             return f"goal:{int(goal)}"
         r, g, b = (int(round(c / 40)) for c in seg.mean_color)
         return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
+
+
+def _centre_on_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDecision:
+    """Where the placer would put the object's centre (the grasp point at (x, y), the object
+    turned by `rotation` about it) should be the matched goal object's centre: that is what
+    the sequencing checks for "at its goal". Where the two disagree by more than that check's
+    tolerance (a long tool matched end for end, a crop matched on the wrong part), the place
+    is moved so that the centre lands on the goal's, with the placer's turn; otherwise the
+    agent would put the object back where it is, see it off its goal and try again."""
+    if place.kind != "PLACE" or goal_segment is None:
+        return place
+    c, s = np.cos(place.rotation), np.sin(place.rotation)
+    offset = np.subtract(seg.world_xy, (grasp.x, grasp.y))  # grasp point -> object centre
+    turned = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+    predicted = np.array([place.x, place.y]) + turned
+    miss = float(np.hypot(*(predicted - np.asarray(goal_segment.world_xy))))
+    if miss <= AT_GOAL_TOLERANCE:
+        return place
+    x, y = np.asarray(goal_segment.world_xy) - turned
+    return replace(place, x=float(x), y=float(y), centre_correction=miss)
 
 
 def _loggable(why: dict) -> dict:

@@ -20,6 +20,7 @@ JAW_LIMIT = 0.079
 GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
 MIN_Z = 0.012  # m: fingertips above the table
 PUSH_BACK = 0.03  # m behind the object's edge where a push starts
+YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,13 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
     # not), then slide along the object.
     if span_minor <= JAW_LIMIT:
         out.append(Proposal("GRASP", cx, cy, z, float(angle), "minor axis"))
-    for turn, why in ((np.pi / 2, "major axis"), (np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")):
+    turns = [(np.pi / 2, "major axis")]
+    # A slightly turned jaw, for a neighbour that stands where a finger would go down (only
+    # while the turned jaw still clears the object by a centimetre).
+    turns += [(t, f"minor axis turned {np.degrees(t):+.0f} deg") for t in (YAW_DODGE, -YAW_DODGE)
+              if span_across(angle + t) <= JAW_LIMIT - 0.01]
+    turns += [(np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")]
+    for turn, why in turns:
         if span_across(angle + turn) <= JAW_LIMIT:
             out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
     if span_minor <= JAW_LIMIT:

@@ -134,11 +134,17 @@ class PlaceDecision:
     score_map: np.ndarray = field(repr=False)  # (R, h, w) similarity minus occupancy
     similarity_map: np.ndarray = field(repr=False)  # (R, h, w) probabilities
     cell: tuple[int, int, int] = (0, 0, 0)  # (rotation, row, col) on the feature grid
+    # m: set when the agent moved (x, y) so that the object's centre lands on its matched goal
+    # object's centre (how far off the placer's own place would have left it).
+    centre_correction: float | None = None
 
     def summary(self) -> dict:
-        return {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
-                "similarity": self.similarity, "occupied_fraction": self.occupied_fraction,
-                "cell": list(self.cell)}
+        out = {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
+               "similarity": self.similarity, "occupied_fraction": self.occupied_fraction,
+               "cell": list(self.cell)}
+        if self.centre_correction is not None:
+            out["centre_correction_m"] = self.centre_correction
+        return out
 
 
 def feature_grid(grid):

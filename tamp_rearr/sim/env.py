@@ -23,6 +23,9 @@ from tamp_rearr.sim.metrics import EpisodeResult, evaluate, in_bin
 from tamp_rearr.types import Observation
 
 ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
+# Attempts (executed or not) per action of the step budget: planning failures cost no action,
+# but they cannot go on for ever.
+FAILED_PLANS_PER_ACTION = 3
 
 
 def push_signal(before_depth: np.ndarray, after_depth: np.ndarray, motion) -> tuple[int, bool]:
@@ -108,7 +111,12 @@ class SimEnv:
 
     @property
     def budget_left(self) -> int:
-        return self.scenario.step_budget - len(self.log)
+        """Actions left. The budget counts executed actions (the paper's planning steps); a
+        plan that failed before anything moved (an unreachable grasp) costs none, but such
+        attempts are capped at FAILED_PLANS_PER_ACTION per budgeted action, so an episode ends."""
+        executed = sum(1 for s in self.log if s.executed)
+        attempts_left = FAILED_PLANS_PER_ACTION * self.scenario.step_budget - len(self.log)
+        return min(self.scenario.step_budget - executed, attempts_left)
 
     def execute(self, action: Action, decision: dict | None = None) -> StepRecord:
         start = time.perf_counter()

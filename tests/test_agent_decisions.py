@@ -1,0 +1,150 @@
+"""The agent's decision logic on scripted scenes (no simulator): its own code runs, with
+perception, the placer and the arm stood in for. A blocked goal spot; unreachable grasps."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from tamp_rearr.config import scenario_from_dict
+from tamp_rearr.graphs.sequencing import NextObject
+from tamp_rearr.perception.heightmap import HeightmapGrid
+from tamp_rearr.perception.segmentation import Segment
+from tamp_rearr.policy import agent as agent_module
+from tamp_rearr.policy.agent import MAX_OCCUPANT_PUSHES, SelectiveRearrangementAgent
+from tamp_rearr.policy.heuristic_actions import Proposal
+from tamp_rearr.policy.placer import PlaceDecision
+
+
+def _segment(grid, index, x, y, color):
+    mask = np.zeros(grid.shape, bool)
+    r, c = grid.to_cell(x, y)
+    mask[r - 8:r + 8, c - 8:c + 8] = True
+    return Segment(index=index, mask=mask, area=int(mask.sum()), centroid=(float(r), float(c)), world_xy=(x, y),
+                   max_height=0.06, mean_height=0.05, axes=(0.06, 0.06), angle=0.0,
+                   color_hist=np.zeros(4), mean_color=color)
+
+
+class ScriptedScene:
+    """A target whose goal spot is covered by a non-target that no grasp can take and no push
+    moves (stuck): the env side (observe, execute, holding, budget) and the perception side."""
+
+    def __init__(self, grid, budget=40, unreachable_grasps=0):
+        self.target = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
+        self.occupant = _segment(grid, 1, 0.55, 0.10, (40.0, 40.0, 200.0))
+        self.goal = _segment(grid, 0, 0.55, 0.10, (200.0, 40.0, 40.0))
+        self.budget, self.log, self.holding = budget, [], False
+        self.unreachable_grasps = unreachable_grasps  # the target's first grasps cannot be planned
+        self.observations = 0
+        self.done = False  # the target is home: sequencing finds nothing left
+
+    # env
+    @property
+    def budget_left(self):
+        return self.budget - sum(1 for e in self.log if e[3])
+
+    def goal_observation(self):
+        return "goal image"
+
+    def observe(self):
+        self.observations += 1
+        return "current image"
+
+    def execute(self, action, decision):
+        near_target = np.hypot(action.x - self.target.world_xy[0], action.y - self.target.world_xy[1]) < 0.05
+        executed = True
+        if action.kind == "GRASP":
+            executed = not (near_target and self.unreachable_grasps > 0)
+            self.unreachable_grasps -= near_target and not executed
+            success = near_target and executed  # the occupant slips out of every grasp
+            self.holding = success
+        else:  # PLACE / PUSH: done, but the occupant does not budge
+            success = True
+            self.done |= action.kind == "PLACE" and decision.get("why") == "goal spot free: place it"
+            self.holding = False
+        self.log.append((action.kind, "target" if near_target else "occupant", decision.get("why"), executed,
+                         self.observations))
+        return SimpleNamespace(executed=executed, success=success, decision=decision)
+
+    # perception
+    def next_object(self, *args, **kwargs):
+        return NextObject(chosen=None if self.done else 0, mask=self.target.mask,
+                          current_segments=[self.target, self.occupant], goal_segments=[self.goal],
+                          goal_of={0: 0}, scores={0: 0.9, 1: 0.5}, heightmap="heightmap")
+
+
+class GraspThenPush:
+    """Grasps at the segment's centre, one jaw yaw after another as grasps fail; pushes on demand."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None):
+        kind = "PUSH" if force == "PUSH" else "GRASP"
+        return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.3 * history.grasp_failures,
+                        "scripted"), {"proposal": kind}
+
+
+def scripted_agent(monkeypatch, place_kind, **scene_args):
+    sc = scenario_from_dict({"name": "scripted", "policy": "agent"})
+    grid = HeightmapGrid.for_world(sc.world)
+    scene = ScriptedScene(grid, **scene_args)
+    monkeypatch.setattr(agent_module, "next_object", scene.next_object)
+    monkeypatch.setattr(agent_module, "make_heightmap", lambda obs, g: SimpleNamespace(
+        color=np.zeros((*g.shape, 3), np.uint8), height=np.zeros(g.shape, np.float32)))
+    agent = SelectiveRearrangementAgent(sc, placer=object(), similarity=lambda a, b: 0.0)
+    agent.actions = GraspThenPush()
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        place_kind, *scene.goal.world_xy, 0.0, 0.9, 0.4 if place_kind == "BUFFER" else 0.0, np.zeros(1),
+        np.zeros(1)))
+    return agent, scene
+
+
+def test_a_buffered_object_whose_goal_stays_blocked_is_not_carried_from_buffer_to_buffer(monkeypatch):
+    # The placer finds the target's goal spot occupied (a swap): BUFFER, at the goal spot.
+    agent, scene = scripted_agent(monkeypatch, "BUFFER")
+    agent.run(scene)
+
+    target_grasps = [e for e in scene.log if e[:2] == ("GRASP", "target")]
+    occupant_pushes = [e for e in scene.log if e[:2] == ("PUSH", "occupant")]
+    # First the occupant is tried (clear the goal spot first), to its attempt limit; then the
+    # target goes to a buffer, once; the stuck occupant gets a few pushes; then the agent stops
+    # instead of shuffling the target between buffers until the budget is gone.
+    assert scene.log[0][1] == "occupant"
+    assert len(target_grasps) == 1, scene.log
+    assert len(occupant_pushes) == MAX_OCCUPANT_PUSHES, scene.log
+    assert scene.budget_left > 0 and agent.stop_reason.startswith("gave up")
+
+
+def test_an_unreachable_grasp_gives_way_to_the_next_proposal_in_the_same_decision(monkeypatch):
+    agent, scene = scripted_agent(monkeypatch, "PLACE", unreachable_grasps=2)
+    agent.run(scene)
+    grasps = [e for e in scene.log if e[0] == "GRASP"]
+    # Two plans failed before anything moved; the third proposal (another jaw yaw) was executed,
+    # all on the first image, and the failed plans cost no budgeted action.
+    assert [e[3] for e in grasps] == [False, False, True]
+    assert {e[4] for e in grasps} == {1}
+    assert [e[0] for e in scene.log if e[3]] == ["GRASP", "PLACE"]
+    assert agent.stop_reason.startswith("done")
+
+
+def test_a_place_that_would_leave_the_centre_off_the_matched_goal_is_moved_onto_it():
+    from tamp_rearr.policy.agent import _centre_on_goal
+
+    grid = HeightmapGrid.for_world(scenario_from_dict({"name": "x"}).world)
+    tool = _segment(grid, 0, 0.50, 0.00, (200.0, 40.0, 40.0))  # centre; grasped 6 cm from it
+    grasp = SimpleNamespace(x=0.56, y=0.0)
+    goal = _segment(grid, 0, 0.40, 0.10, (200.0, 40.0, 40.0))
+    # The placer sends the grasp point to (0.34, 0.10), the tool turned by pi: its centre
+    # would land at (0.40, 0.10), on the goal's centre. Left alone.
+    good = PlaceDecision("PLACE", 0.34, 0.10, np.pi, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    assert _centre_on_goal(good, tool, grasp, goal) is good
+    # Matched end for end (the grasp point sent to the goal's other end, turn 0): the centre
+    # would land 12 cm off; moved so it lands on it, the turn kept.
+    flipped = PlaceDecision("PLACE", 0.34, 0.10, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    fixed = _centre_on_goal(flipped, tool, grasp, goal)
+    centre = np.array([fixed.x, fixed.y]) + (np.array(tool.world_xy) - (grasp.x, grasp.y))
+    assert np.allclose(centre, goal.world_xy, atol=1e-3) and fixed.rotation == 0.0
+    assert fixed.summary()["centre_correction_m"] == pytest.approx(0.12, abs=0.005)
+    # Bins and buffers are not the goal's business.
+    binned = PlaceDecision("BIN", 0.46, 0.10, 0.0, 0.1, 0.0, np.zeros(1), np.zeros(1))
+    assert _centre_on_goal(binned, tool, grasp, goal) is binned

@@ -1,0 +1,44 @@
+"""The image-geometry grasp/push baseline on synthetic heightmaps (no simulator)."""
+
+import numpy as np
+import pytest
+
+from tamp_rearr.config import WorldConfig
+from tamp_rearr.perception.heightmap import Heightmap, HeightmapGrid
+from tamp_rearr.perception.segmentation import describe
+from tamp_rearr.policy.heuristic_actions import JAW_LIMIT, YAW_DODGE, grasp_proposals
+
+
+def box_scene(width, length, height, x=0.5, y=0.0, yaw=0.3):
+    grid = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = grid.to_world(*np.indices(grid.shape))
+    u = (gx - x) * np.cos(yaw) + (gy - y) * np.sin(yaw)  # along the box's length
+    v = -(gx - x) * np.sin(yaw) + (gy - y) * np.cos(yaw)
+    mask = (np.abs(u) <= length / 2) & (np.abs(v) <= width / 2)
+    h = np.where(mask, height, 0.0).astype(np.float32)
+    hm = Heightmap(grid, np.zeros((*grid.shape, 3), np.uint8), h, np.zeros(grid.shape, np.int32))
+    return hm, describe(0, mask, hm)
+
+
+def _angle_diff(a, b):  # parallel-jaw angles: theta and theta + pi are the same grasp
+    return abs((a - b + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def test_a_narrow_box_is_grasped_across_its_width_then_with_the_jaw_turned_to_dodge_a_neighbour():
+    hm, seg = box_scene(0.035, 0.110, 0.089, yaw=0.3)
+    props = grasp_proposals(hm, seg)
+    first = props[0]
+    assert first.why == "minor axis" and _angle_diff(first.theta, 0.3) < np.radians(3)
+    assert first.z == pytest.approx(0.089 - 0.03, abs=0.005)  # 3 cm below the top
+    turned = [p for p in props if p.why.startswith("minor axis turned")]
+    assert sorted(round(float(np.degrees(_angle_diff(p.theta, first.theta)))) for p in turned) == \
+        [round(np.degrees(YAW_DODGE))] * 2
+
+
+def test_the_jaw_is_not_turned_where_a_turned_jaw_would_not_clear_the_object():
+    hm, seg = box_scene(0.070, 0.150, 0.05)  # 7 cm: fits the jaw only straight across
+    props = grasp_proposals(hm, seg)
+    assert props[0].why == "minor axis"
+    assert not any(p.why.startswith("minor axis turned") for p in props)
+    hm, seg = box_scene(JAW_LIMIT + 0.03, 0.15, 0.05)  # wider than the jaw every way: rim grasps
+    assert {p.why for p in grasp_proposals(hm, seg)} == {"rim"}
