@@ -42,3 +42,16 @@ def test_the_jaw_is_not_turned_where_a_turned_jaw_would_not_clear_the_object():
     assert not any(p.why.startswith("minor axis turned") for p in props)
     hm, seg = box_scene(JAW_LIMIT + 0.03, 0.15, 0.05)  # wider than the jaw every way: rim grasps
     assert {p.why for p in grasp_proposals(hm, seg)} == {"rim"}
+
+
+def test_a_tall_thin_box_is_pushed_along_its_length_not_over_its_narrow_side():
+    from tamp_rearr.policy.heuristic_actions import push_proposals
+
+    hm, seg = box_scene(0.035, 0.110, 0.089, yaw=1.2)  # a pudding box on its side
+    pushes = push_proposals(hm, seg)
+    # Every push more than 30 deg off its length is flagged and ranked behind those along it.
+    safe = [p for p in pushes if _angle_diff(p.theta, 1.2) <= np.radians(30)]
+    assert len(safe) == 4 and pushes[:4] == safe and not any("may tip" in p.why for p in safe)
+    assert all("may tip" in p.why for p in pushes[4:])
+    hm, seg = box_scene(0.035, 0.110, 0.020, yaw=1.2)  # the same footprint, flat: any way will do
+    assert not any("may tip" in p.why for p in push_proposals(hm, seg))

@@ -20,6 +20,11 @@ JAW_LIMIT = 0.079
 GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
 MIN_Z = 0.012  # m: fingertips above the table
 PUSH_BACK = 0.03  # m behind the object's edge where a push starts
+# The top of the closed fingertips' contact band while pushing (TCP 2.5 cm above the table,
+# pads reaching ~1 cm above it) and the object-table friction, for the tipping check.
+PUSH_CONTACT_TOP = 0.035
+PUSH_FRICTION = 0.7
+PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 
 
@@ -108,6 +113,9 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
     rows, cols = np.nonzero(segment.mask)
     xs, ys = grid.to_world(rows, cols)
     pts = np.stack([xs - cx, ys - cy], axis=1)
+    minor = np.array([-np.sin(segment.angle), np.cos(segment.angle)])
+    width = float(np.ptp(pts @ minor)) + grid.resolution
+    tippy = segment.max_height > PUSH_CONTACT_TOP and PUSH_FRICTION * PUSH_CONTACT_TOP > width / 2
     scored = []
     for angle in np.arange(8) * np.pi / 4:
         d = np.array([np.cos(angle), np.sin(angle)])
@@ -124,7 +132,13 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
         sx, sy = cx - back * d[0], cy - back * d[1]
         r, c = grid.to_cell(sx, sy)
         start_blocked = (not grid.inside(r, c)) or bool(occupied[r, c])
-        scored.append((free - (0.1 if start_blocked else 0.0), Proposal("PUSH", float(sx), float(sy), 0.0,
-                                                                         float(angle), f"free {free:.2f} m")))
+        # A box pushed at height h tips rather than slides when friction * h exceeds half its
+        # depth along the push, and a box pushed off its axis turns its broad face to the
+        # fingers: a tall thin one is pushed along its length only.
+        off_axis = abs((angle - segment.angle + np.pi / 2) % np.pi - np.pi / 2)
+        tips = tippy and off_axis > PUSH_ALONG
+        score = free - (0.1 if start_blocked else 0.0) - (0.2 if tips else 0.0)
+        scored.append((score, Proposal("PUSH", float(sx), float(sy), 0.0, float(angle),
+                                       f"free {free:.2f} m" + (", may tip it" if tips else ""))))
     scored.sort(key=lambda item: -item[0])
     return [p for _, p in scored]
