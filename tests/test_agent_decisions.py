@@ -128,7 +128,7 @@ def test_an_unreachable_grasp_gives_way_to_the_next_proposal_in_the_same_decisio
 
 
 def test_a_place_that_would_leave_the_centre_off_the_matched_goal_is_moved_onto_it():
-    from tamp_rearr.policy.agent import _centre_on_goal
+    from tamp_rearr.policy.agent import _agree_with_goal
 
     grid = HeightmapGrid.for_world(scenario_from_dict({"name": "x"}).world)
     tool = _segment(grid, 0, 0.50, 0.00, (200.0, 40.0, 40.0))  # centre; grasped 6 cm from it
@@ -137,14 +137,43 @@ def test_a_place_that_would_leave_the_centre_off_the_matched_goal_is_moved_onto_
     # The placer sends the grasp point to (0.34, 0.10), the tool turned by pi: its centre
     # would land at (0.40, 0.10), on the goal's centre. Left alone.
     good = PlaceDecision("PLACE", 0.34, 0.10, np.pi, 0.9, 0.0, np.zeros(1), np.zeros(1))
-    assert _centre_on_goal(good, tool, grasp, goal) is good
+    assert _agree_with_goal(good, tool, grasp, goal) is good
     # Matched end for end (the grasp point sent to the goal's other end, turn 0): the centre
     # would land 12 cm off; moved so it lands on it, the turn kept.
     flipped = PlaceDecision("PLACE", 0.34, 0.10, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
-    fixed = _centre_on_goal(flipped, tool, grasp, goal)
+    fixed = _agree_with_goal(flipped, tool, grasp, goal)
     centre = np.array([fixed.x, fixed.y]) + (np.array(tool.world_xy) - (grasp.x, grasp.y))
     assert np.allclose(centre, goal.world_xy, atol=1e-3) and fixed.rotation == 0.0
     assert fixed.summary()["centre_correction_m"] == pytest.approx(0.12, abs=0.005)
     # Bins and buffers are not the goal's business.
     binned = PlaceDecision("BIN", 0.46, 0.10, 0.0, 0.1, 0.0, np.zeros(1), np.zeros(1))
-    assert _centre_on_goal(binned, tool, grasp, goal) is binned
+    assert _agree_with_goal(binned, tool, grasp, goal) is binned
+
+
+def test_a_tool_the_placer_matched_end_for_end_is_turned_the_way_its_goal_mask_says():
+    from tamp_rearr.policy.agent import _agree_with_goal
+    from tests.test_registration import tool
+
+    grid = HeightmapGrid.for_world(scenario_from_dict({"name": "x"}).world)
+
+    def seg_of(mask):
+        rows, cols = np.nonzero(mask)
+        x, y = grid.to_world(rows.mean(), cols.mean())
+        return SimpleNamespace(mask=mask, world_xy=(float(x), float(y)))
+
+    current = seg_of(tool(grid.shape, 60, 60, 0.0))
+    goal = seg_of(tool(grid.shape, 150, 120, 1.0))
+    grasp = SimpleNamespace(x=current.world_xy[0] + 0.01, y=current.world_xy[1])
+    # The placer's turn is off by pi (its place keeps the centre on the goal's, so only the
+    # mask can tell).
+    wrong = 1.0 + np.pi
+    c, s = np.cos(wrong), np.sin(wrong)
+    off = np.subtract(current.world_xy, (grasp.x, grasp.y))
+    x, y = np.asarray(goal.world_xy) - (c * off[0] - s * off[1], s * off[0] + c * off[1])
+    place = PlaceDecision("PLACE", float(x), float(y), wrong, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    fixed = _agree_with_goal(place, current, grasp, goal)
+    assert abs((fixed.rotation - 1.0 + np.pi) % (2 * np.pi) - np.pi) < np.radians(6)
+    c, s = np.cos(fixed.rotation), np.sin(fixed.rotation)
+    centre = np.array([fixed.x, fixed.y]) + (c * off[0] - s * off[1], s * off[0] + c * off[1])
+    assert np.hypot(*(centre - goal.world_xy)) < 0.003
+    assert "turn_from_registration_iou" in fixed.summary()

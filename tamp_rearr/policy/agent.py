@@ -28,6 +28,7 @@ import numpy as np
 
 from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, make_similarity, next_object
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
@@ -42,6 +43,10 @@ MAX_OCCUPANT_PUSHES = 2
 MAX_PLANS_PER_DECISION = 4
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
+# A turn from mask registration replaces the placer's when its overlap with the goal mask is
+# at least this, and better than the overlap at the placer's turn by the margin.
+REGISTRATION_MIN_OVERLAP = 0.5
+REGISTRATION_MARGIN = 0.15
 
 
 @dataclass
@@ -165,7 +170,7 @@ class SelectiveRearrangementAgent:
         def place_for(i, s, g):
             goal = nxt.goal_of.get(i)
             place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
-            return _centre_on_goal(place, s, g, goal_segments.get(goal))
+            return _agree_with_goal(place, s, g, goal_segments.get(goal))
 
         grasp, seg_index = action, index
         place = place_for(index, seg, grasp)
@@ -355,24 +360,33 @@ class SelectiveRearrangementAgent:
         return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
 
 
-def _centre_on_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDecision:
-    """Where the placer would put the object's centre (the grasp point at (x, y), the object
-    turned by `rotation` about it) should be the matched goal object's centre: that is what
-    the sequencing checks for "at its goal". Where the two disagree by more than that check's
-    tolerance (a long tool matched end for end, a crop matched on the wrong part), the place
-    is moved so that the centre lands on the goal's, with the placer's turn; otherwise the
-    agent would put the object back where it is, see it off its goal and try again."""
+def _agree_with_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDecision:
+    """Check a PLACE against the matched goal object's mask and centre, from the images.
+
+    Turn: where laying the object's mask onto the goal mask (perception/registration.py)
+    clearly prefers another turn than the placer's (a long tool matched end for end), that
+    turn is taken, and the place follows from the goal's centre. Centre: where the object's
+    centre (the grasp point at (x, y), the object turned about it) would land farther from the
+    goal object's centre than the sequencing's at-goal tolerance, the place moves so that the
+    centres coincide; otherwise the agent would put the object back where it is, see it off
+    its goal and pick it up again."""
     if place.kind != "PLACE" or goal_segment is None:
         return place
-    c, s = np.cos(place.rotation), np.sin(place.rotation)
+    changes = {}
+    reg = register(seg.mask, goal_segment.mask)
+    if reg.best_overlap >= REGISTRATION_MIN_OVERLAP and \
+            reg.overlap_at(place.rotation) < reg.best_overlap - REGISTRATION_MARGIN:
+        changes["rotation"] = reg.best
+        changes["turn_from_registration"] = (reg.overlap_at(place.rotation), reg.best_overlap)
+    turn = changes.get("rotation", place.rotation)
+    c, s = np.cos(turn), np.sin(turn)
     offset = np.subtract(seg.world_xy, (grasp.x, grasp.y))  # grasp point -> object centre
     turned = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
-    predicted = np.array([place.x, place.y]) + turned
-    miss = float(np.hypot(*(predicted - np.asarray(goal_segment.world_xy))))
-    if miss <= AT_GOAL_TOLERANCE:
-        return place
-    x, y = np.asarray(goal_segment.world_xy) - turned
-    return replace(place, x=float(x), y=float(y), centre_correction=miss)
+    miss = float(np.hypot(*(np.array([place.x, place.y]) + turned - np.asarray(goal_segment.world_xy))))
+    if miss > AT_GOAL_TOLERANCE or "rotation" in changes:  # the placer's place was for its own turn
+        changes["x"], changes["y"] = (float(v) for v in np.asarray(goal_segment.world_xy) - turned)
+        changes["centre_correction"] = miss
+    return replace(place, **changes) if changes else place
 
 
 def _loggable(why: dict) -> dict:

@@ -134,9 +134,11 @@ class PlaceDecision:
     score_map: np.ndarray = field(repr=False)  # (R, h, w) similarity minus occupancy
     similarity_map: np.ndarray = field(repr=False)  # (R, h, w) probabilities
     cell: tuple[int, int, int] = (0, 0, 0)  # (rotation, row, col) on the feature grid
-    # m: set when the agent moved (x, y) so that the object's centre lands on its matched goal
-    # object's centre (how far off the placer's own place would have left it).
+    # Set where the agent's check against the matched goal object changed the place: how far
+    # (m) the placer's place would have left the object's centre off the goal's, and the goal
+    # overlap (IoU) at the placer's turn and at the registration's that replaced it.
     centre_correction: float | None = None
+    turn_from_registration: tuple | None = None
 
     def summary(self) -> dict:
         out = {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
@@ -144,6 +146,8 @@ class PlaceDecision:
                "cell": list(self.cell)}
         if self.centre_correction is not None:
             out["centre_correction_m"] = self.centre_correction
+        if self.turn_from_registration is not None:
+            out["turn_from_registration_iou"] = list(self.turn_from_registration)
         return out
 
 
