@@ -177,3 +177,11 @@ def test_a_tool_the_placer_matched_end_for_end_is_turned_the_way_its_goal_mask_s
     centre = np.array([fixed.x, fixed.y]) + (c * off[0] - s * off[1], s * off[0] + c * off[1])
     assert np.hypot(*(centre - goal.world_xy)) < 0.003
     assert "turn_from_registration_iou" in fixed.summary()
+
+
+def test_the_step_budget_counts_executed_actions_and_caps_failed_plans():
+    from tamp_rearr.sim.env import FAILED_PLANS_PER_ACTION, budget_left
+
+    step = lambda executed: SimpleNamespace(executed=executed)  # noqa: E731
+    assert budget_left([step(True)] * 3 + [step(False)] * 5, 10) == 7
+    assert budget_left([step(False)] * (FAILED_PLANS_PER_ACTION * 10), 10) == 0

@@ -35,6 +35,15 @@ def push_signal(before_depth: np.ndarray, after_depth: np.ndarray, motion) -> tu
     return changed, changed >= motion.push_changed_pixels
 
 
+def budget_left(log, step_budget: int) -> int:
+    """Actions left of an episode's step budget. The budget counts executed actions (the
+    paper's planning steps); a plan that failed before anything moved (an unreachable grasp)
+    costs none, but such attempts are capped at FAILED_PLANS_PER_ACTION per budgeted action,
+    so that an episode ends."""
+    executed = sum(1 for s in log if s.executed)
+    return min(step_budget - executed, FAILED_PLANS_PER_ACTION * step_budget - len(log))
+
+
 @dataclass(frozen=True)
 class Action:
     """One primitive in world coordinates. GRASP: TCP at (x, y, z), jaw yaw theta; `then` is
@@ -111,12 +120,7 @@ class SimEnv:
 
     @property
     def budget_left(self) -> int:
-        """Actions left. The budget counts executed actions (the paper's planning steps); a
-        plan that failed before anything moved (an unreachable grasp) costs none, but such
-        attempts are capped at FAILED_PLANS_PER_ACTION per budgeted action, so an episode ends."""
-        executed = sum(1 for s in self.log if s.executed)
-        attempts_left = FAILED_PLANS_PER_ACTION * self.scenario.step_budget - len(self.log)
-        return min(self.scenario.step_budget - executed, attempts_left)
+        return budget_left(self.log, self.scenario.step_budget)
 
     def execute(self, action: Action, decision: dict | None = None) -> StepRecord:
         start = time.perf_counter()

@@ -12,7 +12,7 @@ import time
 from dataclasses import asdict
 
 from tamp_rearr.config import Scenario
-from tamp_rearr.sim.env import Action, StepRecord, push_signal
+from tamp_rearr.sim.env import Action, StepRecord, budget_left, push_signal
 
 
 class HandEnv:
@@ -43,7 +43,7 @@ class HandEnv:
 
     @property
     def budget_left(self) -> int:
-        return self.scenario.step_budget - len(self.log)
+        return budget_left(self.log, self.scenario.step_budget)
 
     def objects_left(self) -> list[str]:
         return list(self.world.in_scene())
