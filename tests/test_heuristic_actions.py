@@ -55,3 +55,22 @@ def test_a_tall_thin_box_is_pushed_along_its_length_not_over_its_narrow_side():
     assert all("may tip" in p.why for p in pushes[4:])
     hm, seg = box_scene(0.035, 0.110, 0.020, yaw=1.2)  # the same footprint, flat: any way will do
     assert not any("may tip" in p.why for p in push_proposals(hm, seg))
+
+
+def test_grasps_that_cannot_be_planned_go_through_every_proposal_before_a_push():
+    from tamp_rearr.policy.action_selection import MAX_GRASP_FAILURES, HeuristicActions, ObjectHistory
+
+    hm, seg = box_scene(0.035, 0.110, 0.089)
+    n = len(grasp_proposals(hm, seg))
+    assert n > MAX_GRASP_FAILURES
+    sel, history = HeuristicActions(), ObjectHistory()
+    seen = []
+    for _ in range(n):
+        p, _ = sel.decide(hm, None, seg, history)
+        seen.append(p.why)
+        history.plan_failures += 1
+    assert len(set(seen)) == n  # each proposal once, in turn
+    assert sel.decide(hm, None, seg, history)[0].kind == "PUSH"
+    # Grasps that went down and came back empty: a push after three.
+    history = ObjectHistory(grasp_failures=MAX_GRASP_FAILURES)
+    assert sel.decide(hm, None, seg, history)[0].kind == "PUSH"

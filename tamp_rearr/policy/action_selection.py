@@ -9,7 +9,8 @@ Two selectors with one interface (`perception.actions` in a scenario):
   Grasps that already failed on this object are masked out around their cell (2 cm) and
   rotation (+-1), so a repeated observation does not repeat a failed action.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
-  proposals across the segment's minor axis in turn, a push after `MAX_GRASP_FAILURES`.
+  proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
+  grasps that closed on nothing or once every proposal has failed.
 
 `decide` returns a `Proposal` and a dict for the step record (the Q-map choice carries its
 maps, for the overlays).
@@ -39,7 +40,8 @@ PUSH_EDGE_MARGIN = 0.05
 class ObjectHistory:
     """What was tried on one object (by the agent's object key)."""
 
-    grasp_failures: int = 0
+    grasp_failures: int = 0  # grasps that went down and came back empty
+    plan_failures: int = 0  # grasps that could not be planned (nothing moved)
     pushes: int = 0
     failed_grasps: list = field(default_factory=list)  # (x, y, rotation index or None)
 
@@ -51,8 +53,12 @@ class HeuristicActions:
         """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the selector's choice)."""
         proposals = [] if force == "PUSH" or (history.grasp_failures >= MAX_GRASP_FAILURES and force != "GRASP") \
             else grasp_proposals(hm, seg)
-        if proposals:
-            p = proposals[history.grasp_failures % len(proposals)]
+        # Each failed grasp moves on to the next proposal; one that could not even be planned
+        # costs nothing, so the whole list is tried before a push, but three that went down
+        # and closed on nothing call for a push.
+        tried = history.grasp_failures + history.plan_failures
+        if proposals and (tried < len(proposals) or force == "GRASP"):
+            p = proposals[tried % len(proposals)]
             return p, {"selector": self.name, "proposal": p.why}
         pushes = push_proposals(hm, seg) if force != "GRASP" else []
         if not pushes:

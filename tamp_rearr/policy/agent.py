@@ -40,7 +40,7 @@ MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left
 MAX_OCCUPANT_PUSHES = 2
 # Proposals tried in one decision when planning fails before anything moves (an unreachable
 # grasp pose): the scene is unchanged, so the next proposal needs no new image.
-MAX_PLANS_PER_DECISION = 4
+MAX_PLANS_PER_DECISION = 8
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
@@ -216,7 +216,10 @@ class SelectiveRearrangementAgent:
                                    place, why.get("qchoice"))
             if record.success:
                 break
-            history.grasp_failures += 1
+            if record.executed:
+                history.grasp_failures += 1
+            else:
+                history.plan_failures += 1
             history.failed_grasps.append((grasp.x, grasp.y, why.get("q", {}).get("rotation")))
             if record.executed or env.budget_left <= 0:
                 return None  # the hand went down and came back empty: look again
@@ -230,7 +233,7 @@ class SelectiveRearrangementAgent:
             place = place_for(seg_index, seg, grasp)
         else:
             return None
-        history.grasp_failures = 0
+        history.grasp_failures = history.plan_failures = 0
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
@@ -250,7 +253,7 @@ class SelectiveRearrangementAgent:
             if push is None or (push.x, push.y, push.theta) == tried:
                 break  # no other push to offer
         if record.success:
-            history.grasp_failures = 0  # it moved: grasps get a fresh chance
+            history.grasp_failures = history.plan_failures = 0  # it moved: grasps get a fresh chance
             history.failed_grasps.clear()
         return None
 

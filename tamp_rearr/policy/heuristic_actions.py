@@ -44,12 +44,10 @@ def _top(hm, mask) -> float:
     return float(np.percentile(hm.height[mask], 95))
 
 
-def grasp_proposals(hm, segment) -> list[Proposal]:
-    """Top-down grasps of a segment, best first."""
-    mask = segment.mask
-    top = _top(hm, mask)
-    # Spans from the cells the camera saw: the heightmap fills an object's occlusion shadow
-    # from its top, which widens the mask away from the camera by up to a centimetre.
+def _seen_cells(hm, mask):
+    """World (x, y) of the mask's cells that the camera saw. Spans come from these: the
+    heightmap fills an object's occlusion shadow from its top, which widens the mask away
+    from the camera by up to a centimetre or two."""
     seen = mask
     if hm.observed is not None:
         from scipy.ndimage import binary_closing
@@ -57,8 +55,14 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
         closed = binary_closing(mask & hm.observed, iterations=1)  # gaps between pixels
         if closed.sum() >= 0.5 * mask.sum():
             seen = closed
-    rows, cols = np.nonzero(seen)
-    xs, ys = hm.grid.to_world(rows, cols)
+    return hm.grid.to_world(*np.nonzero(seen))
+
+
+def grasp_proposals(hm, segment) -> list[Proposal]:
+    """Top-down grasps of a segment, best first."""
+    mask = segment.mask
+    top = _top(hm, mask)
+    xs, ys = _seen_cells(hm, mask)
     cx, cy = float(xs.mean()), float(ys.mean())  # the seen part's centre (no shadow bias)
     pts = np.stack([xs - cx, ys - cy], axis=1)
     # The narrowest direction near the mask's principal axes (second moments are a few degrees
@@ -76,23 +80,23 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
         return float(np.ptp(pts @ np.array([np.sin(a), -np.cos(a)]))) + hm.grid.resolution
 
     # The jaw closes along the TCP's y axis, at yaw - pi/2: across the minor axis is yaw = major
-    # angle. Alternatives turn the jaw first (another yaw may be reachable where this one is
-    # not), then slide along the object.
+    # angle.
     if span_minor <= JAW_LIMIT:
         out.append(Proposal("GRASP", cx, cy, z, float(angle), "minor axis"))
-    turns = [(np.pi / 2, "major axis")]
-    # A slightly turned jaw, for a neighbour that stands where a finger would go down (only
-    # while the turned jaw still clears the object by a centimetre).
-    turns += [(t, f"minor axis turned {np.degrees(t):+.0f} deg") for t in (YAW_DODGE, -YAW_DODGE)
-              if span_across(angle + t) <= JAW_LIMIT - 0.01]
-    turns += [(np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")]
-    for turn, why in turns:
-        if span_across(angle + turn) <= JAW_LIMIT:
-            out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
-    if span_minor <= JAW_LIMIT:
+        # Where that one is blocked (a neighbour where a finger goes down, the wrist's limit):
+        # the jaw turned a little while it still clears the object by a centimetre, and the
+        # jaw slid along a long object, in turn.
+        dodges = [Proposal("GRASP", cx, cy, z, float(angle + t), f"minor axis turned {np.degrees(t):+.0f} deg")
+                  for t in (YAW_DODGE, -YAW_DODGE) if span_across(angle + t) <= JAW_LIMIT - 0.01]
+        slides = []
         for t in (-0.25, 0.25):
             p = np.array([cx, cy]) + t * 0.5 * span_major * major
-            out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle), f"minor axis, {t:+.2f}"))
+            slides.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle), f"minor axis, {t:+.2f}"))
+        for pair in zip(dodges + [None] * 2, slides):
+            out += [q for q in pair if q is not None]
+    for turn, why in ((np.pi / 2, "major axis"), (np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")):
+        if span_across(angle + turn) <= JAW_LIMIT:
+            out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
     if span_minor > JAW_LIMIT:
         # Too wide for the jaw: straddle the rim, the fingers across the wall.
         z = max(MIN_Z, top - 0.012)
@@ -114,7 +118,8 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
     xs, ys = grid.to_world(rows, cols)
     pts = np.stack([xs - cx, ys - cy], axis=1)
     minor = np.array([-np.sin(segment.angle), np.cos(segment.angle)])
-    width = float(np.ptp(pts @ minor)) + grid.resolution
+    sx_, sy_ = _seen_cells(hm, segment.mask)
+    width = float(np.ptp(np.stack([sx_, sy_], axis=1) @ minor)) + grid.resolution
     tippy = segment.max_height > PUSH_CONTACT_TOP and PUSH_FRICTION * PUSH_CONTACT_TOP > width / 2
     scored = []
     for angle in np.arange(8) * np.pi / 4:
