@@ -185,3 +185,12 @@ def test_the_step_budget_counts_executed_actions_and_caps_failed_plans():
     step = lambda executed: SimpleNamespace(executed=executed)  # noqa: E731
     assert budget_left([step(True)] * 3 + [step(False)] * 5, 10) == 7
     assert budget_left([step(False)] * (FAILED_PLANS_PER_ACTION * 10), 10) == 0
+
+
+def test_an_object_with_its_goal_taken_and_no_free_buffer_spot_is_not_picked_up_only_to_be_put_back(monkeypatch):
+    agent, scene = scripted_agent(monkeypatch, "BUFFER")
+    scene.occupant = _segment(HeightmapGrid.for_world(agent.scenario.world), 1, 0.30, 0.25, (40.0, 40.0, 200.0))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)  # the table is full
+    agent.run(scene)
+    assert not [e for e in scene.log if e[:2] == ("GRASP", "target")], scene.log
+    assert agent.stop_reason.startswith("gave up")

@@ -210,6 +210,12 @@ class SelectiveRearrangementAgent:
         history = memory.history(key)
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg)
+            if plan[0][0] == "RETURN":
+                # Its goal spot is taken and no buffer spot is free: picking it up would only
+                # put it back. It waits until some action changes the scene.
+                memory.attempts[key] -= 1
+                memory.deferred.add(key)
+                return None
             then = plan[0][1]
             decision = {**base, "action": "GRASP", **_loggable(why), "place": place.summary()}
             record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision,
