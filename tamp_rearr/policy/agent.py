@@ -75,9 +75,10 @@ class AgentMemory:
     attempts: dict = field(default_factory=dict)  # object key -> actions spent on it
     histories: dict = field(default_factory=dict)  # object key -> ObjectHistory
     buffered: set = field(default_factory=set)  # keys of objects sitting in a buffer spot
-    # Keys of buffered objects whose goal spot is still blocked by something the agent cannot
-    # move: skipped until some action changes the scene (picking them up again would only
-    # carry them from one buffer to the next).
+    # Keys of objects that wait for their goal spot: buffered ones whose spot is still blocked
+    # by something the agent cannot move, and ones with their spot taken and no buffer spot
+    # free. Skipped until some action changes the scene (picking them up would only carry
+    # them from one buffer to the next, or put them back).
     deferred: set = field(default_factory=set)
 
     def history(self, key: str) -> ObjectHistory:
