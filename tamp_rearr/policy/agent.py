@@ -12,8 +12,13 @@ Swaps: when the placer finds the chosen object's goal spot occupied, the agent f
 to the occupant (the segment under the matched footprint), once; if that one is itself
 blocked (a cycle), the object goes to a buffer spot (free in the current image and clear of
 every goal-image object) and comes home once its spot is clear, which the sequencing sees as
-"not at its goal yet". Done: the sequencing finds nothing left to move (every goal object
-matched within tolerance and nothing else on the table), or the step budget is spent.
+"not at its goal yet". An object whose spot stays blocked by something no grasp moves (after
+two pushes of it), or whose spot is taken while no buffer spot is free, waits until the scene
+changes. A PLACE is checked against the matched goal object (its centre, and the turn by
+mask registration). A plan that fails before anything moves gives way to the selector's next
+proposal in the same decision. Done: the sequencing finds nothing left to move (every goal
+object matched within tolerance and nothing else on the table), or the step budget (executed
+actions) is spent, or every object left has had its attempts or waits.
 
 The agent sees the world only through the `Env` interface (observe, goal_observation,
 execute, holding, budget_left); every decision goes into its step's `StepRecord.decision`.
