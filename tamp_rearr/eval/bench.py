@@ -16,6 +16,7 @@ steps, each beside the paper's figure and, where the oracle was run, the oracle'
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 import traceback
@@ -79,20 +80,11 @@ def episode_folder(out: Path, cell: Cell, seed_offset: int, index: int) -> Path:
     return Path(out) / cell.name / f"seed_{seed_offset}" / f"episode_{index:04d}"
 
 
-_WORKER_CODE_VERSION: str | None = None
-
-
+@functools.cache
 def code_version() -> str:
     """The commit this worker's code came from (`+dirty` when the tree had changes), so a
     benchmark that resumes across code changes says which episodes ran on what; "unknown"
     outside a checkout. Read once per worker, at its first episode, when it imports the code."""
-    global _WORKER_CODE_VERSION
-    if _WORKER_CODE_VERSION is None:
-        _WORKER_CODE_VERSION = _git_version()
-    return _WORKER_CODE_VERSION
-
-
-def _git_version() -> str:
     import subprocess
 
     root = Path(__file__).resolve().parents[2]

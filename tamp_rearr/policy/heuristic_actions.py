@@ -10,6 +10,7 @@ Everything comes from the heightmap and the segment (no simulator state).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import zip_longest
 
 import numpy as np
 
@@ -92,7 +93,7 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
         for t in (-0.25, 0.25):
             p = np.array([cx, cy]) + t * 0.5 * span_major * major
             slides.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle), f"minor axis, {t:+.2f}"))
-        for pair in zip(dodges + [None] * 2, slides):
+        for pair in zip_longest(dodges, slides):
             out += [q for q in pair if q is not None]
     for turn, why in ((np.pi / 2, "major axis"), (np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")):
         if span_across(angle + turn) <= JAW_LIMIT:
@@ -118,8 +119,8 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
     xs, ys = grid.to_world(rows, cols)
     pts = np.stack([xs - cx, ys - cy], axis=1)
     minor = np.array([-np.sin(segment.angle), np.cos(segment.angle)])
-    sx_, sy_ = _seen_cells(hm, segment.mask)
-    width = float(np.ptp(np.stack([sx_, sy_], axis=1) @ minor)) + grid.resolution
+    seen = np.stack(_seen_cells(hm, segment.mask), axis=1)
+    width = float(np.ptp(seen @ minor)) + grid.resolution
     tippy = segment.max_height > PUSH_CONTACT_TOP and PUSH_FRICTION * PUSH_CONTACT_TOP > width / 2
     scored = []
     for angle in np.arange(8) * np.pi / 4:
