@@ -29,12 +29,13 @@ class ScriptedScene:
     """A target whose goal spot is covered by a non-target that no grasp can take and no push
     moves (stuck): the env side (observe, execute, holding, budget) and the perception side."""
 
-    def __init__(self, grid, budget=40, unreachable_grasps=0):
+    def __init__(self, grid, budget=40, unreachable_grasps=0, place_refusals=0):
         self.target = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
         self.occupant = _segment(grid, 1, 0.55, 0.10, (40.0, 40.0, 200.0))
         self.goal = _segment(grid, 0, 0.55, 0.10, (200.0, 40.0, 40.0))
         self.budget, self.log, self.holding = budget, [], False
         self.unreachable_grasps = unreachable_grasps  # the target's first grasps cannot be planned
+        self.place_refusals = place_refusals  # the first placements at the goal cannot be planned
         self.observations = 0
         self.done = False  # the target is home: sequencing finds nothing left
 
@@ -58,9 +59,13 @@ class ScriptedScene:
             self.unreachable_grasps -= near_target and not executed
             success = near_target and executed  # the occupant slips out of every grasp
             self.holding = success
+        elif action.kind == "PLACE" and self.place_refusals > 0 and np.hypot(
+                action.x - self.goal.world_xy[0], action.y - self.goal.world_xy[1]) < 0.02:
+            self.place_refusals -= 1
+            executed = success = False  # planning failed: still holding it
         else:  # PLACE / PUSH: done, but the occupant does not budge
             success = True
-            self.done |= action.kind == "PLACE" and decision.get("why") == "goal spot free: place it"
+            self.done |= action.kind == "PLACE" and decision.get("why", "").startswith("goal spot free")
             self.holding = False
         self.log.append((action.kind, "target" if near_target else "occupant", decision.get("why"), executed,
                          self.observations))
@@ -194,3 +199,15 @@ def test_an_object_with_its_goal_taken_and_no_free_buffer_spot_is_not_picked_up_
     agent.run(scene)
     assert not [e for e in scene.log if e[:2] == ("GRASP", "target")], scene.log
     assert agent.stop_reason.startswith("gave up")
+
+
+def test_a_goal_placement_that_cannot_be_planned_is_tried_turned_before_the_object_goes_back(monkeypatch):
+    # In a benchmark episode the hand's body met a tall neighbour at the goal's yaw, the
+    # strawberry went back to its pick-up spot, and the agent repeated that until the budget
+    # was gone; 20 degrees off, the same spot was reachable.
+    agent, scene = scripted_agent(monkeypatch, "PLACE", place_refusals=2)
+    agent.run(scene)
+    places = [e for e in scene.log if e[0] == "PLACE"]
+    assert [e[3] for e in places] == [False, False, True], scene.log
+    assert places[-1][2] == "goal spot free, but not reachable at the goal's yaw: place it turned"
+    assert scene.done and len([e for e in scene.log if e[0] == "GRASP"]) == 1

@@ -74,3 +74,19 @@ def test_grasps_that_cannot_be_planned_go_through_every_proposal_before_a_push()
     # Grasps that went down and came back empty: a push after three.
     history = ObjectHistory(grasp_failures=MAX_GRASP_FAILURES)
     assert sel.decide(hm, None, seg, history)[0].kind == "PUSH"
+
+
+def test_pushes_towards_the_edge_of_view_rank_last():
+    # In a 16-20-object episode, pushes next to the workspace's far edge shoved a sugar box off
+    # the table. A box 4 cm from the far edge (x = 0.70): no push heads that way first.
+    from tamp_rearr.policy.heuristic_actions import push_proposals
+
+    hm, seg = box_scene(0.05, 0.05, 0.05, x=0.635, y=0.0, yaw=0.0)
+    pushes = push_proposals(hm, seg)
+    towards = [p for p in pushes if np.cos(p.theta) > 0.5]  # the three pushes with +x in them
+    assert len(towards) == 3 and pushes[-3:] == towards
+    assert all("towards the edge of view" in p.why for p in towards)
+    assert not any("edge" in p.why for p in pushes[:-3])
+    # In the middle of the table, no push is flagged.
+    hm, seg = box_scene(0.05, 0.05, 0.05, x=0.47, y=0.0, yaw=0.0)
+    assert not any("edge" in p.why for p in push_proposals(hm, seg))

@@ -11,6 +11,7 @@ from tamp_rearr.motion.planner import path_clearance, plan_transfer, timed_line
 from tamp_rearr.motion.planning_scene import build_planning_scene
 from tamp_rearr.motion.primitives import PandaPrimitives
 from tamp_rearr.policy.oracle import _tcp_from_in_hand, grasp_candidates
+from tamp_rearr.sim.footprint import long_axis
 from tamp_rearr.sim.metrics import in_bin, yaw_error
 from tamp_rearr.sim.world import World
 from tamp_rearr.types import PlanarPose
@@ -21,7 +22,8 @@ WORLD = WorldConfig()
 @pytest.fixture(scope="module")
 def cell():
     lib = builtin_library()
-    models = {n: lib[n] for n in ("foam_brick", "sugar_box", "mustard_bottle", "tomato_soup_can")}
+    models = {n: lib[n] for n in ("foam_brick", "sugar_box", "mustard_bottle", "tomato_soup_can",
+                                     "phillips_screwdriver")}
     world = World(WORLD, list(models.values()))
     return world, models, PandaPrimitives(world, models, WORLD, MotionConfig())
 
@@ -51,6 +53,34 @@ def test_grasp_lifts_the_box_and_discard_drops_it_in_the_bin(cell):
     world.advance(0.5)
     assert in_bin(world.planar_pose("foam_brick"), WORLD)
     assert robot.held is None
+
+
+def test_a_long_object_is_let_go_lengthwise_and_low_over_the_bin(cell):
+    # A 20 cm screwdriver is almost as wide as the bin (24 cm): carried across it and dropped
+    # from 30 cm, one bounced onto the rim in a benchmark episode and stayed there. It is
+    # now turned to lie along the bin's long side and let go a few cm above the rim.
+    world, models, robot = cell
+    reset(world, robot, {"phillips_screwdriver": PlanarPose(0.488, -0.055, 0.0, -2.297)})
+    assert robot.grasp(0.508, -0.033, 0.012, 0.844).held == "phillips_screwdriver"
+    at_release = {}
+    release = robot._release
+
+    def spy(out, extra=0.0):
+        pose = world.pose("phillips_screwdriver")
+        axis = world.planar_pose("phillips_screwdriver").yaw + long_axis(models["phillips_screwdriver"].footprint)
+        at_release.update(axis=axis, z=pose.translation()[2])
+        release(out, extra)
+
+    robot._release = spy
+    try:
+        out = robot.discard()
+    finally:
+        del robot._release
+    assert out.executed, out.reason
+    assert abs(np.sin(at_release["axis"])) < np.sin(np.radians(10))  # along the bin's x side
+    assert at_release["z"] < WORLD.bin_size[2] + 0.12  # let go low (it was ~0.3 m)
+    world.advance(0.5)
+    assert in_bin(world.planar_pose("phillips_screwdriver"), WORLD), world.planar_pose("phillips_screwdriver")
 
 
 def test_placed_object_lands_within_1cm_and_5deg(cell):

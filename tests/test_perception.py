@@ -73,3 +73,18 @@ def test_goal_matching_tells_targets_from_non_targets(scene):
             assert g is not None and goal_name[g] == name[s.label]
         else:
             assert g is None, f"{name[s.label]} is not in the goal"
+
+
+def test_goal_matching_keeps_a_target_seen_from_the_side_near_the_edge_of_view(generators):
+    # Episode 15 of table2_3to7: the potted meat can starts near the edge of the camera's
+    # view, which shows its blue label where the goal image shows its grey lid; its one
+    # plausible pair cost just over MAX_COST and it was binned as "not in the goal".
+    gen = generators("table2_3to7")
+    ep = gen.generate(15)
+    seg = OracleSegmenter()
+    current, goal = seg.segment(make_heightmap(ep.initial, GRID)), seg.segment(make_heightmap(ep.goal, GRID))
+    name = {gen.world.objects[n].label: n for n in ep.spec.objects}
+    goal_name = {g.index: name[g.label] for g in goal}
+    matching = match_to_goal(current, goal)
+    for s in current:
+        assert goal_name.get(matching.goal_of[s.index]) == name[s.label], name[s.label]

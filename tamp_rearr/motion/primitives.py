@@ -32,6 +32,7 @@ OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
+BIN_DROP_CLEARANCE = 0.05  # m between the held object's bottom and the bin's rim at release
 
 
 def move_fingers(world, finger: float, duration: float) -> None:
@@ -342,26 +343,49 @@ class PandaPrimitives:
             return self._finish(out)
         (bx, by), (_, _, h) = self.wcfg.bin_center, self.wcfg.bin_size
         scene = self._scene()
-        yaw_now = float(np.arctan2(self.world.tcp_pose().rotation().matrix()[1, 0],
-                                   self.world.tcp_pose().rotation().matrix()[0, 0]))
-        target = None
-        for yaw in (yaw_now, 0.0, np.pi / 2, -np.pi / 2):
-            target = self._ik(scene, (bx, by, max(self.cfg.safe_height, h + 0.2)), yaw, self.world.arm_positions(),
-                              0.005, FINGERS_CLOSED, out)
-            if target.success:
+        # Let go low, the held object's bottom a few cm above the rim (it hangs about as far
+        # below the TCP as the TCP was above the table at pick-up): a long drop bounces
+        # objects out. The old, high release point stays as the fallback.
+        high = max(self.cfg.safe_height, h + 0.2)
+        heights = [z for z in (h + BIN_DROP_CLEARANCE + (self.grasp_tcp_height or high), high) if z <= high]
+        reason = "no release height tried"
+        for z in heights:  # at each height, the first reachable yaw; then a transfer to it
+            target = None
+            for yaw in self._bin_yaws():
+                target = self._ik(scene, (bx, by, z), yaw, self.world.arm_positions(), 0.005, FINGERS_CLOSED, out)
+                if target.success:
+                    break
+            if not target.success:
+                reason = f"bin unreachable: {target.reason}"
+                continue
+            plan = self._transfer(scene, target.q_arm, FINGERS_CLOSED, out)
+            if plan.success:
                 break
-        if not target.success:
-            out.reason = f"bin unreachable: {target.reason}"
-            return self._finish(out)
-        plan = self._transfer(scene, target.q_arm, FINGERS_CLOSED, out)
-        if not plan.success:
-            out.reason = plan.reason
+            reason = plan.reason
+        else:
+            out.reason = reason
             return self._finish(out)
         out.executed = True
         self._release(out, extra=0.4)
         self.go_observe(out)
         out.reason = "dropped into the bin"
         return self._finish(out)
+
+    def _bin_yaws(self) -> list[float]:
+        """Hand yaws to try over the bin, best first: those that lay the held object's long
+        side along the bin's long side (a 20 cm screwdriver dropped across a 24 cm bin can
+        bounce onto the rim and stay there), then the hand's yaw as it is, then the axes."""
+        from tamp_rearr.sim.footprint import long_axis
+
+        tcp = self.world.tcp_pose().rotation().matrix()
+        yaw_now = float(np.arctan2(tcp[1, 0], tcp[0, 0]))
+        lx, ly, _ = self.wcfg.bin_size
+        bin_axis = 0.0 if lx >= ly else np.pi / 2
+        held_axis = self.world.planar_pose(self.held).yaw + long_axis(self.models[self.held].footprint)
+        # Turning the hand by d turns what it holds by d (about the vertical).
+        d = float(np.arctan2(np.sin(2 * (bin_axis - held_axis)), np.cos(2 * (bin_axis - held_axis)))) / 2
+        aligned = [yaw_now + d, yaw_now + d + np.pi]
+        return [float(np.arctan2(np.sin(y), np.cos(y))) for y in aligned + [yaw_now, 0.0, np.pi / 2, -np.pi / 2]]
 
     def release(self) -> MotionOutcome:
         """Open the jaw where the hand is (a last resort when nothing can be carried anywhere)."""

@@ -5,6 +5,12 @@ histogram, Bhattacharyya distance) and shape (height, footprint extents; areas a
 because clutter hides parts of objects). The assignment that minimises the total cost
 (Hungarian) pairs them; a pair costing more than `max_cost` is refused, and a current
 object left without a goal object is "not in the goal": a non-target, to be discarded.
+
+A refused pair is still taken when it is distinctive: both left over, cheaper than
+`DISTINCT_COST`, and at most half the cost of any other pairing either side could make.
+The camera sees objects near the edge of the view partly from the side (a can's label
+instead of its lid), which costs a real pair more than `max_cost`, while a wrong pair
+rarely stands out from both its row and its column by that margin.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import numpy as np
 from tamp_rearr.perception.segmentation import Segment
 
 MAX_COST = 0.55
+DISTINCT_COST = 0.8
+DISTINCT_RATIO = 2.0  # every other pairing of either side costs at least this many times more
 
 
 def _bhattacharyya(p: np.ndarray, q: np.ndarray) -> float:
@@ -55,4 +63,14 @@ def match_to_goal(current: list[Segment], goal: list[Segment], max_cost: float =
         for r, c in zip(rows, cols):
             if costs[r, c] <= max_cost:
                 goal_of[current[r].index] = goal[c].index
+        taken = set(goal_of.values())
+        for r, c in np.ndindex(*costs.shape):  # at most one distinctive pair per row and column
+            if goal_of[current[r].index] is None and goal[c].index not in taken and _distinctive(costs, r, c):
+                goal_of[current[r].index] = goal[c].index
+                taken.add(goal[c].index)
     return Matching(goal_of, costs)
+
+
+def _distinctive(costs: np.ndarray, r: int, c: int) -> bool:
+    others = np.r_[np.delete(costs[r, :], c), np.delete(costs[:, c], r)]
+    return bool(costs[r, c] <= DISTINCT_COST and (others.size == 0 or others.min() >= DISTINCT_RATIO * costs[r, c]))

@@ -46,6 +46,7 @@ MAX_OCCUPANT_PUSHES = 2
 # Proposals tried in one decision when planning fails before anything moves (an unreachable
 # grasp pose): the scene is unchanged, so the next proposal needs no new image.
 MAX_PLANS_PER_DECISION = 8
+PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)  # fallback turns of a goal placement that fails to plan
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
@@ -324,6 +325,11 @@ class SelectiveRearrangementAgent:
         plan = []
         if place.kind == "PLACE":
             plan.append(("PLACE", ("place", place.x, place.y, grasp.theta + turn)))
+            # The hand may not fit down at that yaw (a tall neighbour in the way of its body,
+            # a joint limit); the same spot turned a little is still "at the goal" (the
+            # paper's completion is by position) and beats taking the object back.
+            plan += [("PLACE_TURNED", ("place", place.x, place.y, grasp.theta + turn + np.radians(d)))
+                     for d in PLACE_TURNS_DEG]
         if place.kind in ("PLACE", "BUFFER"):
             spot = self._buffer_spot(net_hm, seg, grasp)
             if spot is not None:
@@ -341,6 +347,7 @@ class SelectiveRearrangementAgent:
         _, x, y, yaw = then
         yaw = yaw + (grasp_yaw - grasp.theta)  # the executed grasp may be theta + pi
         why = {"PLACE": "goal spot free: place it",
+               "PLACE_TURNED": "goal spot free, but not reachable at the goal's yaw: place it turned",
                "BUFFER": "goal spot occupied (or placing failed): buffer it",
                "RETURN": "no placement reachable: put it back where it was"}[kind]
         return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why, kind

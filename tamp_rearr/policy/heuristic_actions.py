@@ -21,6 +21,13 @@ JAW_LIMIT = 0.079
 GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
 MIN_Z = 0.012  # m: fingertips above the table
 PUSH_BACK = 0.03  # m behind the object's edge where a push starts
+PUSH_LENGTH = 0.10  # m: the push primitive's stroke (motion.push_length)
+# m of room that must stay between a pushed object's front and the edge of the camera's view
+# (the workspace) after the push: an object shoved out of view is lost to the policy, and one
+# shoved past the table's edge falls. A push that ends against a neighbour shoves it on by the
+# stroke left, so it needs room for the neighbour too.
+EDGE_ROOM = 0.02
+NEIGHBOUR_ROOM = 0.08
 # The top of the closed fingertips' contact band while pushing (TCP 2.5 cm above the table,
 # pads reaching ~1 cm above it) and the object-table friction, for the tipping check.
 PUSH_CONTACT_TOP = 0.035
@@ -143,8 +150,24 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
         # fingers: a tall thin one is pushed along its length only.
         off_axis = abs((angle - segment.angle + np.pi / 2) % np.pi - np.pi / 2)
         tips = tippy and off_axis > PUSH_ALONG
-        score = free - (0.1 if start_blocked else 0.0) - (0.2 if tips else 0.0)
+        travel = PUSH_LENGTH - PUSH_BACK  # how far the object moves if nothing stops it
+        needed = travel + (EDGE_ROOM if free >= travel else NEIGHBOUR_ROOM)
+        to_edge = _room_to_edge(grid, cx, cy, ahead, d) < needed
+        score = free - (0.1 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if to_edge else 0.0)
         scored.append((score, Proposal("PUSH", float(sx), float(sy), 0.0, float(angle),
-                                       f"free {free:.2f} m" + (", may tip it" if tips else ""))))
+                                       f"free {free:.2f} m" + (", may tip it" if tips else "")
+                                       + (", towards the edge of view" if to_edge else ""))))
     scored.sort(key=lambda item: -item[0])
     return [p for _, p in scored]
+
+
+def _room_to_edge(grid, cx: float, cy: float, ahead: float, d: np.ndarray) -> float:
+    """Distance (m) from the object's front (`ahead` from its centre along d) to the edge of
+    the heightmap, i.e. of the camera's view of the workspace."""
+    room = np.inf
+    for c, dc, (lo, hi) in ((cx, d[0], grid.x_range), (cy, d[1], grid.y_range)):
+        if dc > 1e-9:
+            room = min(room, (hi - c) / dc)
+        elif dc < -1e-9:
+            room = min(room, (lo - c) / dc)
+    return float(room - ahead)

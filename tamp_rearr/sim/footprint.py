@@ -33,3 +33,11 @@ def inside(poly: np.ndarray, x_range, y_range, margin: float = 0.0) -> bool:
     """True when the polygon lies within the axis-aligned bounds, `margin` inside them."""
     return bool(poly[:, 0].min() >= x_range[0] + margin and poly[:, 0].max() <= x_range[1] - margin
                 and poly[:, 1].min() >= y_range[0] + margin and poly[:, 1].max() <= y_range[1] - margin)
+
+
+def long_axis(footprint: np.ndarray) -> float:
+    """Direction (rad, in [0, pi)) along which the footprint is longest, in its own frame."""
+    angles = np.radians(np.arange(0.0, 180.0, 1.0))
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    spans = np.ptp(np.asarray(footprint) @ directions.T, axis=0)
+    return float(angles[int(np.argmax(spans))])
