@@ -55,10 +55,10 @@ def test_grasp_lifts_the_box_and_discard_drops_it_in_the_bin(cell):
     assert robot.held is None
 
 
-def test_a_long_object_is_let_go_lengthwise_and_low_over_the_bin(cell):
+def test_a_long_object_is_let_go_lengthwise_over_the_bin(cell):
     # A 20 cm screwdriver is almost as wide as the bin (24 cm): carried across it and dropped
     # from 30 cm, one bounced onto the rim in a benchmark episode and stayed there. It is
-    # now turned to lie along the bin's long side and let go a few cm above the rim.
+    # now turned to lie along the bin's long side (30 cm) before it is let go.
     world, models, robot = cell
     reset(world, robot, {"phillips_screwdriver": PlanarPose(0.488, -0.055, 0.0, -2.297)})
     assert robot.grasp(0.508, -0.033, 0.012, 0.844).held == "phillips_screwdriver"
@@ -66,9 +66,8 @@ def test_a_long_object_is_let_go_lengthwise_and_low_over_the_bin(cell):
     release = robot._release
 
     def spy(out, extra=0.0):
-        pose = world.pose("phillips_screwdriver")
         axis = world.planar_pose("phillips_screwdriver").yaw + long_axis(models["phillips_screwdriver"].footprint)
-        at_release.update(axis=axis, z=pose.translation()[2])
+        at_release.update(axis=axis)
         release(out, extra)
 
     robot._release = spy
@@ -78,9 +77,35 @@ def test_a_long_object_is_let_go_lengthwise_and_low_over_the_bin(cell):
         del robot._release
     assert out.executed, out.reason
     assert abs(np.sin(at_release["axis"])) < np.sin(np.radians(10))  # along the bin's x side
-    assert at_release["z"] < WORLD.bin_size[2] + 0.12  # let go low (it was ~0.3 m)
     world.advance(0.5)
     assert in_bin(world.planar_pose("phillips_screwdriver"), WORLD), world.planar_pose("phillips_screwdriver")
+
+
+def test_objects_dropped_one_after_another_go_to_different_quarters_of_the_bin(cell):
+    # Dropped on one spot, objects pile up and the top of the pile stands above the rim (not
+    # in the bin by the metric's definition): in a benchmark episode a cup did.
+    world, models, robot = cell
+    names = ("foam_brick", "tomato_soup_can", "sugar_box")
+    reset(world, robot, {n: PlanarPose(0.42 + 0.1 * i, -0.1 + 0.12 * i, 0.0, 0.3) for i, n in enumerate(names)})
+    robot.discards = 0
+    spots = []
+    release = robot._release
+
+    def spy(out, extra=0.0):
+        spots.append(world.tcp_pose().translation()[:2].copy())
+        release(out, extra)
+
+    robot._release = spy
+    try:
+        for name in names:
+            assert grasp_object(robot, models, world, name).held == name
+            assert robot.discard().executed
+    finally:
+        del robot._release
+    world.advance(0.5)
+    poses = [world.planar_pose(n) for n in names]
+    assert all(in_bin(p, WORLD) for p in poses), poses
+    assert min(np.linalg.norm(a - b) for i, a in enumerate(spots) for b in spots[i + 1:]) > 0.05, spots
 
 
 def test_placed_object_lands_within_1cm_and_5deg(cell):

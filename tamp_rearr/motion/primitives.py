@@ -32,7 +32,10 @@ OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
-BIN_DROP_CLEARANCE = 0.05  # m between the held object's bottom and the bin's rim at release
+# The quarters of the bin that drops cycle through (signs along and across its long side), and
+# the room kept between a dropped object and the walls.
+BIN_SPOTS = ((1, 1), (-1, -1), (1, -1), (-1, 1))
+BIN_WALL_MARGIN = 0.015
 
 
 def move_fingers(world, finger: float, duration: float) -> None:
@@ -90,6 +93,7 @@ class PandaPrimitives:
         self.wcfg = world_config
         self.cfg = motion
         self.held: str | None = None
+        self.discards = 0  # objects dropped into the bin so far (each goes to the next quarter)
         self.grasp_tcp_height: float | None = None  # TCP height above the table at pick-up
 
     # -- helpers -----------------------------------------------------------------------------
@@ -343,33 +347,48 @@ class PandaPrimitives:
             return self._finish(out)
         (bx, by), (_, _, h) = self.wcfg.bin_center, self.wcfg.bin_size
         scene = self._scene()
-        # Let go low, the held object's bottom a few cm above the rim (it hangs about as far
-        # below the TCP as the TCP was above the table at pick-up): a long drop bounces
-        # objects out. The old, high release point stays as the fallback.
-        high = max(self.cfg.safe_height, h + 0.2)
-        heights = [z for z in (h + BIN_DROP_CLEARANCE + (self.grasp_tcp_height or high), high) if z <= high]
-        reason = "no release height tried"
-        for z in heights:  # at each height, the first reachable yaw; then a transfer to it
-            target = None
-            for yaw in self._bin_yaws():
-                target = self._ik(scene, (bx, by, z), yaw, self.world.arm_positions(), 0.005, FINGERS_CLOSED, out)
-                if target.success:
-                    break
-            if not target.success:
-                reason = f"bin unreachable: {target.reason}"
-                continue
-            plan = self._transfer(scene, target.q_arm, FINGERS_CLOSED, out)
-            if plan.success:
+        target = None
+        spots = [self._bin_spot(), (bx, by)]
+        for (x, y), yaw in ((spot, yaw) for spot in spots for yaw in self._bin_yaws()):
+            target = self._ik(scene, (x, y, max(self.cfg.safe_height, h + 0.2)), yaw, self.world.arm_positions(),
+                              0.005, FINGERS_CLOSED, out)
+            if target.success:
                 break
-            reason = plan.reason
-        else:
-            out.reason = reason
+        if not target.success:
+            out.reason = f"bin unreachable: {target.reason}"
+            return self._finish(out)
+        plan = self._transfer(scene, target.q_arm, FINGERS_CLOSED, out)
+        if not plan.success:
+            out.reason = plan.reason
             return self._finish(out)
         out.executed = True
+        self.discards += 1
         self._release(out, extra=0.4)
         self.go_observe(out)
         out.reason = "dropped into the bin"
         return self._finish(out)
+
+    def _bin_spot(self) -> tuple[float, float]:
+        """Where over the bin to let go: the quarters of the bin in turn (objects dropped on one
+        spot pile up, and the top of the pile stands above the rim), each as far out as
+        the held object, lying along the bin, fits inside the walls."""
+        from tamp_rearr.sim.footprint import long_axis, place
+
+        (bx, by), (lx, ly, _) = self.wcfg.bin_center, self.wcfg.bin_size
+        fp = np.asarray(self.models[self.held].footprint)
+        a = long_axis(fp)
+        length = float(np.ptp(fp @ np.array([np.cos(a), np.sin(a)])))
+        width = float(np.ptp(fp @ np.array([-np.sin(a), np.cos(a)])))
+        # The object hangs off the TCP by as much as the grasp was off its centre (a rim grasp).
+        p = self.world.planar_pose(self.held)
+        centre = place(fp, p.x, p.y, p.yaw).mean(axis=0)
+        off = float(np.hypot(*(centre - self.world.tcp_pose().translation()[:2])))
+        along, across = (lx, ly) if lx >= ly else (ly, lx)
+        room_along = max(0.0, min(along / 4, (along - length) / 2 - BIN_WALL_MARGIN - off))
+        room_across = max(0.0, min(across / 4, (across - width) / 2 - BIN_WALL_MARGIN - off))
+        sx, sy = BIN_SPOTS[self.discards % len(BIN_SPOTS)]
+        dx, dy = (sx * room_along, sy * room_across) if lx >= ly else (sy * room_across, sx * room_along)
+        return bx + dx, by + dy
 
     def _bin_yaws(self) -> list[float]:
         """Hand yaws to try over the bin, best first: those that lay the held object's long

@@ -100,6 +100,7 @@ class SimEnv:
     def reset(self, index: int) -> Observation:
         self.episode = self.generator.generate(index)
         self.robot.held = None
+        self.robot.discards = 0  # the bin is empty again
         self.log = []
         return self.episode.initial
 
