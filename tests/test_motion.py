@@ -108,6 +108,24 @@ def test_objects_dropped_one_after_another_go_to_different_quarters_of_the_bin(c
     assert min(np.linalg.norm(a - b) for i, a in enumerate(spots) for b in spots[i + 1:]) > 0.05, spots
 
 
+def test_a_toppled_object_is_known_by_its_whole_outline_when_grasped(cell):
+    # A mustard bottle lying on its side reaches 15 cm from its base, far outside its upright
+    # footprint: a grasp at its cap must leave the bottle itself out of the hand's clearance
+    # check, not count it as a neighbour in the way.
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    world, models, robot = cell
+    reset(world, robot, {})
+    world._parked.discard("mustard_bottle")
+    world.plant.SetFreeBodyPose(world.plant_context, world.objects["mustard_bottle"].body,
+                                RigidTransform(RollPitchYaw(np.pi / 2, 0.0, 0.4), [0.45, 0.0, 0.027]))
+    world.advance(0.3)
+    assert world.tilt("mustard_bottle") > np.radians(80)
+    cap = np.array([0.45, 0.0]) + 0.16 * np.array([np.sin(0.4), -np.cos(0.4)])  # its axis, turned
+    assert robot._object_at(*cap) == "mustard_bottle"
+    assert robot._object_at(0.45 - 0.2, 0.0) is None
+
+
 def test_placed_object_lands_within_1cm_and_5deg(cell):
     world, models, robot = cell
     reset(world, robot, {"sugar_box": PlanarPose(0.40, -0.15, 0.0, 0.3)})

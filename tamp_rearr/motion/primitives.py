@@ -198,16 +198,21 @@ class PandaPrimitives:
         return outcome
 
     def _object_at(self, x: float, y: float) -> str | None:
-        """The object whose footprint holds (x, y), the topmost if several (simulator truth,
-        used only to leave the grasped object out of the hand's clearance check)."""
-        from tamp_rearr.sim.footprint import place
+        """The object whose outline seen from above holds (x, y), the topmost if several
+        (simulator truth, used only to leave the grasped object out of the hand's clearance
+        check). The outline is its footprint prism (footprint from bottom to top) in its full
+        pose, so a toppled object's outline is right too."""
+        from tamp_rearr.assets.builtin_objects import _hull2d
 
         best, top = None, -1.0
         for name in self.world.in_scene():
-            p = self.world.planar_pose(name)
-            poly = place(self.models[name].footprint, p.x, p.y, p.yaw)
-            if _contains(poly, x, y) and p.z + self.models[name].height > top:
-                best, top = name, p.z + self.models[name].height
+            m = self.models[name]
+            fp = np.asarray(m.footprint)
+            corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
+            X = self.world.pose(name)
+            world = corners @ X.rotation().matrix().T + X.translation()
+            if _contains(_hull2d(world[:, :2]), x, y) and world[:, 2].max() > top:
+                best, top = name, float(world[:, 2].max())
         return best
 
     def _which_is_held(self) -> str | None:
