@@ -38,6 +38,17 @@ class PlanningScene:
         pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
         return float(min((p.distance for p in pairs), default=influence))
 
+    def clearance(self, q: np.ndarray, skip=(), influence: float = 0.05) -> float:
+        """Like min_distance, leaving out pairs with a geometry of the robot bodies named in
+        `skip` (the fingers of a push, which are meant to touch)."""
+        skipped = {g for name in skip
+                   for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(name, self.panda))}
+        self.plant.SetPositions(self.plant_context, q)
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
+        return float(min((p.distance for p in pairs if p.id_A not in skipped and p.id_B not in skipped),
+                         default=influence))
+
     def tcp_pose(self, q: np.ndarray):
         self.plant.SetPositions(self.plant_context, q)
         return self.plant.GetFrameByName("panda_hand_tcp").CalcPoseInWorld(self.plant_context)

@@ -32,6 +32,9 @@ OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
+FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
+PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
+PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
 # The quarters of the bin that drops cycle through (signs along and across its long side), and
 # the room kept between a dropped object and the walls.
 BIN_SPOTS = ((1, 1), (-1, -1), (1, -1), (-1, 1))
@@ -200,20 +203,37 @@ class PandaPrimitives:
     def _object_at(self, x: float, y: float) -> str | None:
         """The object whose outline seen from above holds (x, y), the topmost if several
         (simulator truth, used only to leave the grasped object out of the hand's clearance
-        check). The outline is its footprint prism (footprint from bottom to top) in its full
-        pose, so a toppled object's outline is right too."""
-        from tamp_rearr.assets.builtin_objects import _hull2d
-
+        check). The outline is its footprint prism in its full pose, so a toppled object's
+        outline is right too."""
         best, top = None, -1.0
         for name in self.world.in_scene():
             m = self.models[name]
-            fp = np.asarray(m.footprint)
-            corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
             X = self.world.pose(name)
-            world = corners @ X.rotation().matrix().T + X.translation()
-            if _contains(_hull2d(world[:, :2]), x, y) and world[:, 2].max() > top:
-                best, top = name, float(world[:, 2].max())
+            height = X.translation()[2] + m.height  # the top of it, near enough to rank by
+            if _contains(self._outline(name), x, y) and height > top:
+                best, top = name, height
         return best
+
+    def _objects_along(self, start, end, half_width: float) -> list[str]:
+        """The objects whose outline comes within `half_width` of the segment start -> end
+        (extended by a push's travel beyond it): what a push meets on its way."""
+        start, end = np.asarray(start, float), np.asarray(end, float)
+        d = (end - start) / max(np.linalg.norm(end - start), 1e-9)
+        n = np.array([-d[1], d[0]])
+        points = [start + s * d + w * n for s in np.arange(0.0, np.linalg.norm(end - start) + 0.03, 0.005)
+                  for w in (-half_width, 0.0, half_width)]
+        return [name for name in self.world.in_scene()
+                if any(_contains(self._outline(name), *p) for p in points)]
+
+    def _outline(self, name: str) -> np.ndarray:
+        """The object's outline seen from above (its footprint prism in its full pose)."""
+        from tamp_rearr.assets.builtin_objects import _hull2d
+
+        m = self.models[name]
+        fp = np.asarray(m.footprint)
+        corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
+        X = self.world.pose(name)
+        return _hull2d((corners @ X.rotation().matrix().T + X.translation())[:, :2])
 
     def _which_is_held(self) -> str | None:
         return object_between_fingers(self.world, self.cfg.grasp_width_threshold)
@@ -434,6 +454,7 @@ class PandaPrimitives:
         z = c.push_height
         end = (x + c.push_length * np.cos(theta), y + c.push_length * np.sin(theta))
         scene = self._scene()
+        hand_scene = self._scene(exclude=self._objects_along((x, y), end, PUSH_SWEEP_HALF_WIDTH))
         above = (x, y, z + c.approach_height)
         # The closed jaw is the same pusher turned by pi: either hand yaw will do, and the
         # wrist's joint limit often leaves only one of them reachable.
@@ -449,9 +470,17 @@ class PandaPrimitives:
                                              out, pieces=4)
             lift = stroke and self._straight(scene, (end[0], end[1], z), (end[0], end[1], z + c.approach_height),
                                              yaw, stroke[-1], FINGERS_CLOSED, out, pieces=2)
-            if down and stroke and lift:
+            if not (down and stroke and lift):
+                reasons.append(f"yaw {yaw:.2f}: push path beyond the joint limits")
+                continue
+            # The fingers are meant to touch what they push; the rest of the hand is not. At
+            # push height its body is 8 cm up and 20 cm wide: it would sweep a tall neighbour
+            # standing beside the stroke off its feet (one fell off the table that way).
+            clearance = min(hand_scene.clearance(np.r_[q, FINGERS_CLOSED, FINGERS_CLOSED], skip=FINGER_BODIES)
+                            for q in down + stroke + lift)
+            if clearance >= PUSH_HAND_CLEARANCE:
                 break
-            reasons.append(f"yaw {yaw:.2f}: push path beyond the joint limits")
+            reasons.append(f"yaw {yaw:.2f}: the hand (not the fingers) would hit a neighbour beside the stroke")
         else:
             out.reason = "; ".join(reasons)
             return self._finish(out)
