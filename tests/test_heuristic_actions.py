@@ -90,3 +90,20 @@ def test_pushes_towards_the_edge_of_view_rank_last():
     # In the middle of the table, no push is flagged.
     hm, seg = box_scene(0.05, 0.05, 0.05, x=0.47, y=0.0, yaw=0.0)
     assert not any("edge" in p.why for p in push_proposals(hm, seg))
+
+
+def test_pushes_that_could_not_be_planned_are_not_offered_again_in_the_same_scene():
+    # In a 16-20-object episode three pushes the hand could not make (a tall neighbour beside
+    # each stroke) were offered in turn, over and over, while five others were never tried.
+    from tamp_rearr.policy.action_selection import HeuristicActions, ObjectHistory
+
+    hm, seg = box_scene(0.05, 0.05, 0.05)
+    selector, history = HeuristicActions(), ObjectHistory()
+    offered = []
+    for _ in range(8):
+        push, _ = selector.decide(hm, None, seg, history, force="PUSH")
+        assert push is not None
+        offered.append((push.x, push.y, push.theta))
+        history.failed_pushes.append(offered[-1])
+    assert len(set(offered)) == 8  # every direction once
+    assert selector.decide(hm, None, seg, history, force="PUSH")[0] is None

@@ -42,8 +42,11 @@ class ObjectHistory:
 
     grasp_failures: int = 0  # grasps that went down and came back empty
     plan_failures: int = 0  # grasps that could not be planned (nothing moved)
-    pushes: int = 0
+    pushes: int = 0  # pushes executed
     failed_grasps: list = field(default_factory=list)  # (x, y, rotation index or None)
+    # Pushes (x, y, theta) that could not be planned in the scene as it is (an unreachable
+    # start, the hand against a tall neighbour): not offered again until the scene changes.
+    failed_pushes: list = field(default_factory=list)
 
 
 class HeuristicActions:
@@ -61,6 +64,7 @@ class HeuristicActions:
             p = proposals[tried % len(proposals)]
             return p, {"selector": self.name, "proposal": p.why}
         pushes = push_proposals(hm, seg) if force != "GRASP" else []
+        pushes = [p for p in pushes if (p.x, p.y, p.theta) not in history.failed_pushes]
         if not pushes:
             return None, {"selector": self.name, "proposal": "nothing to push"}
         p = pushes[history.pushes % min(3, len(pushes))]

@@ -141,6 +141,8 @@ class SelectiveRearrangementAgent:
                     return
             if any(t.record.executed for t in self.trace[seen:]):
                 memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
+                for history in memory.histories.values():
+                    history.failed_pushes.clear()  # and a push that could not be planned may be
             yield from self.trace[seen:]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
@@ -258,12 +260,12 @@ class SelectiveRearrangementAgent:
         for _ in range(MAX_PLANS_PER_DECISION):
             record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
                                    {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
-            history.pushes += 1
             if record.executed or env.budget_left <= 0:
+                history.pushes += record.executed
                 break
-            tried = (push.x, push.y, push.theta)
+            history.failed_pushes.append((push.x, push.y, push.theta))
             push, why = self.actions.decide(*seen, history, force="PUSH")
-            if push is None or (push.x, push.y, push.theta) == tried:
+            if push is None or (push.x, push.y, push.theta) in history.failed_pushes:
                 break  # no other push to offer
         if record.success:
             history.grasp_failures = history.plan_failures = 0  # it moved: grasps get a fresh chance
