@@ -33,10 +33,7 @@ class PlanningScene:
     def min_distance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the robot (with what it holds) and anything
         else at configuration q (9 values: arm and fingers); `influence` caps the search."""
-        self.plant.SetPositions(self.plant_context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
-        return float(min((p.distance for p in pairs), default=influence))
+        return self.clearance(q, (), influence)
 
     def clearance(self, q: np.ndarray, skip=(), influence: float = 0.05) -> float:
         """Like min_distance, leaving out pairs with a geometry of the robot bodies named in

@@ -207,10 +207,8 @@ class PandaPrimitives:
         outline is right too."""
         best, top = None, -1.0
         for name in self.world.in_scene():
-            m = self.models[name]
-            X = self.world.pose(name)
-            height = X.translation()[2] + m.height  # the top of it, near enough to rank by
-            if _contains(self._outline(name), x, y) and height > top:
+            outline, height = self._outline(name)
+            if _contains(outline, x, y) and height > top:
                 best, top = name, height
         return best
 
@@ -222,18 +220,24 @@ class PandaPrimitives:
         n = np.array([-d[1], d[0]])
         points = [start + s * d + w * n for s in np.arange(0.0, np.linalg.norm(end - start) + 0.03, 0.005)
                   for w in (-half_width, 0.0, half_width)]
-        return [name for name in self.world.in_scene()
-                if any(_contains(self._outline(name), *p) for p in points)]
+        met = []
+        for name in self.world.in_scene():
+            outline, _ = self._outline(name)
+            if any(_contains(outline, *p) for p in points):
+                met.append(name)
+        return met
 
-    def _outline(self, name: str) -> np.ndarray:
-        """The object's outline seen from above (its footprint prism in its full pose)."""
+    def _outline(self, name: str) -> tuple[np.ndarray, float]:
+        """The object's outline seen from above (its footprint prism in its full pose) and
+        the height of the prism's top corner."""
         from tamp_rearr.assets.builtin_objects import _hull2d
 
         m = self.models[name]
         fp = np.asarray(m.footprint)
         corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
         X = self.world.pose(name)
-        return _hull2d((corners @ X.rotation().matrix().T + X.translation())[:, :2])
+        world = corners @ X.rotation().matrix().T + X.translation()
+        return _hull2d(world[:, :2]), float(world[:, 2].max())
 
     def _which_is_held(self) -> str | None:
         return object_between_fingers(self.world, self.cfg.grasp_width_threshold)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.policy.heuristic_actions import Proposal, grasp_proposals, push_proposals
+from tamp_rearr.policy.heuristic_actions import PUSH_LENGTH, Proposal, grasp_proposals, push_proposals
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -32,7 +32,6 @@ FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves a
 # A Q-map push must end this far inside the workspace after its 10 cm stroke (the object it
 # moves is ahead of the fingers): in the first benchmark 15 % of the objects left the
 # workspace by pushes, which training rewarded as successful pushes (the depth changed).
-PUSH_LENGTH = 0.10
 PUSH_EDGE_MARGIN = 0.05
 
 
