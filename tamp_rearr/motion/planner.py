@@ -51,6 +51,34 @@ def timed_line(q0: np.ndarray, q1: np.ndarray, fraction: float = SPEED_FRACTION)
     return PiecewisePolynomial.CubicHermite([0.0, T], np.c_[q0, q1], np.c_[zeros, zeros])
 
 
+def timed_polyline(points, fraction: float = SPEED_FRACTION, samples_per_piece: int = 8):
+    """The joint-space polyline through `points` (the first is the start) played as one
+    rest-to-rest move: cubic in time along the path, within `fraction` of every joint's
+    velocity and acceleration limits. A chain of timed_lines stops at every waypoint; the
+    four-piece straight descent of a grasp took twice as long that way."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    pts = np.asarray(points, dtype=float)
+    steps = np.abs(np.diff(pts, axis=0))
+    # Path parameter s: seconds at full joint speed, so each joint moves at most V_MAX per unit s.
+    lengths = np.max(steps / V_MAX, axis=1)
+    keep = np.r_[True, lengths > 1e-9]
+    pts, lengths = pts[keep], lengths[lengths > 1e-9]
+    if len(pts) < 3:
+        return timed_line(pts[0], pts[-1], fraction)
+    knots = np.r_[0.0, np.cumsum(lengths)]
+    L = knots[-1]
+    rate = np.abs(np.diff(pts, axis=0)) / lengths[:, None]  # |dq/ds| on each piece, <= V_MAX
+    # s(t) = L (3 tau^2 - 2 tau^3) peaks at 1.5 L / T in speed and 6 L / T^2 in acceleration.
+    T = max(0.05, 1.5 * L / fraction, float(np.sqrt(6.0 * L * np.max(rate / A_MAX) / fraction)))
+    times = np.linspace(0.0, T, samples_per_piece * (len(pts) - 1) + 1)
+    tau = times / T
+    s = L * (3 * tau**2 - 2 * tau**3)
+    values = np.stack([np.interp(s, knots, pts[:, j]) for j in range(pts.shape[1])])
+    zeros = np.zeros((pts.shape[1], 1))
+    return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(times, values, zeros, zeros)
+
+
 def concatenate(segments):
     """One trajectory from segments played one after another."""
     from pydrake.trajectories import CompositeTrajectory, PiecewisePolynomial

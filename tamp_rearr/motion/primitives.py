@@ -20,7 +20,7 @@ import numpy as np
 from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, Q_READY
 from tamp_rearr.config import MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
-from tamp_rearr.motion.planner import Plan, concatenate, plan_transfer, timed_line
+from tamp_rearr.motion.planner import Plan, plan_transfer, timed_line, timed_polyline
 from tamp_rearr.motion.planning_scene import build_planning_scene
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
@@ -176,9 +176,7 @@ class PandaPrimitives:
         return qs
 
     def _follow_waypoints(self, qs, finger, outcome, fraction: float = 0.5, stop=None) -> bool:
-        points = [self.world.arm_positions()] + list(qs)
-        return self._follow(concatenate([timed_line(a, b, fraction) for a, b in zip(points[:-1], points[1:])]),
-                            finger, outcome, stop)
+        return self._follow(timed_polyline([self.world.arm_positions()] + list(qs), fraction), finger, outcome, stop)
 
     def _landed_on_top(self) -> bool:
         """The open fingertips press down on something (the jaw is not around the object)."""
