@@ -211,3 +211,67 @@ def test_a_goal_placement_that_cannot_be_planned_is_tried_turned_before_the_obje
     assert [e[3] for e in places] == [False, False, True], scene.log
     assert places[-1][2] == "goal spot free, but not reachable at the goal's yaw: place it turned"
     assert scene.done and len([e for e in scene.log if e[0] == "GRASP"]) == 1
+
+
+class BlockedThenFree:
+    """Two non-targets: the sequenced one has no grasp the arm can plan (neighbours in the way),
+    the next in the sequencer's order has."""
+
+    def __init__(self, grid):
+        self.blocked = _segment(grid, 0, 0.40, -0.15, (40.0, 200.0, 40.0))
+        self.free = _segment(grid, 1, 0.55, 0.10, (40.0, 40.0, 200.0))
+        self.log, self.holding, self.cleared = [], False, False
+
+    @property
+    def budget_left(self):
+        return 30 - sum(1 for e in self.log if e[2])
+
+    def goal_observation(self):
+        return "goal image"
+
+    def observe(self):
+        return "current image"
+
+    def execute(self, action, decision):
+        on_blocked = np.hypot(action.x - self.blocked.world_xy[0], action.y - self.blocked.world_xy[1]) < 0.05
+        executed = not (action.kind == "GRASP" and on_blocked)
+        if action.kind == "GRASP" and executed:
+            self.holding = True
+        elif action.kind == "DISCARD":
+            self.holding, self.cleared = False, True
+        self.log.append((action.kind, "blocked" if on_blocked else "free", executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        segments = [self.blocked] if self.cleared else [self.blocked, self.free]
+        return NextObject(chosen=None if self.cleared else 0, mask=self.blocked.mask, current_segments=segments,
+                          goal_segments=[], goal_of={}, scores={0: 0.9, 1: 0.5}, heightmap="heightmap")
+
+
+class GraspsThenPushes:
+    """Like the heuristic: grasps first, a push once two grasps of the object failed to plan."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None):
+        kind = "PUSH" if force == "PUSH" or history.plan_failures >= 2 else "GRASP"
+        return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.3 * history.plan_failures,
+                        "scripted"), {"proposal": kind}
+
+
+def test_an_object_no_grasp_can_reach_gives_way_to_the_next_one_before_it_is_pushed(monkeypatch):
+    sc = scenario_from_dict({"name": "scripted", "policy": "agent"})
+    grid = HeightmapGrid.for_world(sc.world)
+    scene = BlockedThenFree(grid)
+    monkeypatch.setattr(agent_module, "next_object", scene.next_object)
+    monkeypatch.setattr(agent_module, "make_heightmap", lambda obs, g: SimpleNamespace(
+        color=np.zeros((*g.shape, 3), np.uint8), height=np.zeros(g.shape, np.float32)))
+    agent = SelectiveRearrangementAgent(sc, placer=object(), similarity=lambda a, b: 0.0)
+    agent.actions = GraspsThenPushes()
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN", 0.0, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    # Two grasps of the sequenced object fail to plan; instead of pushing it, the agent takes
+    # the next object in order to the bin.
+    assert scene.log == [("GRASP", "blocked", False), ("GRASP", "blocked", False), ("GRASP", "free", True),
+                         ("DISCARD", "free", True)], scene.log

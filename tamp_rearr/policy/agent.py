@@ -53,6 +53,9 @@ WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # at least this, and better than the overlap at the placer's turn by the margin.
 REGISTRATION_MIN_OVERLAP = 0.5
 REGISTRATION_MARGIN = 0.15
+# Objects passed over in one scene because none of their grasps could be planned, before the
+# agent pushes the sequenced one instead.
+MAX_GRASP_BLOCKED = 3
 
 
 @dataclass
@@ -86,6 +89,11 @@ class AgentMemory:
     # free. Skipped until some action changes the scene (picking them up would only carry
     # them from one buffer to the next, or put them back).
     deferred: set = field(default_factory=set)
+    # Keys of objects none of whose grasps could be planned in this scene (neighbours in the
+    # way, joint limits): the next object in the sequencer's order gets its turn before any
+    # of them is pushed. In 17-object clutter one such object took five rounds of four failed
+    # grasps and a push while the next in order could be grasped at once.
+    grasp_blocked: set = field(default_factory=set)
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -141,6 +149,7 @@ class SelectiveRearrangementAgent:
                     return
             if any(t.record.executed for t in self.trace[seen:]):
                 memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
+                memory.grasp_blocked.clear()  # and a blocked grasp may be clear
                 for history in memory.histories.values():
                     history.failed_pushes.clear()  # and a push that could not be planned may be
             yield from self.trace[seen:]
@@ -155,12 +164,24 @@ class SelectiveRearrangementAgent:
     def _act(self, env, obs, nxt, memory):
         segments = {s.index: s for s in nxt.current_segments}
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
-        for index in order:
-            key = self._key(segments[index], nxt.goal_of.get(index))
-            if memory.attempts.get(key, 0) < MAX_ATTEMPTS_PER_OBJECT and key not in memory.deferred:
-                break
-        else:
+        keys = {i: self._key(segments[i], nxt.goal_of.get(i)) for i in order}
+        eligible = [i for i in order
+                    if memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT and keys[i] not in memory.deferred]
+        if not eligible:
             return False
+        fresh = [i for i in eligible if keys[i] not in memory.grasp_blocked]
+        passing_over = bool(fresh) and len(memory.grasp_blocked) < MAX_GRASP_BLOCKED
+        index = fresh[0] if passing_over else eligible[0]
+        key = keys[index]
+
+        def give_way(k) -> bool:
+            """Pass over an object whose grasps all failed to plan, if another can have its turn."""
+            if not passing_over or k in memory.grasp_blocked or not any(keys[i] != k for i in fresh):
+                return False
+            memory.grasp_blocked.add(k)
+            memory.attempts[k] -= 1  # nothing was done to it
+            return True
+
         seg = segments[index]
         base = {"policy": "agent", "chosen_segment": int(index), "sequenced": int(nxt.chosen),
                 "object_key": key, "goal_of": None if nxt.goal_of.get(index) is None else int(nxt.goal_of[index]),
@@ -173,6 +194,9 @@ class SelectiveRearrangementAgent:
         if action is None:
             return None
         if action.kind == "PUSH":
+            # A push because its grasps failed to plan in an earlier look: the next object first.
+            if memory.history(key).plan_failures and give_way(key):
+                return None
             return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg))
         goal_segments = {g.index: g for g in nxt.goal_segments}
 
@@ -241,12 +265,16 @@ class SelectiveRearrangementAgent:
             # Planning failed before anything moved: the selector's next proposal, same image.
             action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history)
             if action is None:
+                give_way(key)
                 return None
             if action.kind == "PUSH":
+                if give_way(key):
+                    return None
                 return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg))
             grasp = action
             place = place_for(seg_index, seg, grasp)
         else:
+            give_way(key)
             return None
         history.grasp_failures = history.plan_failures = 0
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
