@@ -1,6 +1,7 @@
 """`tamp-rearr bench`: episodes in parallel workers, resumable, faults recorded, tables written."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -75,3 +76,48 @@ def test_shortfalls_name_each_object_that_kept_an_episode_from_completing():
         {"name": "lemon", "target": False, "in_bin": True, "position_error": None, "placed": None}]}
     assert shortfalls(row) == ["target mug 8.3 cm from its goal", "non-target plum not in the bin",
                                "step budget reached (90 actions)"]
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not __import__("os").path.isdir("/proc"), reason="reads worker processes from /proc")
+def test_a_benchmark_killed_with_sigterm_takes_its_workers_down_with_it(tmp_path, tiny_scenarios):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("from pathlib import Path; from tamp_rearr.eval.bench import Cell, run_bench; "
+            f"run_bench([Cell('table2', 'table2_3to7', 'oracle')], 1, 2, Path({str(tmp_path / 'bench')!r}), "
+            f"workers=2, scenarios_dir=Path({str(tiny_scenarios)!r}), progress=False)")
+    bench = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "DRAKE_ALLOW_NETWORK": "none"})
+    try:
+        deadline = time.time() + 60
+        workers: list[int] = []
+        while time.time() < deadline and len(workers) < 2:
+            time.sleep(0.5)
+            workers = [k for k in _children(bench.pid) if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        assert len(workers) == 2, "the benchmark's two workers did not start"
+        bench.send_signal(signal.SIGTERM)
+        bench.wait(timeout=30)
+        time.sleep(1.0)
+        alive = [w for w in workers if Path(f"/proc/{w}").exists()
+                 and Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"]
+        assert not alive, f"workers {alive} outlived the benchmark"
+    finally:
+        bench.kill()
+        for w in workers:
+            if Path(f"/proc/{w}").exists():
+                os.kill(w, signal.SIGKILL)

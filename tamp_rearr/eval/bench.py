@@ -16,6 +16,7 @@ steps, each beside the paper's figure and, where the oracle was run, the oracle'
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import time
@@ -128,6 +129,28 @@ def _worker_init():
     torch.set_num_threads(1)
 
 
+@contextlib.contextmanager
+def _terminate_on_sigterm():
+    """`kill` of the benchmark (SIGTERM) takes its workers down with it: SIGTERM becomes
+    SystemExit, so the pool's `with` terminates them. Without this the parent died alone and
+    its workers went on running their episodes, unseen, competing for the cores."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _finished(out, cell, seed, index):
     f = episode_folder(out, cell, seed, index) / "result.json"
     return json.loads(f.read_text()) if f.is_file() else None
@@ -154,7 +177,8 @@ def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: 
         else:
             import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(workers, initializer=_worker_init, maxtasksperchild=8) as pool:
+            with _terminate_on_sigterm(), mp.get_context("spawn").Pool(
+                    workers, initializer=_worker_init, maxtasksperchild=8) as pool:
                 for _ in pool.imap_unordered(run_job, todo):
                     bar.update(1)
     bar.close()
