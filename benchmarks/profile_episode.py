@@ -1,0 +1,62 @@
+"""Where an episode's time goes: the agent on one benchmark episode, under cProfile.
+
+    python benchmarks/profile_episode.py scenarios/table2_16to20_clutter_selective.yaml \
+        [--episode 1] [--budget 12] [--top 20]
+
+Runs the learned agent on episode `--episode` of the scenario with the step budget set to
+`--budget` executed actions (failed plans are capped at three per budgeted action, as in the
+benchmark), then prints the wall and simulated time, one line per logged step (kind,
+executed, simulated seconds, wall seconds, the reason) and the `--top` functions by time
+spent in themselves. The decisions are deterministic, so two commits run on the same episode
+make the same choices until their code makes them differ.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import dataclasses
+import io
+import pstats
+import sys
+import time
+
+
+def main(argv=None) -> int:
+    from tamp_rearr.config import load_scenario
+    from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+    from tamp_rearr.sim.env import SimEnv
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scenario")
+    ap.add_argument("--episode", type=int, default=0)
+    ap.add_argument("--budget", type=int, default=12, help="executed actions (the episode's step budget)")
+    ap.add_argument("--top", type=int, default=20)
+    args = ap.parse_args(argv)
+
+    scenario = dataclasses.replace(load_scenario(args.scenario), step_budget=args.budget)
+    agent = SelectiveRearrangementAgent(scenario)
+    env = SimEnv(scenario)
+    env.reset(args.episode)
+    profile = cProfile.Profile()
+    start = time.perf_counter()
+    profile.enable()
+    agent.run(env)
+    profile.disable()
+    wall = time.perf_counter() - start
+    sim = sum(s.sim_time for s in env.log)
+    executed = sum(1 for s in env.log if s.executed)
+    print(f"{scenario.name} episode {args.episode}: wall {wall:.1f} s, simulated {sim:.1f} s, "
+          f"{len(env.log)} steps logged, {executed} executed; agent: {agent.stop_reason}")
+    print("| step | action | executed | sim s | wall s | reason |\n|---|---|---|---|---|---|")
+    for s in env.log:
+        print(f"| {s.step} | {s.action['kind']} | {s.executed} | {s.sim_time:.1f} | {s.wall_time:.1f} | "
+              f"{s.reason[:70]} |")
+    text = io.StringIO()
+    pstats.Stats(profile, stream=text).sort_stats("tottime").print_stats(args.top)
+    print(text.getvalue())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
