@@ -141,6 +141,22 @@ def test_placed_object_lands_within_1cm_and_5deg(cell):
     assert yaw_error(final.yaw, goal.yaw, 1) < np.radians(5)
 
 
+def test_a_place_beside_a_standing_neighbour_fails_to_plan_instead_of_dropping_the_object_from_above_it(cell):
+    # The hand (20 cm wide) cannot come down to the table next to a standing sugar box. Lifting
+    # the release point over the box would let the held object fall 17 cm; the place is
+    # refused, nothing moves, and the object stays in the hand for the agent's next choice.
+    world, models, robot = cell
+    reset(world, robot, {"foam_brick": PlanarPose(0.40, -0.15, 0.0, 0.0),
+                         "sugar_box": PlanarPose(0.50, 0.19, 0.0, 0.0)})
+    assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+    X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
+    x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.10, 0.0, 0.0), X_TO)
+    out = robot.place(x, y, yaw)
+    assert not out.executed and "neighbour is in the way" in out.reason, out.reason
+    assert robot.held == "foam_brick" and world.planar_pose("foam_brick").z > 0.05
+    assert world.tilt("sugar_box") < 0.05
+
+
 def test_push_moves_the_object_it_hits(cell):
     world, models, robot = cell
     reset(world, robot, {"tomato_soup_can": PlanarPose(0.50, 0.0, 0.0, 0.0)})

@@ -176,6 +176,7 @@ def plan_transfer(scene, q0, q1, fingers: float, min_distance: float = 0.01, saf
     """A collision-free arm trajectory from q0 to q1 (7 joints each) with the fingers fixed."""
     start = time.perf_counter()
     f = np.array([fingers, fingers])
+    close_call = {}
     seed, status = _kto(scene, q0, q1, f, None)
     if seed is not None:
         traj, status = _kto(scene, q0, q1, f, min_distance, seed=seed)
@@ -188,12 +189,16 @@ def plan_transfer(scene, q0, q1, fingers: float, min_distance: float = 0.01, saf
             if clearance >= 0.5 * min_distance:
                 return Plan(True, arm, "ok", time.perf_counter() - start, "kto", {"clearance": clearance})
             status = f"dense check found clearance {clearance:.4f} m"
+            if clearance > 0.0:
+                close_call = {"close_call": arm, "close_call_clearance": clearance}
     # Retry through a safe height: up, across, down, each segment checked.
     via = _via_safe_height(scene, q0, q1, f, safe_height, yaw0, yaw1)
     if via is not None:
         return Plan(True, via, "ok", time.perf_counter() - start, "safe_height", {"kto_status": status})
+    # A failed plan keeps the optimiser's path if it touches nothing, though closer than the
+    # margin: for a caller with no better choice (the way back to the observation pose).
     return Plan(False, None, f"no collision-free path (trajectory optimisation: {status}; via a safe height of "
-                             f"{safe_height} m: infeasible)", time.perf_counter() - start, "none")
+                             f"{safe_height} m: infeasible)", time.perf_counter() - start, "none", close_call)
 
 
 def _via_safe_height(scene, q0, q1, fingers, height, yaw0, yaw1):
@@ -219,11 +224,11 @@ def _via_safe_height(scene, q0, q1, fingers, height, yaw0, yaw1):
 def _ik_in_scene(scene, position, yaw, seed, fingers) -> IkResult:
     if yaw is None:
         R = scene.tcp_pose(np.r_[seed, fingers]).rotation().matrix()
-        yaw = _tcp_yaw(R)
+        yaw = tcp_yaw(R)
     return solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda, position, yaw,
                              q_seed=seed, min_distance=0.005, finger=float(fingers[0]))
 
 
-def _tcp_yaw(R: np.ndarray) -> float:
+def tcp_yaw(R: np.ndarray) -> float:
     """Jaw yaw of a top-down TCP rotation (inverse of ik.top_down_rotation)."""
     return float(np.arctan2(R[1, 0], R[0, 0]))

@@ -29,6 +29,16 @@ class PlanningScene:
     panda: object  # ModelInstanceIndex
     held: str | None
     obstacles: tuple[str, ...]
+    table: tuple = ()  # GeometryIds of the table top
+
+    def clearance_off_table(self, q: np.ndarray, influence: float = 0.05) -> float:
+        """Like min_distance, leaving out the table: what a placement's robot and held object
+        come to near the neighbours (the held object is meant to end on the table)."""
+        self.plant.SetPositions(self.plant_context, q)
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
+        return float(min((p.distance for p in pairs if p.id_A not in self.table and p.id_B not in self.table),
+                         default=influence))
 
     def min_distance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the robot (with what it holds) and anything
@@ -84,10 +94,12 @@ def build_planning_scene(config: WorldConfig, obstacles: list[tuple[ObjectModel,
         grip = [g for n in ("panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_link7", "panda_link8")
                 for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(n, panda))]
         manager.Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(held_geometry), GeometrySet(grip)))
+    inspector = scene_graph.model_inspector()
+    table = tuple(g for g in env if inspector.GetName(g).endswith("table_collision"))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     return PlanningScene(diagram, plant, scene_graph, context, plant.GetMyMutableContextFromRoot(context),
-                         panda, held[0].name if held else None, tuple(names))
+                         panda, held[0].name if held else None, tuple(names), table)
 
 
 # Collision shapes of each object model in its body frame, read from its SDF once: a planning

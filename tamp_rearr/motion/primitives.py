@@ -20,7 +20,7 @@ import numpy as np
 from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, Q_READY
 from tamp_rearr.config import MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
-from tamp_rearr.motion.planner import Plan, plan_transfer, timed_line, timed_polyline
+from tamp_rearr.motion.planner import Plan, plan_transfer, tcp_yaw, timed_line, timed_polyline
 from tamp_rearr.motion.planning_scene import build_planning_scene
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
@@ -31,6 +31,9 @@ CLOSE_TIME = 0.6  # s given to the fingers to close
 OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
+PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a neighbour
+SWING_WAIT = 0.6  # s a placement waits at most, before letting go, for the held object to come to rest
+SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in the jaw
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
@@ -190,8 +193,24 @@ class PandaPrimitives:
         finger = self._current_finger_target()
         scene = self._scene()
         plan = self._transfer(scene, Q_OBSERVE, finger, outcome)
-        if not plan.success:  # last resort: straight up first, then a joint-space line
-            self._line(Q_OBSERVE, finger, outcome)
+        if plan.success:
+            return
+        # No path with the full margin. The optimiser's path that clears everything by less
+        # still beats a blind line: a joint-space line back from a placement swept a standing
+        # mustard bottle over (its neighbour was released 13 cm away).
+        close_call = plan.details.get("close_call")
+        if close_call is not None:
+            self._follow(close_call, finger, outcome)
+            return
+        # Last resort: straight up to the safe height first, then a joint-space line.
+        q = self.world.arm_positions()
+        X = scene.tcp_pose(np.r_[q, finger, finger])
+        p = X.translation()
+        up = self._straight(scene, p, (p[0], p[1], max(p[2], self.cfg.safe_height)), tcp_yaw(X.rotation().matrix()),
+                            q, finger, outcome)
+        if up is not None:
+            self._follow_waypoints(up, finger, outcome)
+        self._line(Q_OBSERVE, finger, outcome)
 
     def _finish(self, outcome: MotionOutcome) -> MotionOutcome:
         outcome.finger_width = self.world.finger_width()
@@ -344,14 +363,25 @@ class PandaPrimitives:
         # If the object has turned in the hand (a thin cylinder pivots), it reaches lower than at
         # the pick-up: stop the descent where the held object (in the planning scene, as it
         # hangs now) still clears the table, rather than press it into the table.
-        down = None
+        # A neighbour against the hand or the held object is another matter: lifting the release
+        # point above it dropped a tall bottle from 10 cm, and it fell over. A centimetre or two
+        # is let pass; beyond that the place fails to plan (the agent tries it turned).
+        down, cleared = None, False
         for lift in np.arange(0.0, self.cfg.approach_height, 0.01):
             down = self._straight(scene, above, (x, y, z + lift), yaw, pre.q_arm, FINGERS_CLOSED, out)
-            if down is None or scene.min_distance(np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]) > -0.002:
-                z = z + lift
+            if down is None:
+                break
+            q = np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]
+            if scene.min_distance(q) > -0.002:
+                z, cleared = z + lift, True
+                break
+            if lift >= PLACE_NEIGHBOUR_LIFT and scene.clearance_off_table(q) < -0.002:
                 break
         if down is None:
             out.reason = "place pose beyond the joint limits"
+            return self._finish(out)
+        if not cleared:
+            out.reason = "a neighbour is in the way of the place (the hand or the held object would hit it)"
             return self._finish(out)
         up = self._straight(scene, (x, y, z), above, yaw, down[-1], FINGERS_OPEN, out) or [pre.q_arm]
         plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, yaw)
@@ -360,6 +390,7 @@ class PandaPrimitives:
             return self._finish(out)
         out.executed = True
         self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
+        self._let_swing_die(out)
         self._release(out)
         self._follow_waypoints(up, FINGERS_OPEN, out, fraction=0.3)
         self.go_observe(out)
@@ -439,6 +470,16 @@ class PandaPrimitives:
         self._release(out, extra=0.3)
         self.go_observe(out)
         return self._finish(out)
+
+    def _let_swing_die(self, out: MotionOutcome) -> None:
+        """Hold still until the held object stops swinging in the jaw (at most SWING_WAIT s): a
+        tall bottle carried briskly still leaned 5 degrees at the end of the descent and fell
+        over when let go."""
+        waited = 0.0
+        while waited < SWING_WAIT and self.world.max_speed([self.held]) > SWING_SPEED:
+            self.world.advance(0.02)
+            waited += 0.02
+        out.sim_time += waited
 
     def _release(self, out, extra: float = 0.0) -> None:
         self._fingers(FINGERS_OPEN, OPEN_TIME + extra, out)
