@@ -89,19 +89,24 @@ class GraspThenPush:
                         "scripted"), {"proposal": kind}
 
 
-def scripted_agent(monkeypatch, place_kind, **scene_args):
+def agent_in(monkeypatch, scene_class, selector, place_kind, place_xy=None, **scene_args):
+    """The agent on a scripted scene: its sequencing and heightmaps stood in for by the
+    scene, its action selector by `selector`, its placer by a fixed decision."""
     sc = scenario_from_dict({"name": "scripted", "policy": "agent"})
-    grid = HeightmapGrid.for_world(sc.world)
-    scene = ScriptedScene(grid, **scene_args)
+    scene = scene_class(HeightmapGrid.for_world(sc.world), **scene_args)
     monkeypatch.setattr(agent_module, "next_object", scene.next_object)
     monkeypatch.setattr(agent_module, "make_heightmap", lambda obs, g: SimpleNamespace(
         color=np.zeros((*g.shape, 3), np.uint8), height=np.zeros(g.shape, np.float32)))
     agent = SelectiveRearrangementAgent(sc, placer=object(), similarity=lambda a, b: 0.0)
-    agent.actions = GraspThenPush()
+    agent.actions = selector
+    x, y = place_xy if place_xy is not None else scene.goal.world_xy
     monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        place_kind, *scene.goal.world_xy, 0.0, 0.9, 0.4 if place_kind == "BUFFER" else 0.0, np.zeros(1),
-        np.zeros(1)))
+        place_kind, x, y, 0.0, 0.9, 0.4 if place_kind == "BUFFER" else 0.0, np.zeros(1), np.zeros(1)))
     return agent, scene
+
+
+def scripted_agent(monkeypatch, place_kind, **scene_args):
+    return agent_in(monkeypatch, ScriptedScene, GraspThenPush(), place_kind, **scene_args)
 
 
 def test_a_buffered_object_whose_goal_stays_blocked_is_not_carried_from_buffer_to_buffer(monkeypatch):
@@ -260,16 +265,7 @@ class GraspsThenPushes:
 
 
 def test_an_object_no_grasp_can_reach_gives_way_to_the_next_one_before_it_is_pushed(monkeypatch):
-    sc = scenario_from_dict({"name": "scripted", "policy": "agent"})
-    grid = HeightmapGrid.for_world(sc.world)
-    scene = BlockedThenFree(grid)
-    monkeypatch.setattr(agent_module, "next_object", scene.next_object)
-    monkeypatch.setattr(agent_module, "make_heightmap", lambda obs, g: SimpleNamespace(
-        color=np.zeros((*g.shape, 3), np.uint8), height=np.zeros(g.shape, np.float32)))
-    agent = SelectiveRearrangementAgent(sc, placer=object(), similarity=lambda a, b: 0.0)
-    agent.actions = GraspsThenPushes()
-    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        "BIN", 0.0, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent, scene = agent_in(monkeypatch, BlockedThenFree, GraspsThenPushes(), "BIN", place_xy=(0.0, 0.0))
     agent.run(scene)
     # Two grasps of the sequenced object fail to plan; instead of pushing it, the agent takes
     # the next object in order to the bin.
