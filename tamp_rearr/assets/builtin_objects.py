@@ -25,6 +25,7 @@ import numpy as np
 
 from tamp_rearr.assets.cache import cache_root
 from tamp_rearr.assets.object_model import ObjectModel
+from tamp_rearr.sim.footprint import convex_hull
 
 LIBRARY_VERSION = 3
 
@@ -240,29 +241,8 @@ def _write_object(obj: ObjectDef, folder: Path) -> dict:
         + "".join(visuals) + "".join(collisions) + "</link></model></sdf>\n")
     (folder / f"{obj.name}.sdf").write_text(sdf)
     vertices = np.vstack([m.vertices for m in meshes])
-    return {"footprint": _hull2d(vertices[:, :2]).tolist(), "com": [float(c) for c in com],
+    return {"footprint": convex_hull(vertices[:, :2]).tolist(), "com": [float(c) for c in com],
             "bottom_z": float(vertices[:, 2].min()), "height": float(np.ptp(vertices[:, 2]))}
-
-
-def _hull2d(points: np.ndarray) -> np.ndarray:
-    """Counter-clockwise 2-D convex hull (monotone chain)."""
-    pts = sorted(set(map(tuple, np.round(points, 6))))
-    if len(pts) < 3:
-        return np.array(pts)
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower, upper = [], []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
 
 
 def _library_key() -> str:

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.assets.builtin_objects import _hull2d
 from tamp_rearr.assets.object_model import ObjectModel
 from tamp_rearr.errors import AssetError
+from tamp_rearr.sim.footprint import convex_hull
 
 MODEL_SUFFIXES = (".sdf", ".urdf")
 
@@ -100,7 +100,7 @@ def describe_body(plant, scene_graph, body, label: str):
         local = _shape_points(inspector.GetShape(gid))
         points.append((X_BG.rotation().matrix() @ local.T).T + X_BG.translation())
     pts = np.vstack(points)
-    return _hull2d(pts[:, :2]), float(pts[:, 2].min()), float(np.ptp(pts[:, 2]))
+    return convex_hull(pts[:, :2]), float(pts[:, 2].min()), float(np.ptp(pts[:, 2]))
 
 
 def folder_library(folder: Path) -> dict[str, ObjectModel]:

@@ -31,29 +31,29 @@ class PlanningScene:
     obstacles: tuple[str, ...]
     table: tuple = ()  # GeometryIds of the table top
 
-    def clearance_off_table(self, q: np.ndarray, influence: float = 0.05) -> float:
-        """Like min_distance, leaving out the table: what a placement's robot and held object
-        come to near the neighbours (the held object is meant to end on the table)."""
-        self.plant.SetPositions(self.plant_context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
-        return float(min((p.distance for p in pairs if p.id_A not in self.table and p.id_B not in self.table),
-                         default=influence))
-
     def min_distance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the robot (with what it holds) and anything
         else at configuration q (9 values: arm and fingers); `influence` caps the search."""
-        return self.clearance(q, (), influence)
+        return self._closest(q, set(), influence)
 
     def clearance(self, q: np.ndarray, skip=(), influence: float = 0.05) -> float:
         """Like min_distance, leaving out pairs with a geometry of the robot bodies named in
         `skip` (the fingers of a push, which are meant to touch)."""
         skipped = {g for name in skip
                    for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(name, self.panda))}
+        return self._closest(q, skipped, influence)
+
+    def clearance_off_table(self, q: np.ndarray, influence: float = 0.05) -> float:
+        """Like min_distance, leaving out the table: what a placement's robot and held object
+        come to near the neighbours (the held object is meant to end on the table)."""
+        return self._closest(q, set(self.table), influence)
+
+    def _closest(self, q: np.ndarray, left_out: set, influence: float) -> float:
+        """Smallest signed distance over the pairs with no geometry in `left_out`."""
         self.plant.SetPositions(self.plant_context, q)
         query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
-        return float(min((p.distance for p in pairs if p.id_A not in skipped and p.id_B not in skipped),
+        return float(min((p.distance for p in pairs if p.id_A not in left_out and p.id_B not in left_out),
                          default=influence))
 
     def tcp_pose(self, q: np.ndarray):

@@ -22,6 +22,7 @@ from tamp_rearr.config import MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import Plan, plan_transfer, tcp_yaw, timed_line, timed_polyline
 from tamp_rearr.motion.planning_scene import build_planning_scene
+from tamp_rearr.sim.footprint import convex_hull
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
 # N of upward contact force on the open fingers that stops a grasp descent (they are resting
@@ -247,14 +248,12 @@ class PandaPrimitives:
     def _outline(self, name: str) -> tuple[np.ndarray, float]:
         """The object's outline seen from above (its footprint prism in its full pose) and
         the height of the prism's top corner."""
-        from tamp_rearr.assets.builtin_objects import _hull2d
-
         m = self.models[name]
         fp = np.asarray(m.footprint)
         corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
         X = self.world.pose(name)
         world = corners @ X.rotation().matrix().T + X.translation()
-        return _hull2d(world[:, :2]), float(world[:, 2].max())
+        return convex_hull(world[:, :2]), float(world[:, 2].max())
 
     def _which_is_held(self) -> str | None:
         return object_between_fingers(self.world, self.cfg.grasp_width_threshold)

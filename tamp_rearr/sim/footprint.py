@@ -1,4 +1,4 @@
-"""Object footprints on the table: convex polygons placed at a planar pose, and overlap."""
+"""Object footprints on the table: convex hulls, placed at a planar pose, and overlap."""
 
 from __future__ import annotations
 
@@ -9,6 +9,27 @@ def place(footprint: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
     """The model-frame footprint (K x 2) moved to (x, y) and turned by yaw."""
     c, s = np.cos(yaw), np.sin(yaw)
     return footprint @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise 2-D convex hull (monotone chain)."""
+    pts = sorted(set(map(tuple, np.round(points, 6))))
+    if len(pts) < 3:
+        return np.array(pts)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
 
 
 def _axes(poly: np.ndarray) -> np.ndarray:
