@@ -40,8 +40,46 @@ def test_the_jaw_is_not_turned_where_a_turned_jaw_would_not_clear_the_object():
     props = grasp_proposals(hm, seg)
     assert props[0].why == "minor axis"
     assert not any(p.why.startswith("minor axis turned") for p in props)
-    hm, seg = box_scene(JAW_LIMIT + 0.03, 0.15, 0.05)  # wider than the jaw every way: rim grasps
-    assert {p.why for p in grasp_proposals(hm, seg)} == {"rim"}
+
+
+def ring_scene(outer_d, height, wall=0.006, floor=0.006, x=0.5, y=0.0):
+    """A mug or bowl seen from above: a round wall on a thin floor."""
+    grid = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = grid.to_world(*np.indices(grid.shape))
+    r = np.hypot(gx - x, gy - y)
+    mask = r <= outer_d / 2
+    h = np.where(r <= outer_d / 2 - wall, floor, height)
+    h = np.where(mask, h, 0.0).astype(np.float32)
+    hm = Heightmap(grid, np.zeros((*grid.shape, 3), np.uint8), h, np.zeros(grid.shape, np.int32))
+    return hm, describe(0, mask, hm)
+
+
+def test_an_object_wider_than_the_jaw_is_taken_by_its_rim_only_when_it_is_hollow():
+    # A solid box wider than the jaw every way: rim grasps would land the fingertips on its top
+    # (11 of 22 grasps in a 17-object benchmark episode did), so nothing is proposed and the
+    # selector pushes it instead.
+    hm, seg = box_scene(JAW_LIMIT + 0.03, 0.15, 0.05)
+    assert grasp_proposals(hm, seg) == []
+    hm, seg = ring_scene(0.10, 0.08)  # a mug-like ring 10 cm across: straddle its wall
+    props = grasp_proposals(hm, seg)
+    assert len(props) == 4 and {p.why for p in props} == {"rim"}
+    assert all(abs(np.hypot(p.x - 0.5, p.y) - (0.05 - 0.006)) < 0.004 for p in props)
+
+
+def test_a_grasp_whose_finger_would_come_down_on_the_object_itself_is_refused():
+    from tamp_rearr.policy.heuristic_actions import Proposal, fingers_land_on
+
+    hm, seg = box_scene(0.035, 0.12, 0.05, yaw=0.0)  # along world x; the jaw closes along y
+    across = Proposal("GRASP", 0.5, 0.0, 0.02, 0.0, "test")
+    assert not fingers_land_on(hm, seg.mask, across)
+    # The same object with a knob on its side where the +y finger goes down (its own surface).
+    grid = hm.grid
+    gx, gy = grid.to_world(*np.indices(grid.shape))
+    knob = (np.abs(gx - 0.5) < 0.006) & (gy > 0.0) & (gy < 0.055)
+    hm.height[knob] = 0.05
+    assert fingers_land_on(hm, seg.mask | knob, across)
+    # A neighbour there is not the object: the motion planner checks neighbours.
+    assert not fingers_land_on(hm, seg.mask, across)
 
 
 def test_a_tall_thin_box_is_pushed_along_its_length_not_over_its_narrow_side():

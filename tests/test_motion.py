@@ -108,6 +108,38 @@ def test_objects_dropped_one_after_another_go_to_different_quarters_of_the_bin(c
     assert min(np.linalg.norm(a - b) for i, a in enumerate(spots) for b in spots[i + 1:]) > 0.05, spots
 
 
+def test_a_discarded_object_is_let_go_low_in_the_bin_not_dropped_from_the_carrying_height(cell):
+    # Let go 30 cm up, an orange bounced out of the bin, a mustard bottle toppled over its wall
+    # and a soup can bounced off the pile inside: each was lost to its episode. The hand now
+    # goes down into the bin and lets go a few centimetres above the floor, or above the rim
+    # where the pile below is high, over the quarter with the lowest pile.
+    world, models, robot = cell
+    names = ("mustard_bottle", "tomato_soup_can")
+    reset(world, robot, {n: PlanarPose(0.45, -0.1 + 0.2 * i, 0.0, 0.3) for i, n in enumerate(names)})
+    robot.discards = 0
+    lowest = []
+    release = robot._release
+
+    def spy(out, extra=0.0):
+        lowest.append(robot._lowest_point(robot.held))
+        release(out, extra)
+
+    robot._release = spy
+    try:
+        for name in names:
+            assert grasp_object(robot, models, world, name).held == name
+            assert robot.discard().executed
+    finally:
+        del robot._release
+    world.advance(0.5)
+    poses = [world.planar_pose(n) for n in names]
+    assert all(in_bin(p, WORLD) for p in poses), poses
+    floor, rim = 0.01, WORLD.bin_size[2]
+    assert lowest[0] < floor + 0.05, lowest  # the bottle's base 4 cm above the empty bin's floor
+    assert lowest[1] < rim, lowest  # beside the lying bottle, inside the walls
+    assert all(world.tilt(n) < 2.0 for n in names)
+
+
 def test_a_toppled_object_is_known_by_its_whole_outline_when_grasped(cell):
     # A mustard bottle lying on its side reaches 15 cm from its base, far outside its upright
     # footprint: a grasp at its cap must leave the bottle itself out of the hand's clearance

@@ -23,6 +23,7 @@ from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import Plan, plan_transfer, tcp_yaw, timed_line, timed_polyline
 from tamp_rearr.motion.planning_scene import build_planning_scene
 from tamp_rearr.sim.footprint import convex_hull
+from tamp_rearr.sim.world import BIN_WALL
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
 # N of upward contact force on the open fingers that stops a grasp descent (they are resting
@@ -43,6 +44,14 @@ PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers
 # the room kept between a dropped object and the walls.
 BIN_SPOTS = ((1, 1), (-1, -1), (1, -1), (-1, 1))
 BIN_WALL_MARGIN = 0.015
+# Where the held object's lowest point is let go in the bin, best first (m above the bin's
+# floor, and above its rim): dropped from the carrying height (its bottom up to 25 cm above
+# the floor), an orange bounced out, a mustard bottle toppled over the wall and screwdrivers
+# landed on the rim, each lost to the episode. The hand goes down into the bin as far as the
+# walls and what already lies there allow.
+BIN_RELEASE_ABOVE_FLOOR = 0.04
+BIN_RELEASE_ABOVE_RIM = (-0.03, 0.02)
+BIN_RELEASE_CLEARANCE = 0.005  # m between the hand (and what it holds) and the bin or its contents
 
 
 def move_fingers(world, finger: float, duration: float) -> None:
@@ -248,12 +257,17 @@ class PandaPrimitives:
     def _outline(self, name: str) -> tuple[np.ndarray, float]:
         """The object's outline seen from above (its footprint prism in its full pose) and
         the height of the prism's top corner."""
+        world = self._prism_corners(name)
+        return convex_hull(world[:, :2]), float(world[:, 2].max())
+
+    def _prism_corners(self, name: str) -> np.ndarray:
+        """World corners of the object's footprint prism (its collision outline extruded over
+        its height) in its full pose."""
         m = self.models[name]
         fp = np.asarray(m.footprint)
         corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
         X = self.world.pose(name)
-        world = corners @ X.rotation().matrix().T + X.translation()
-        return convex_hull(world[:, :2]), float(world[:, 2].max())
+        return corners @ X.rotation().matrix().T + X.translation()
 
     def _which_is_held(self) -> str | None:
         return object_between_fingers(self.world, self.cfg.grasp_width_threshold)
@@ -405,7 +419,7 @@ class PandaPrimitives:
         (bx, by), (_, _, h) = self.wcfg.bin_center, self.wcfg.bin_size
         scene = self._scene()
         target = None
-        spots = [self._bin_spot(), (bx, by)]
+        spots = self._bin_spots()
         for (x, y), yaw in ((spot, yaw) for spot in spots for yaw in self._bin_yaws()):
             target = self._ik(scene, (x, y, max(self.cfg.safe_height, h + 0.2)), yaw, self.world.arm_positions(),
                               0.005, FINGERS_CLOSED, out)
@@ -420,15 +434,49 @@ class PandaPrimitives:
             return self._finish(out)
         out.executed = True
         self.discards += 1
+        up = self._lower_into_bin(out)
         self._release(out, extra=0.4)
+        if up is not None:
+            self._follow_waypoints(up, FINGERS_OPEN, out)
         self.go_observe(out)
         out.reason = "dropped into the bin"
         return self._finish(out)
 
-    def _bin_spot(self) -> tuple[float, float]:
-        """Where over the bin to let go: the quarters of the bin in turn (objects dropped on one
-        spot pile up, and the top of the pile stands above the rim), each as far out as
-        the held object, lying along the bin, fits inside the walls."""
+    def _lower_into_bin(self, out: MotionOutcome):
+        """From above the bin, straight down until the held object's lowest point is a few
+        centimetres above the floor (or, where the walls or the bin's contents stop the hand,
+        just below or above the rim). Returns the way back up (None: it stayed where it was)."""
+        floor = BIN_WALL  # the floor's top
+        rim = self.wcfg.bin_size[2]
+        q0 = self.world.arm_positions()
+        scene = self._scene()
+        X = scene.tcp_pose(np.r_[q0, FINGERS_CLOSED, FINGERS_CLOSED])
+        start, yaw = X.translation(), tcp_yaw(X.rotation().matrix())
+        bottom = self._lowest_point(self.held)
+        for release in (floor + BIN_RELEASE_ABOVE_FLOOR, *(rim + d for d in BIN_RELEASE_ABOVE_RIM)):
+            drop = bottom - release
+            if drop <= 0.01:
+                break  # already that low
+            end = (start[0], start[1], start[2] - drop)
+            down = self._straight(scene, start, end, yaw, q0, FINGERS_CLOSED, out)
+            if down is None or scene.min_distance(np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]) < BIN_RELEASE_CLEARANCE:
+                continue
+            self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
+            self._let_swing_die(out)
+            back = self._straight(scene, end, start, yaw, down[-1], FINGERS_OPEN, out)
+            return back or [q0]
+        return None
+
+    def _lowest_point(self, name: str) -> float:
+        """World z of the object's lowest point (its footprint prism's lowest corner)."""
+        return float(self._prism_corners(name)[:, 2].min())
+
+    def _bin_spots(self) -> list[tuple[float, float]]:
+        """Where over the bin to let go, best first: the bin's quarters and its centre, lowest
+        pile first (objects dropped on one spot pile up, the top of the pile stands above the
+        rim, and the next object bounces off it and out), the quarters in turn where the piles
+        are level. Each quarter is as far out as the held object, lying along the bin, fits
+        inside the walls."""
         from tamp_rearr.sim.footprint import long_axis, place
 
         (bx, by), (lx, ly, _) = self.wcfg.bin_center, self.wcfg.bin_size
@@ -443,9 +491,27 @@ class PandaPrimitives:
         along, across = (lx, ly) if lx >= ly else (ly, lx)
         room_along = max(0.0, min(along / 4, (along - length) / 2 - BIN_WALL_MARGIN - off))
         room_across = max(0.0, min(across / 4, (across - width) / 2 - BIN_WALL_MARGIN - off))
-        sx, sy = BIN_SPOTS[self.discards % len(BIN_SPOTS)]
-        dx, dy = (sx * room_along, sy * room_across) if lx >= ly else (sy * room_across, sx * room_along)
-        return bx + dx, by + dy
+        spots = []
+        for k in range(len(BIN_SPOTS)):
+            sx, sy = BIN_SPOTS[(self.discards + k) % len(BIN_SPOTS)]
+            dx, dy = (sx * room_along, sy * room_across) if lx >= ly else (sy * room_across, sx * room_along)
+            spots.append((bx + dx, by + dy))
+        spots.append((bx, by))
+        # What lies within half the held object's width of a spot is under it when it comes down.
+        return sorted(spots, key=lambda spot: round(self._pile_height(spot, width / 2), 2))  # stable: ties keep the turn
+
+    def _pile_height(self, spot, radius: float) -> float:
+        """Top (m above the table) of what already lies in the bin within `radius` of `spot`."""
+        from tamp_rearr.sim.metrics import in_bin
+
+        top = 0.0
+        for name in self.world.in_scene():
+            if name == self.held or not in_bin(self.world.planar_pose(name), self.wcfg):
+                continue
+            corners = self._prism_corners(name)
+            if _distance_to(convex_hull(corners[:, :2]), *spot) < radius:
+                top = max(top, float(corners[:, 2].max()))
+        return top
 
     def _bin_yaws(self) -> list[float]:
         """Hand yaws to try over the bin, best first: those that lay the held object's long
@@ -539,6 +605,19 @@ class PandaPrimitives:
         self.go_observe(out)
         out.reason = "pushed"
         return self._finish(out)
+
+
+def _distance_to(poly: np.ndarray, x: float, y: float) -> float:
+    """Distance from (x, y) to a convex polygon (0 inside it)."""
+    if _contains(poly, x, y):
+        return 0.0
+    p = np.array([x, y])
+    best = np.inf
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        ab = b - a
+        t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
+    return best
 
 
 def _contains(poly: np.ndarray, x: float, y: float) -> bool:

@@ -34,6 +34,19 @@ PUSH_CONTACT_TOP = 0.035
 PUSH_FRICTION = 0.7
 PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
+# The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
+# reaches from 42 to 66 mm off the jaw's centre when open; the first 3 mm are left to the span
+# check, which reads the object's width more finely) and how far the fingertips reach below
+# the TCP. A grasp whose fingers would come down on the object's own seen surface cannot
+# straddle it: it is not proposed.
+FINGER_FROM, FINGER_TO, FINGER_HALF_WIDTH = 0.045, 0.062, 0.010
+FINGERTIP_BELOW_TCP = 0.0095
+FINGER_HEIGHT_TOLERANCE = 0.005
+# A rim grasp (object wider than the jaw) needs a wall to close on: the segment's inside,
+# this far in from its outline, must lie this much below its top (a mug, a bowl), else the
+# object is solid and the fingers would land on it.
+RIM_INSET = 0.015
+HOLLOW_DEPTH = 0.02
 
 
 @dataclass(frozen=True)
@@ -105,7 +118,7 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
     for turn, why in ((np.pi / 2, "major axis"), (np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")):
         if span_across(angle + turn) <= JAW_LIMIT:
             out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
-    if span_minor > JAW_LIMIT:
+    if span_minor > JAW_LIMIT and _is_hollow(hm, mask, top):
         # Too wide for the jaw: straddle the rim, the fingers across the wall.
         z = max(MIN_Z, top - 0.012)
         for angle in np.radians([180.0, 90.0, 270.0, 0.0]):
@@ -113,7 +126,40 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
             reach = float(np.max(pts @ d)) - 0.006
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
-    return out
+    return [p for p in out if not fingers_land_on(hm, mask, p)]
+
+
+def _is_hollow(hm, mask, top: float) -> bool:
+    from scipy.ndimage import binary_erosion
+
+    inside = binary_erosion(mask, iterations=max(1, int(round(RIM_INSET / hm.grid.resolution))))
+    if hm.observed is not None:
+        inside &= hm.observed
+    if inside.sum() < 10:
+        return False
+    return float(np.median(hm.height[inside])) < top - HOLLOW_DEPTH
+
+
+def fingers_land_on(hm, mask, p: Proposal) -> bool:
+    """Whether the open fingers of grasp `p` would come down on the object's own seen surface
+    (`mask`) above the fingertips' grasp height. Neighbours are the motion planner's to check."""
+    close = np.array([np.sin(p.theta), -np.cos(p.theta)])  # the jaw closes along this
+    across = np.array([np.cos(p.theta), np.sin(p.theta)])
+    a, b = np.meshgrid(np.arange(FINGER_FROM, FINGER_TO + 1e-9, hm.grid.resolution),
+                       np.arange(-FINGER_HALF_WIDTH, FINGER_HALF_WIDTH + 1e-9, hm.grid.resolution))
+    a, b = a.ravel(), b.ravel()
+    seen = mask if hm.observed is None else mask & hm.observed
+    limit = p.z - FINGERTIP_BELOW_TCP + FINGER_HEIGHT_TOLERANCE
+    for side in (1.0, -1.0):
+        xs = p.x + side * a * close[0] + b * across[0]
+        ys = p.y + side * a * close[1] + b * across[1]
+        rows, cols = hm.grid.to_cell(xs, ys)
+        keep = hm.grid.inside(rows, cols)
+        rows, cols = rows[keep], cols[keep]
+        on = seen[rows, cols]
+        if np.any(hm.height[rows[on], cols[on]] > limit):
+            return True
+    return False
 
 
 def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:

@@ -169,6 +169,9 @@ class SimEnv:
         """Things that happened to objects during the step, from simulator truth."""
         events = []
         wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
+
+        def inside(p) -> bool:  # within 5 cm of the workspace
+            return wx[0] - 0.05 <= p.x <= wx[1] + 0.05 and wy[0] - 0.05 <= p.y <= wy[1] + 0.05
         for name, p in self._poses().items():
             was = before[name]
             on_table_before = was.z > -0.05 and not in_bin(was, self.scenario.world)
@@ -177,9 +180,8 @@ class SimEnv:
                 events.append(f"{name} fell off the table")
             elif in_bin(p, self.scenario.world) and on_table_before and name != held_before:
                 events.append(f"{name} knocked into the bin")
-            elif on_table_before and not in_bin(p, self.scenario.world) and not (
-                    wx[0] - 0.05 <= p.x <= wx[1] + 0.05 and wy[0] - 0.05 <= p.y <= wy[1] + 0.05):
-                events.append(f"{name} left the workspace")
+            elif on_table_before and inside(was) and not in_bin(p, self.scenario.world) and not inside(p):
+                events.append(f"{name} left the workspace")  # once, when it leaves
         if out.reason.startswith("dropped ") and "while carrying" in out.reason:
             events.append(out.reason)
         return events
