@@ -271,3 +271,45 @@ def test_an_object_no_grasp_can_reach_gives_way_to_the_next_one_before_it_is_pus
     # the next object in order to the bin.
     assert scene.log == [("GRASP", "blocked", False), ("GRASP", "blocked", False), ("GRASP", "free", True),
                          ("DISCARD", "free", True)], scene.log
+
+
+class FreedByItsNeighbour(BlockedThenFree):
+    """The sequenced object's grasps cannot be planned while its neighbour stands beside it;
+    once the neighbour beside it is in the bin they can."""
+
+    def __init__(self, grid):
+        super().__init__(grid)
+        self.free = _segment(grid, 1, 0.48, -0.10, (40.0, 40.0, 200.0))
+
+    def execute(self, action, decision):
+        on_blocked = np.hypot(action.x - self.blocked.world_xy[0], action.y - self.blocked.world_xy[1]) < 0.05
+        executed = not (action.kind == "GRASP" and on_blocked and not self.cleared)
+        if action.kind == "GRASP" and executed:
+            self.holding, self.lifted = True, "blocked" if on_blocked else "free"
+        elif action.kind == "DISCARD":
+            self.holding = False
+            self.cleared |= self.lifted == "free"
+            self.done = self.lifted == "blocked"
+        self.log.append((action.kind, "blocked" if on_blocked or getattr(self, "lifted", "") == "blocked"
+                         and action.kind == "DISCARD" else "free", executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        if getattr(self, "done", False):
+            return NextObject(chosen=None, mask=self.blocked.mask, current_segments=[], goal_segments=[],
+                              goal_of={}, scores={}, heightmap="heightmap")
+        segments = [self.blocked] if self.cleared else [self.blocked, self.free]
+        return NextObject(chosen=0, mask=self.blocked.mask, current_segments=segments, goal_segments=[],
+                          goal_of={}, scores={i: 0.9 - 0.4 * i for i in range(len(segments))}, heightmap="heightmap")
+
+
+def test_grasps_that_could_not_be_planned_are_tried_again_once_the_scene_has_changed(monkeypatch):
+    # A flat screwdriver's five grasps failed to plan among its neighbours; once they had gone,
+    # the agent only tried pushes on it (all refused) and left it on the table. A grasp that
+    # failed to plan in a scene that has since changed gets its chance again.
+    agent, scene = agent_in(monkeypatch, FreedByItsNeighbour, GraspsThenPushes(), "BIN", place_xy=(0.0, 0.0))
+    agent.run(scene)
+    assert scene.log == [("GRASP", "blocked", False), ("GRASP", "blocked", False), ("GRASP", "free", True),
+                         ("DISCARD", "free", True), ("GRASP", "blocked", True), ("DISCARD", "blocked", True)], \
+        scene.log
+    assert agent.stop_reason.startswith("done")

@@ -140,6 +140,21 @@ def test_a_discarded_object_is_let_go_low_in_the_bin_not_dropped_from_the_carryi
     assert all(world.tilt(n) < 2.0 for n in names)
 
 
+def test_a_push_that_would_start_on_top_of_an_object_is_refused_before_the_arm_moves(cell):
+    # Closed fingers driven down onto a flat box by the arm's gains pressed it through the table
+    # (it "fell off the table" in a benchmark episode). Such a push fails to plan.
+    world, models, robot = cell
+    reset(world, robot, {"foam_brick": PlanarPose(0.50, 0.10, 0.0, 0.0)})
+    before = world.planar_pose("foam_brick")
+    out = robot.push(0.50, 0.10, 0.0)
+    assert not out.executed and "start on top of an object" in out.reason, out.reason
+    after = world.planar_pose("foam_brick")
+    assert np.hypot(after.x - before.x, after.y - before.y) < 0.002
+    out = robot.push(0.50 - 0.0375 - 0.03, 0.10, 0.0)  # 3 cm behind its edge: pushed as usual
+    assert out.executed, out.reason
+    assert world.planar_pose("foam_brick").x > before.x + 0.03
+
+
 def test_a_toppled_object_is_known_by_its_whole_outline_when_grasped(cell):
     # A mustard bottle lying on its side reaches 15 cm from its base, far outside its upright
     # footprint: a grasp at its cap must leave the bottle itself out of the hand's clearance

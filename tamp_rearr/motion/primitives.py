@@ -40,6 +40,7 @@ MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above
 FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
 PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
+PUSH_START_OVERLAP = 0.001  # m the closed fingers may reach into an object at the push's start
 # The quarters of the bin that drops cycle through (signs along and across its long side), and
 # the room kept between a dropped object and the walls.
 BIN_SPOTS = ((1, 1), (-1, -1), (1, -1), (-1, 1))
@@ -581,6 +582,11 @@ class PandaPrimitives:
             if not (down and stroke and lift):
                 reasons.append(f"yaw {yaw:.2f}: push path beyond the joint limits")
                 continue
+            # The closed fingers must come down on the table, not on an object: driven into a
+            # flat box by the arm's gains, they pressed it through the table.
+            if scene.min_distance(np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]) < -PUSH_START_OVERLAP:
+                reasons.append(f"yaw {yaw:.2f}: the push would start on top of an object")
+                continue
             # The fingers are meant to touch what they push; the rest of the hand is not. At
             # push height its body is 8 cm up and 20 cm wide: it would sweep a tall neighbour
             # standing beside the stroke off its feet (one fell off the table that way).
@@ -598,7 +604,13 @@ class PandaPrimitives:
             out.reason = plan.reason
             return self._finish(out)
         out.executed = True
-        self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
+        if not self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3, stop=self._landed_on_top):
+            # Something the planning scene did not show (an object moved since) is under the
+            # fingers: back up rather than press on.
+            self._follow_waypoints([pre.q_arm], FINGERS_CLOSED, out, fraction=0.3)
+            self.go_observe(out)
+            out.reason = "the fingers came down on an object at the push start: push abandoned"
+            return self._finish(out)
         self._follow_waypoints(stroke, FINGERS_CLOSED, out, fraction=0.25)
         self._follow_waypoints(lift, FINGERS_CLOSED, out, fraction=0.3)
         self._fingers(FINGERS_OPEN, 0.2, out)

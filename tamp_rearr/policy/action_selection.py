@@ -46,6 +46,7 @@ class ObjectHistory:
     # Pushes (x, y, theta) that could not be planned in the scene as it is (an unreachable
     # start, the hand against a tall neighbour): not offered again until the scene changes.
     failed_pushes: list = field(default_factory=list)
+    last_xy: tuple | None = None  # where the object was seen at the agent's last decision (world x, y)
 
 
 class HeuristicActions:

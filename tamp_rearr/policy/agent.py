@@ -56,6 +56,9 @@ REGISTRATION_MARGIN = 0.15
 # Objects passed over in one scene because none of their grasps could be planned, before the
 # agent pushes the sequenced one instead.
 MAX_GRASP_BLOCKED = 3
+# m: an executed action this near an object (its grasp or place site, a push's start or end)
+# may have moved the neighbours that kept its grasps from being planned: they are tried again.
+REPLAN_RADIUS = 0.15
 
 
 @dataclass
@@ -130,8 +133,9 @@ class SelectiveRearrangementAgent:
         self._goal_occupied = goal_net.height > MIN_HEIGHT
         memory = AgentMemory()
         held: HeldPlan | None = None
+        self._sites = []  # where executed actions changed the scene (x, y)
         while env.budget_left > 0:
-            seen = len(self.trace)
+            seen, seen_sites = len(self.trace), len(self._sites)
             if env.holding:
                 held = self._handle_held(env, held, memory)
             else:
@@ -152,12 +156,25 @@ class SelectiveRearrangementAgent:
                 memory.grasp_blocked.clear()  # and a blocked grasp may be clear
                 for history in memory.histories.values():
                     history.failed_pushes.clear()  # and a push that could not be planned may be
+                    # So may a grasp, where the change was near enough to have moved the
+                    # neighbours in its way (a flat screwdriver's grasps all failed to plan among
+                    # its neighbours; when they had gone, only pushes were tried, all refused,
+                    # and it was left on the table). Not everywhere: each retry of a blocked
+                    # object costs failed plans, and the episode caps those.
+                    if history.last_xy is None or any(np.hypot(history.last_xy[0] - x, history.last_xy[1] - y)
+                                                      < REPLAN_RADIUS for x, y in self._sites[seen_sites:]):
+                        history.plan_failures = 0
             yield from self.trace[seen:]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
         """Execute through the Env and keep the step's full account (maps included) in the trace."""
         record = env.execute(action, decision)
         self.trace.append(StepTrace(record, getattr(self, "_nxt", None), place, qmaps))
+        if record.executed and action.kind in ("GRASP", "PLACE", "PUSH"):
+            self._sites.append((action.x, action.y))
+            if action.kind == "PUSH":
+                self._sites.append((action.x + self.scenario.motion.push_length * np.cos(action.theta),
+                                    action.y + self.scenario.motion.push_length * np.sin(action.theta)))
         return record
 
     # -- one decision -----------------------------------------------------------------------
@@ -165,6 +182,8 @@ class SelectiveRearrangementAgent:
         segments = {s.index: s for s in nxt.current_segments}
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
         keys = {i: self._key(segments[i], nxt.goal_of.get(i)) for i in order}
+        for i in order:
+            memory.history(keys[i]).last_xy = segments[i].world_xy
         eligible = [i for i in order
                     if memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT and keys[i] not in memory.deferred]
         if not eligible:
