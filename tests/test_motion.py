@@ -81,18 +81,15 @@ def test_a_long_object_is_let_go_lengthwise_over_the_bin(cell):
     assert in_bin(world.planar_pose("phillips_screwdriver"), WORLD), world.planar_pose("phillips_screwdriver")
 
 
-def test_objects_dropped_one_after_another_go_to_different_quarters_of_the_bin(cell):
-    # Dropped on one spot, objects pile up and the top of the pile stands above the rim (not
-    # in the bin by the metric's definition): in a benchmark episode a cup did.
-    world, models, robot = cell
-    names = ("foam_brick", "tomato_soup_can", "sugar_box")
-    reset(world, robot, {n: PlanarPose(0.42 + 0.1 * i, -0.1 + 0.12 * i, 0.0, 0.3) for i, n in enumerate(names)})
+def discard_one_after_another(robot, models, world, names, at_release):
+    """Grasp and discard each object in turn into an empty bin; asserts that every one ends in
+    the bin and returns `at_release()` as it was at each let-go."""
     robot.discards = 0
-    spots = []
+    seen = []
     release = robot._release
 
     def spy(out, extra=0.0):
-        spots.append(world.tcp_pose().translation()[:2].copy())
+        seen.append(at_release())
         release(out, extra)
 
     robot._release = spy
@@ -105,6 +102,17 @@ def test_objects_dropped_one_after_another_go_to_different_quarters_of_the_bin(c
     world.advance(0.5)
     poses = [world.planar_pose(n) for n in names]
     assert all(in_bin(p, WORLD) for p in poses), poses
+    return seen
+
+
+def test_objects_dropped_one_after_another_go_to_different_quarters_of_the_bin(cell):
+    # Dropped on one spot, objects pile up and the top of the pile stands above the rim (not
+    # in the bin by the metric's definition): in a benchmark episode a cup did.
+    world, models, robot = cell
+    names = ("foam_brick", "tomato_soup_can", "sugar_box")
+    reset(world, robot, {n: PlanarPose(0.42 + 0.1 * i, -0.1 + 0.12 * i, 0.0, 0.3) for i, n in enumerate(names)})
+    spots = discard_one_after_another(robot, models, world, names,
+                                      lambda: world.tcp_pose().translation()[:2].copy())
     assert min(np.linalg.norm(a - b) for i, a in enumerate(spots) for b in spots[i + 1:]) > 0.05, spots
 
 
@@ -116,24 +124,7 @@ def test_a_discarded_object_is_let_go_low_in_the_bin_not_dropped_from_the_carryi
     world, models, robot = cell
     names = ("mustard_bottle", "tomato_soup_can")
     reset(world, robot, {n: PlanarPose(0.45, -0.1 + 0.2 * i, 0.0, 0.3) for i, n in enumerate(names)})
-    robot.discards = 0
-    lowest = []
-    release = robot._release
-
-    def spy(out, extra=0.0):
-        lowest.append(robot._lowest_point(robot.held))
-        release(out, extra)
-
-    robot._release = spy
-    try:
-        for name in names:
-            assert grasp_object(robot, models, world, name).held == name
-            assert robot.discard().executed
-    finally:
-        del robot._release
-    world.advance(0.5)
-    poses = [world.planar_pose(n) for n in names]
-    assert all(in_bin(p, WORLD) for p in poses), poses
+    lowest = discard_one_after_another(robot, models, world, names, lambda: robot._lowest_point(robot.held))
     floor, rim = 0.01, WORLD.bin_size[2]
     assert lowest[0] < floor + 0.05, lowest  # the bottle's base 4 cm above the empty bin's floor
     assert lowest[1] < rim, lowest  # beside the lying bottle, inside the walls
