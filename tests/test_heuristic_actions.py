@@ -145,3 +145,33 @@ def test_pushes_that_could_not_be_planned_are_not_offered_again_in_the_same_scen
         history.failed_pushes.append(offered[-1])
     assert len(set(offered)) == 8  # every direction once
     assert selector.decide(hm, None, seg, history, force="PUSH")[0] is None
+
+
+def test_an_object_cut_off_by_the_edge_of_view_is_grasped_with_the_jaw_closing_along_that_edge():
+    # A lemon at the far edge (x = 0.70), its long side along x cut short by the heightmap's
+    # edge: it looks narrower along x than it is, and its centre looks nearer. A jaw closing
+    # along x landed on it and shoved it out of view; closing along y (the edge) is safe.
+    hm, seg = box_scene(0.054, 0.068, 0.054, x=0.685, y=-0.12, yaw=0.0)
+    assert seg.mask[:, -1].any()  # cut off by the far edge
+    props = grasp_proposals(hm, seg)
+    assert props, "a jaw closing along the edge fits across the 5.4 cm side"
+    assert all(abs(np.sin(p.theta)) <= 0.5 for p in props)  # closing (sin t, -cos t) near +-y
+    hm, seg = box_scene(0.054, 0.068, 0.054, x=0.60, y=-0.12, yaw=0.0)  # well inside: any way that fits
+    assert any(abs(np.sin(p.theta)) > 0.9 for p in grasp_proposals(hm, seg))
+
+
+def test_a_push_whose_closed_fingers_would_come_down_on_a_neighbour_ranks_last():
+    from tamp_rearr.policy.heuristic_actions import push_proposals
+
+    hm, seg = box_scene(0.05, 0.05, 0.04, x=0.5, y=0.0, yaw=0.0)
+    free = push_proposals(hm, seg)
+    # A flat neighbour (2 cm) just behind the box's -x side: where a push along +x starts.
+    grid = hm.grid
+    gx, gy = grid.to_world(*np.indices(grid.shape))
+    hm.height[(np.abs(gx - (0.5 - 0.025 - 0.03)) < 0.012) & (np.abs(gy - 0.02) < 0.01)] = 0.02
+    blocked = push_proposals(hm, seg)
+    def rank_of_push_along_x(pushes):
+        return next(i for i, p in enumerate(pushes) if abs(np.cos(p.theta) - 1.0) < 1e-6)
+
+    assert rank_of_push_along_x(free) <= 2  # one of the first three offered
+    assert rank_of_push_along_x(blocked) >= len(blocked) - 2  # among the last two

@@ -146,6 +146,26 @@ def test_a_push_that_would_start_on_top_of_an_object_is_refused_before_the_arm_m
     assert world.planar_pose("foam_brick").x > before.x + 0.03
 
 
+def test_a_grasp_near_the_robot_base_comes_straight_down_on_one_ik_branch():
+    # Near the base the descent's IK waypoints flipped the elbow between two of them (each a
+    # fine top-down pose); the joint-space move between them swung the TCP 2.8 cm off its line,
+    # a finger landed on the cup and knocked it out of the workspace (a benchmark episode, twice).
+    # The jaw turned by pi has a straight descent: that one is taken.
+    lib = builtin_library()
+    models = {"cup_a": lib["cup_a"]}
+    world = World(WORLD, list(models.values()))
+    robot = PandaPrimitives(world, models, WORLD, MotionConfig())
+    reset(world, robot, {"cup_a": PlanarPose(0.285, -0.076, 0.0, -0.84)})
+    out = robot.grasp(0.285, -0.076, 0.03, -2.9)
+    assert out.held == "cup_a", out.reason
+    # The executed descent (after the transfer to the pre-grasp pose) keeps the TCP on its line.
+    descent = out.trajectories[1]
+    scene = robot._scene()
+    for t in np.linspace(descent.start_time(), descent.end_time(), 40):
+        p = scene.tcp_pose(np.r_[descent.value(t)[:, 0], 0.04, 0.04]).translation()
+        assert np.hypot(p[0] - 0.285, p[1] + 0.076) < 0.005, (t, p)
+
+
 def test_a_toppled_object_is_known_by_its_whole_outline_when_grasped(cell):
     # A mustard bottle lying on its side reaches 15 cm from its base, far outside its upright
     # footprint: a grasp at its cap must leave the bottle itself out of the hand's clearance

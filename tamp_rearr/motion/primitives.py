@@ -33,6 +33,9 @@ CLOSE_TIME = 0.6  # s given to the fingers to close
 OPEN_TIME = 0.4
 FINGER_SPEED = 0.1  # m/s per finger
 FINGERS_CLOSED = 0.0
+# rad: the most any joint may turn between two waypoints of a straight move (a few cm apart);
+# more means IK jumped to another branch of the arm.
+MAX_WAYPOINT_JUMP = 0.5
 PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a neighbour
 SWING_WAIT = 0.6  # s a placement waits at most, before letting go, for the held object to come to rest
 SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in the jaw
@@ -123,13 +126,13 @@ class PandaPrimitives:
             held = (self.models[self.held], world.hand_pose().inverse() @ world.pose(self.held))
         return build_planning_scene(self.wcfg, obstacles, held)
 
-    def _ik(self, scene, position, yaw, seed, min_distance, finger, outcome):
-        """IK from the given seed, then from the ready pose turned towards the target (IK is
-        local: a far seed can miss a solution that exists)."""
+    def _ik(self, scene, position, yaw, seed, min_distance, finger, outcome, seed_only: bool = False):
+        """IK from the given seed, then (unless `seed_only`) from the ready pose turned towards
+        the target (IK is local: a far seed can miss a solution that exists)."""
         turned = np.array(Q_READY)
         turned[0] = np.arctan2(position[1], position[0])
         result = None
-        for q_seed in (seed, turned, Q_READY):
+        for q_seed in (seed,) if seed_only else (seed, turned, Q_READY):
             result = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda, position,
                                        yaw, q_seed=q_seed, min_distance=min_distance, finger=finger)
             outcome.plan_times.append(["ik", result.solve_time])
@@ -182,15 +185,26 @@ class PandaPrimitives:
         qs = []
         for s in np.linspace(0.0, 1.0, pieces + 1)[1:]:
             p = (1 - s) * np.asarray(start) + s * np.asarray(end)
-            r = self._ik(scene, p, yaw, seed, None, finger, outcome)
-            if not r.success:
-                return None
+            # Each waypoint from the one before, and near it: a solution on another IK branch
+            # (the elbow flipped) is as good a pose, but the joint-space move between the two
+            # swings the hand centimetres off the line (a grasp descent near the robot's base
+            # landed a finger on a cup 2.8 cm beside its target and knocked it away).
+            r = self._ik(scene, p, yaw, seed, None, finger, outcome, seed_only=True)
+            if not r.success or np.max(np.abs(r.q_arm - seed)) > MAX_WAYPOINT_JUMP:
+                r = self._ik(scene, p, yaw, seed, None, finger, outcome)
+                if not r.success or np.max(np.abs(r.q_arm - seed)) > MAX_WAYPOINT_JUMP:
+                    return None
             qs.append(r.q_arm)
             seed = r.q_arm
         return qs
 
     def _follow_waypoints(self, qs, finger, outcome, fraction: float = 0.5, stop=None) -> bool:
         return self._follow(timed_polyline([self.world.arm_positions()] + list(qs), fraction), finger, outcome, stop)
+
+    @staticmethod
+    def _bodies_but_fingers(scene) -> list[str]:
+        names = [scene.plant.get_body(i).name() for i in scene.plant.GetBodyIndices(scene.panda)]
+        return [n for n in names if n not in FINGER_BODIES]
 
     def _landed_on_top(self) -> bool:
         """The open fingertips press down on something (the jaw is not around the object)."""
@@ -293,6 +307,10 @@ class PandaPrimitives:
             if not grasp.success:
                 reasons.append(f"yaw {yaw:.2f}: grasp pose beyond the joint limits or against a neighbour")
                 continue
+            if self._straight(scene, (x, y, z + self.cfg.approach_height), (x, y, z), yaw, pre.q_arm,
+                              FINGERS_OPEN, dummy) is None:
+                reasons.append(f"yaw {yaw:.2f}: no straight descent (the arm would change its IK branch)")
+                continue
             if then is not None and then[0] == "place":
                 _, px, py, pyaw = then
                 pyaw = pyaw + (yaw - theta)
@@ -322,7 +340,7 @@ class PandaPrimitives:
         pre = self._ik(scene, above, yaw, Q_READY, 0.005, FINGERS_OPEN, out)
         down = self._straight(scene, above, (x, y, z), yaw, pre.q_arm, FINGERS_OPEN, out) if pre.success else None
         if down is None:
-            out.reason = "the straight descent to the grasp leaves the joint limits"
+            out.reason = "no straight descent to the grasp within the joint limits (on one IK branch)"
             return self._finish(out)
         up = self._straight(scene, (x, y, z), above, yaw, down[-1], FINGERS_CLOSED, out)
         self._fingers(FINGERS_OPEN, 0.05, out)
@@ -583,8 +601,10 @@ class PandaPrimitives:
                 reasons.append(f"yaw {yaw:.2f}: push path beyond the joint limits")
                 continue
             # The closed fingers must come down on the table, not on an object: driven into a
-            # flat box by the arm's gains, they pressed it through the table.
-            if scene.min_distance(np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]) < -PUSH_START_OVERLAP:
+            # flat box by the arm's gains, they pressed it through the table. (The hand's body,
+            # 6 cm up, may meet a tall object it is about to push.)
+            q_start = np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]
+            if scene.clearance(q_start, skip=self._bodies_but_fingers(scene)) < -PUSH_START_OVERLAP:
                 reasons.append(f"yaw {yaw:.2f}: the push would start on top of an object")
                 continue
             # The fingers are meant to touch what they push; the rest of the hand is not. At

@@ -32,6 +32,11 @@ NEIGHBOUR_ROOM = 0.08
 # pads reaching ~1 cm above it) and the object-table friction, for the tipping check.
 PUSH_CONTACT_TOP = 0.035
 PUSH_FRICTION = 0.7
+# The closed jaw seen from above at a push's start: two fingers side by side across the push
+# (26 mm each from the jaw's centre) and 22 mm along it; their tips are 15 mm above the table
+# at push height, so anything seen higher than this (less a margin) is under them.
+CLOSED_JAW_HALF_WIDTH, CLOSED_JAW_HALF_LENGTH = 0.027, 0.011
+PUSH_TIP_HEIGHT = 0.012
 PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 # The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
@@ -46,6 +51,9 @@ FINGER_HEIGHT_TOLERANCE = 0.005
 # this far in from its outline, must lie this much below its top (a mug, a bowl), else the
 # object is solid and the fingers would land on it.
 RIM_INSET = 0.015
+# sin of the largest angle between the jaw's closing line and the edge of view that cuts a
+# segment off (30 deg).
+EDGE_CLOSING_TOLERANCE = 0.5
 HOLLOW_DEPTH = 0.02
 
 
@@ -126,7 +134,22 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
             reach = float(np.max(pts @ d)) - 0.006
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
-    return [p for p in out if not fingers_land_on(hm, mask, p)]
+    out = [p for p in out if not fingers_land_on(hm, mask, p)]
+    return [p for p in out if _closes_along_the_edges(mask, p.theta)]
+
+
+def _closes_along_the_edges(mask, theta: float) -> bool:
+    """For a segment cut off by the heightmap's edge (the object reaches out of the workspace),
+    whether the jaw closes along that edge: its span and centre across the edge are not seen,
+    so a jaw closing across it lands on what is hidden (a lemon at the far edge, its long side
+    cut short, was taken across that side and shoved out of view)."""
+    close = np.array([np.sin(theta), -np.cos(theta)])
+    normals = []
+    if mask[:, 0].any() or mask[:, -1].any():  # cut at the near or far edge: world x
+        normals.append(np.array([1.0, 0.0]))
+    if mask[0, :].any() or mask[-1, :].any():  # cut at a side edge: world y
+        normals.append(np.array([0.0, 1.0]))
+    return all(abs(float(close @ n)) <= EDGE_CLOSING_TOLERANCE for n in normals)
 
 
 def _is_hollow(hm, mask, top: float) -> bool:
@@ -189,8 +212,7 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
             free = s
         back = float(np.max(pts @ -d)) + PUSH_BACK
         sx, sy = cx - back * d[0], cy - back * d[1]
-        r, c = grid.to_cell(sx, sy)
-        start_blocked = (not grid.inside(r, c)) or bool(occupied[r, c])
+        start_blocked = _push_start_blocked(hm, sx, sy, d)
         # A box pushed at height h tips rather than slides when friction * h exceeds half its
         # depth along the push, and a box pushed off its axis turns its broad face to the
         # fingers: a tall thin one is pushed along its length only.
@@ -199,12 +221,34 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
         travel = PUSH_LENGTH - PUSH_BACK  # how far the object moves if nothing stops it
         needed = travel + (EDGE_ROOM if free >= travel else NEIGHBOUR_ROOM)
         to_edge = _room_to_edge(grid, cx, cy, ahead, d) < needed
-        score = free - (0.1 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if to_edge else 0.0)
+        score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if to_edge else 0.0)
         scored.append((score, Proposal("PUSH", float(sx), float(sy), 0.0, float(angle),
                                        f"free {free:.2f} m" + (", may tip it" if tips else "")
                                        + (", towards the edge of view" if to_edge else ""))))
     scored.sort(key=lambda item: -item[0])
     return [p for _, p in scored]
+
+
+def _push_start_blocked(hm, sx: float, sy: float, d: np.ndarray) -> bool:
+    """Whether the closed fingers, coming down at a push's start (sx, sy), would land on
+    something (anything seen above their tips there) or outside the heightmap. The motion
+    planner refuses such a push; ranked last, it is not the first one offered."""
+    grid = hm.grid
+    across = np.array([-d[1], d[0]])
+    a, b = np.meshgrid(np.arange(-CLOSED_JAW_HALF_LENGTH, CLOSED_JAW_HALF_LENGTH + 1e-9, grid.resolution),
+                       np.arange(-CLOSED_JAW_HALF_WIDTH, CLOSED_JAW_HALF_WIDTH + 1e-9, grid.resolution))
+    xs = sx + a.ravel() * d[0] + b.ravel() * across[0]
+    ys = sy + a.ravel() * d[1] + b.ravel() * across[1]
+    rows, cols = grid.to_cell(xs, ys)
+    inside = grid.inside(rows, cols)
+    if not inside.all():
+        return True
+    high = hm.height[rows, cols] > PUSH_TIP_HEIGHT
+    if hm.observed is not None:
+        # A tall object's shadow (cells filled from its top) hides the table behind it, where
+        # a push towards the middle starts: unseen is not taken for blocked.
+        high &= hm.observed[rows, cols]
+    return bool(np.any(high))
 
 
 def _room_to_edge(grid, cx: float, cy: float, ahead: float, d: np.ndarray) -> float:
