@@ -114,20 +114,18 @@ def test_grasps_that_cannot_be_planned_go_through_every_proposal_before_a_push()
     assert sel.decide(hm, None, seg, history)[0].kind == "PUSH"
 
 
-def test_pushes_towards_the_edge_of_view_rank_last():
-    # In a 16-20-object episode, pushes next to the workspace's far edge shoved a sugar box off
-    # the table. A box 4 cm from the far edge (x = 0.70): no push heads that way first.
+def test_pushes_towards_the_edge_of_view_are_not_offered():
+    # In 16-20-object episodes, pushes next to the workspace's far edge shoved a sugar box off
+    # the table, and pushes ranked last but taken anyway shoved objects out of view. A box 4 cm
+    # from the far edge (x = 0.70): no push heads that way.
     from tamp_rearr.policy.heuristic_actions import push_proposals
 
     hm, seg = box_scene(0.05, 0.05, 0.05, x=0.635, y=0.0, yaw=0.0)
     pushes = push_proposals(hm, seg)
-    towards = [p for p in pushes if np.cos(p.theta) > 0.5]  # the three pushes with +x in them
-    assert len(towards) == 3 and pushes[-3:] == towards
-    assert all("towards the edge of view" in p.why for p in towards)
-    assert not any("edge" in p.why for p in pushes[:-3])
-    # In the middle of the table, no push is flagged.
+    assert len(pushes) == 5 and not any(np.cos(p.theta) > 0.5 for p in pushes)  # the three with +x in them
+    # In the middle of the table, all eight directions are offered.
     hm, seg = box_scene(0.05, 0.05, 0.05, x=0.47, y=0.0, yaw=0.0)
-    assert not any("edge" in p.why for p in push_proposals(hm, seg))
+    assert len(push_proposals(hm, seg)) == 8
 
 
 def test_pushes_that_could_not_be_planned_are_not_offered_again_in_the_same_scene():

@@ -220,11 +220,15 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
         tips = tippy and off_axis > PUSH_ALONG
         travel = PUSH_LENGTH - PUSH_BACK  # how far the object moves if nothing stops it
         needed = travel + (EDGE_ROOM if free >= travel else NEIGHBOUR_ROOM)
-        to_edge = _room_to_edge(grid, cx, cy, ahead, d) < needed
-        score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if to_edge else 0.0)
+        if _room_to_edge(grid, cx, cy, ahead, d) < needed:
+            # Towards the edge of view: not offered at all. Ranked last, such pushes were still
+            # taken when nothing else could be planned, and in 17-object clutter they shoved the
+            # object, or the neighbour it was pushed into, out of view: a lemon, a sugar box, a
+            # cup and a Rubik's cube (a target already home) in one episode, each a lost episode.
+            continue
+        score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0)
         scored.append((score, Proposal("PUSH", float(sx), float(sy), 0.0, float(angle),
-                                       f"free {free:.2f} m" + (", may tip it" if tips else "")
-                                       + (", towards the edge of view" if to_edge else ""))))
+                                       f"free {free:.2f} m" + (", may tip it" if tips else ""))))
     scored.sort(key=lambda item: -item[0])
     return [p for _, p in scored]
 
