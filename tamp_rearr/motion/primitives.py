@@ -517,20 +517,19 @@ class PandaPrimitives:
             spots.append((bx + dx, by + dy))
         spots.append((bx, by))
         # What lies within half the held object's width of a spot is under it when it comes down.
-        return sorted(spots, key=lambda spot: round(self._pile_height(spot, width / 2), 2))  # stable: ties keep the turn
+        pile = self._bin_contents()
 
-    def _pile_height(self, spot, radius: float) -> float:
-        """Top (m above the table) of what already lies in the bin within `radius` of `spot`."""
+        def pile_height(spot) -> float:
+            return max((top for outline, top in pile if _distance_to(outline, *spot) < width / 2), default=0.0)
+
+        return sorted(spots, key=lambda spot: round(pile_height(spot), 2))  # stable: ties keep the turn
+
+    def _bin_contents(self) -> list[tuple[np.ndarray, float]]:
+        """Outline and top (m above the table) of each object already lying in the bin."""
         from tamp_rearr.sim.metrics import in_bin
 
-        top = 0.0
-        for name in self.world.in_scene():
-            if name == self.held or not in_bin(self.world.planar_pose(name), self.wcfg):
-                continue
-            corners = self._prism_corners(name)
-            if _distance_to(convex_hull(corners[:, :2]), *spot) < radius:
-                top = max(top, float(corners[:, 2].max()))
-        return top
+        return [self._outline(name) for name in self.world.in_scene()
+                if name != self.held and in_bin(self.world.planar_pose(name), self.wcfg)]
 
     def _bin_yaws(self) -> list[float]:
         """Hand yaws to try over the bin, best first: those that lay the held object's long

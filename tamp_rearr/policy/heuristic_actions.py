@@ -51,10 +51,10 @@ FINGER_HEIGHT_TOLERANCE = 0.005
 # this far in from its outline, must lie this much below its top (a mug, a bowl), else the
 # object is solid and the fingers would land on it.
 RIM_INSET = 0.015
+HOLLOW_DEPTH = 0.02
 # sin of the largest angle between the jaw's closing line and the edge of view that cuts a
 # segment off (30 deg).
 EDGE_CLOSING_TOLERANCE = 0.5
-HOLLOW_DEPTH = 0.02
 
 
 @dataclass(frozen=True)
@@ -167,22 +167,28 @@ def fingers_land_on(hm, mask, p: Proposal) -> bool:
     """Whether the open fingers of grasp `p` would come down on the object's own seen surface
     (`mask`) above the fingertips' grasp height. Neighbours are the motion planner's to check."""
     close = np.array([np.sin(p.theta), -np.cos(p.theta)])  # the jaw closes along this
-    across = np.array([np.cos(p.theta), np.sin(p.theta)])
-    a, b = np.meshgrid(np.arange(FINGER_FROM, FINGER_TO + 1e-9, hm.grid.resolution),
-                       np.arange(-FINGER_HALF_WIDTH, FINGER_HALF_WIDTH + 1e-9, hm.grid.resolution))
-    a, b = a.ravel(), b.ravel()
     seen = mask if hm.observed is None else mask & hm.observed
     limit = p.z - FINGERTIP_BELOW_TCP + FINGER_HEIGHT_TOLERANCE
     for side in (1.0, -1.0):
-        xs = p.x + side * a * close[0] + b * across[0]
-        ys = p.y + side * a * close[1] + b * across[1]
-        rows, cols = hm.grid.to_cell(xs, ys)
-        keep = hm.grid.inside(rows, cols)
+        rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, side * close, (FINGER_FROM, FINGER_TO),
+                                            (-FINGER_HALF_WIDTH, FINGER_HALF_WIDTH))
         rows, cols = rows[keep], cols[keep]
         on = seen[rows, cols]
         if np.any(hm.height[rows[on], cols[on]] > limit):
             return True
     return False
+
+
+def _rectangle_cells(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
+    """Heightmap cells (rows, cols, and which lie inside the grid) sampled at the grid's
+    resolution over the rectangle u_range x v_range (m) of the frame at (x, y) whose first axis
+    is the unit vector u (the second is u turned by +90 deg)."""
+    v = np.array([-u[1], u[0]])
+    a, b = np.meshgrid(np.arange(u_range[0], u_range[1] + 1e-9, grid.resolution),
+                       np.arange(v_range[0], v_range[1] + 1e-9, grid.resolution))
+    a, b = a.ravel(), b.ravel()
+    rows, cols = grid.to_cell(x + a * u[0] + b * v[0], y + a * u[1] + b * v[1])
+    return rows, cols, grid.inside(rows, cols)
 
 
 def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
@@ -237,14 +243,8 @@ def _push_start_blocked(hm, sx: float, sy: float, d: np.ndarray) -> bool:
     """Whether the closed fingers, coming down at a push's start (sx, sy), would land on
     something (anything seen above their tips there) or outside the heightmap. The motion
     planner refuses such a push; ranked last, it is not the first one offered."""
-    grid = hm.grid
-    across = np.array([-d[1], d[0]])
-    a, b = np.meshgrid(np.arange(-CLOSED_JAW_HALF_LENGTH, CLOSED_JAW_HALF_LENGTH + 1e-9, grid.resolution),
-                       np.arange(-CLOSED_JAW_HALF_WIDTH, CLOSED_JAW_HALF_WIDTH + 1e-9, grid.resolution))
-    xs = sx + a.ravel() * d[0] + b.ravel() * across[0]
-    ys = sy + a.ravel() * d[1] + b.ravel() * across[1]
-    rows, cols = grid.to_cell(xs, ys)
-    inside = grid.inside(rows, cols)
+    rows, cols, inside = _rectangle_cells(hm.grid, sx, sy, d, (-CLOSED_JAW_HALF_LENGTH, CLOSED_JAW_HALF_LENGTH),
+                                          (-CLOSED_JAW_HALF_WIDTH, CLOSED_JAW_HALF_WIDTH))
     if not inside.all():
         return True
     high = hm.height[rows, cols] > PUSH_TIP_HEIGHT
