@@ -63,9 +63,13 @@ class WorldConfig:
     heightmap_resolution: float = 0.002
     camera: CameraConfig = field(default_factory=CameraConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    # Inner size and wall height of the side bin, and its centre (world x, y).
-    bin_size: tuple[float, float, float] = (0.30, 0.24, 0.10)
-    bin_center: tuple[float, float] = (0.45, -0.50)
+    # Inner size and wall height of the side bin, and its centre (world x, y). It must take the
+    # 10-15 objects a 16-20-object episode discards; the 30 x 24 x 10 cm bin it had lost objects
+    # from its 6th to 12th drop (benchmarks/bench_bin.py, 14 objects one after another: 12 stayed
+    # in that bin, 13 in a 40 x 26 x 14 cm one, all 14 in this one). Its near wall stays 8 cm
+    # outside the workspace; its quarters are about as far from the base as the old bin's.
+    bin_size: tuple[float, float, float] = (0.40, 0.26, 0.18)
+    bin_center: tuple[float, float] = (0.45, -0.51)
 
 
 @dataclass(frozen=True)

@@ -76,6 +76,9 @@ def test_shortfalls_name_each_object_that_kept_an_episode_from_completing():
         {"name": "lemon", "target": False, "in_bin": True, "position_error": None, "placed": None}]}
     assert shortfalls(row) == ["target mug 8.3 cm from its goal", "non-target plum not in the bin",
                                "step budget reached (90 actions)"]
+    # An agent that stopped with objects left says so.
+    row = {**row, "budget_reached": False, "stop_reason": "gave up: every object left has had its share"}
+    assert shortfalls(row)[-1] == "the agent gave up: every object left has had its share"
 
 
 def _children(pid: int) -> list[int]:

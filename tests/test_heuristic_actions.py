@@ -173,3 +173,27 @@ def test_a_push_whose_closed_fingers_would_come_down_on_a_neighbour_ranks_last()
 
     assert rank_of_push_along_x(free) <= 2  # one of the first three offered
     assert rank_of_push_along_x(blocked) >= len(blocked) - 2  # among the last two
+
+
+def dome_scene(diameter, height, x=0.5, y=0.0):
+    """A fruit seen from above: the upper half of an ellipsoid, its middle at half its height."""
+    grid = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = grid.to_world(*np.indices(grid.shape))
+    r2 = ((gx - x) ** 2 + (gy - y) ** 2) / (diameter / 2) ** 2
+    mask = r2 <= 1.0
+    h = np.where(mask, height / 2 + height / 2 * np.sqrt(np.clip(1.0 - r2, 0.0, 1.0)), 0.0).astype(np.float32)
+    hm = Heightmap(grid, np.zeros((*grid.shape, 3), np.uint8), h, np.zeros(grid.shape, np.int32))
+    return hm, describe(0, mask, hm)
+
+
+def test_a_round_fruit_is_grasped_above_its_middle_and_a_box_three_centimetres_below_its_top():
+    # Pinched at its widest part, an apple turned over in the jaw (nothing stops a ball turning
+    # about the line through two point contacts) and rolled off its goal when placed.
+    from tamp_rearr.policy.heuristic_actions import FINGERTIP_BELOW_TCP
+
+    hm, seg = dome_scene(0.075, 0.07)
+    first = grasp_proposals(hm, seg)[0]
+    assert first.z - FINGERTIP_BELOW_TCP > 0.035 + 0.004  # the pads' lower edge above the middle
+    assert first.z < 0.07 - 0.005  # and still on the fruit
+    hm, seg = box_scene(0.06, 0.06, 0.07)
+    assert grasp_proposals(hm, seg)[0].z == pytest.approx(0.07 - 0.03, abs=0.003)

@@ -313,3 +313,24 @@ def test_push_turns_the_closed_jaw_by_a_half_turn_when_the_wrist_needs_it(cell):
     world.advance(0.3)
     moved = np.array([world.planar_pose("tomato_soup_can").x, world.planar_pose("tomato_soup_can").y]) - can
     assert moved @ d > 0.02  # along the push direction
+
+
+def test_an_apple_grasped_at_the_height_the_heightmap_proposes_stays_upright_in_the_jaw():
+    # Taken 3 cm below its top, at its widest part, an apple turned over in the jaw while it
+    # was lifted (a ball pinched at two points turns freely about the line through them) and
+    # rolled off its goal when placed: an agent test episode was lost that way. The grasp is
+    # that episode's (place and jaw yaw), at the height the heightmap's proposal gives now.
+    from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+    from tamp_rearr.perception.segmentation import make_segmenter
+    from tamp_rearr.policy.heuristic_actions import grasp_proposals
+
+    apple = builtin_library()["apple"]
+    world = World(WORLD, [apple])
+    robot = PandaPrimitives(world, {"apple": apple}, WORLD, MotionConfig())
+    reset(world, robot, {"apple": PlanarPose(0.5762, -0.2365, 0.0, -0.2356)})
+    hm = make_heightmap(world.render(), HeightmapGrid.for_world(WORLD))
+    (segment,) = make_segmenter("depth").segment(hm)
+    z = grasp_proposals(hm, segment)[0].z
+    out = robot.grasp(0.5750, -0.2354, z, 2.3376)
+    assert out.held == "apple", out.reason
+    assert np.degrees(world.tilt("apple")) < 20, (z, np.degrees(world.tilt("apple")))

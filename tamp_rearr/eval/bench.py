@@ -244,7 +244,8 @@ def aggregate(cells, seeds, episodes, out) -> dict:
 
 def shortfalls(row: dict) -> list[str]:
     """Why an episode did not complete, in the paper's terms: each target off its goal by more
-    than the tolerance, each non-target left out of the bin, the step budget, an error."""
+    than the tolerance, each non-target left out of the bin, the step budget or the agent giving
+    up, an error."""
     out = []
     if row.get("error"):
         out.append("raised: " + row["error"].strip().splitlines()[-1])
@@ -257,6 +258,8 @@ def shortfalls(row: dict) -> list[str]:
             out.append(f"non-target {o['name']} not in the bin")
     if row.get("budget_reached"):
         out.append(f"step budget reached ({row.get('planning_steps')} actions)")
+    elif (row.get("stop_reason") or "").startswith("gave up"):
+        out.append("the agent " + row["stop_reason"])
     return out
 
 

@@ -143,6 +143,8 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         "sim_s": float(sum(s.sim_time for s in env.log)), "wall_s": time.perf_counter() - start,
         "plan_times": [t for s in env.log for t in s.plan_times],
         "outcomes": [o.__dict__ for o in result.objects], "error": error,
+        # Why the policy stopped (the agent: done, gave up, or out of steps), for reading misses.
+        "stop_reason": "raised an error" if error else getattr(policy, "stop_reason", None),
         "events": [e for s in env.log for e in s.events],
     }
     (folder / "result.json").write_text(json.dumps(row, indent=1))

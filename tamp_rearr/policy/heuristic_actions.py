@@ -55,6 +55,16 @@ HOLLOW_DEPTH = 0.02
 # sin of the largest angle between the jaw's closing line and the edge of view that cuts a
 # segment off (30 deg).
 EDGE_CLOSING_TOLERANCE = 0.5
+# A round object (fruit) seen from above is a dome: few of its cells lie near its top (rendered
+# heightmaps: fruit 0.31-0.53 of the seen cells within 5 mm of the top; boxes, cans, cups 0.98
+# and more; screwdrivers and the banana about 0.7). Pinched at its widest part, where the pads
+# touch it 3 cm below the top, a ball turns freely about the line through the two contacts
+# (point contact has no torsional friction) and its centre of mass, above that line, swings it
+# over: an apple came out of a grasp upside down and rolled off its goal. The pads' lower edge
+# is kept above the dome's middle instead (taken at half its height), and the ball hangs below.
+DOME_BAND, DOME_TOP_FRACTION = 0.005, 0.6
+DOME_MIDDLE_CLEARANCE = 0.005  # m between the pads' lower edge and the dome's middle
+DOME_MIN_DEPTH = 0.008  # m: the pads still close this far below the top
 
 
 @dataclass(frozen=True)
@@ -104,6 +114,8 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
     span_major = float(np.ptp(pts @ major)) + hm.grid.resolution
     out = []
     z = max(MIN_Z, top - GRASP_DEPTH)
+    if _is_dome(hm, mask, top):
+        z = max(z, min(top / 2 + FINGERTIP_BELOW_TCP + DOME_MIDDLE_CLEARANCE, top - DOME_MIN_DEPTH))
 
     def span_across(a):  # the width the jaw closes on at jaw yaw a (closing along a - pi/2)
         return float(np.ptp(pts @ np.array([np.sin(a), -np.cos(a)]))) + hm.grid.resolution
@@ -150,6 +162,16 @@ def _closes_along_the_edges(mask, theta: float) -> bool:
     if mask[0, :].any() or mask[-1, :].any():  # cut at a side edge: world y
         normals.append(np.array([0.0, 1.0]))
     return all(abs(float(close @ n)) <= EDGE_CLOSING_TOLERANCE for n in normals)
+
+
+def _is_dome(hm, mask, top: float) -> bool:
+    """Whether the segment is rounded on top (a ball, a fruit) rather than flat-topped, from
+    how few of its seen cells lie within DOME_BAND of its top. A hollow object (a bowl's rim)
+    is not a dome."""
+    seen = mask if hm.observed is None else mask & hm.observed
+    if seen.sum() < 10 or _is_hollow(hm, mask, top):
+        return False
+    return float(np.mean(hm.height[seen] > top - DOME_BAND)) < DOME_TOP_FRACTION
 
 
 def _is_hollow(hm, mask, top: float) -> bool:
