@@ -189,11 +189,12 @@ class PandaPrimitives:
             # (the elbow flipped) is as good a pose, but the joint-space move between the two
             # swings the hand centimetres off the line (a grasp descent near the robot's base
             # landed a finger on a cup 2.8 cm beside its target and knocked it away).
-            r = self._ik(scene, p, yaw, seed, None, finger, outcome, seed_only=True)
-            if not r.success or np.max(np.abs(r.q_arm - seed)) > MAX_WAYPOINT_JUMP:
-                r = self._ik(scene, p, yaw, seed, None, finger, outcome)
-                if not r.success or np.max(np.abs(r.q_arm - seed)) > MAX_WAYPOINT_JUMP:
-                    return None
+            for seed_only in (True, False):
+                r = self._ik(scene, p, yaw, seed, None, finger, outcome, seed_only=seed_only)
+                if r.success and np.max(np.abs(r.q_arm - seed)) <= MAX_WAYPOINT_JUMP:
+                    break
+            else:
+                return None
             qs.append(r.q_arm)
             seed = r.q_arm
         return qs

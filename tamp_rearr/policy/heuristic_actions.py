@@ -113,8 +113,9 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
     span_minor = float(np.ptp(pts @ minor)) + hm.grid.resolution
     span_major = float(np.ptp(pts @ major)) + hm.grid.resolution
     out = []
+    hollow = _is_hollow(hm, mask, top)
     z = max(MIN_Z, top - GRASP_DEPTH)
-    if _is_dome(hm, mask, top):
+    if not hollow and _is_dome(hm, mask, top):
         z = max(z, min(top / 2 + FINGERTIP_BELOW_TCP + DOME_MIDDLE_CLEARANCE, top - DOME_MIN_DEPTH))
 
     def span_across(a):  # the width the jaw closes on at jaw yaw a (closing along a - pi/2)
@@ -138,7 +139,7 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
     for turn, why in ((np.pi / 2, "major axis"), (np.pi / 4, "diagonal"), (-np.pi / 4, "other diagonal")):
         if span_across(angle + turn) <= JAW_LIMIT:
             out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
-    if span_minor > JAW_LIMIT and _is_hollow(hm, mask, top):
+    if span_minor > JAW_LIMIT and hollow:
         # Too wide for the jaw: straddle the rim, the fingers across the wall.
         z = max(MIN_Z, top - 0.012)
         for angle in np.radians([180.0, 90.0, 270.0, 0.0]):
@@ -165,21 +166,24 @@ def _closes_along_the_edges(mask, theta: float) -> bool:
 
 
 def _is_dome(hm, mask, top: float) -> bool:
-    """Whether the segment is rounded on top (a ball, a fruit) rather than flat-topped, from
-    how few of its seen cells lie within DOME_BAND of its top. A hollow object (a bowl's rim)
-    is not a dome."""
-    seen = mask if hm.observed is None else mask & hm.observed
-    if seen.sum() < 10 or _is_hollow(hm, mask, top):
+    """Whether a solid segment is rounded on top (a ball, a fruit) rather than flat-topped, from
+    how few of its seen cells lie within DOME_BAND of its top (a hollow one's rim would pass
+    too: the caller rules those out)."""
+    seen = _observed(hm, mask)
+    if seen.sum() < 10:
         return False
     return float(np.mean(hm.height[seen] > top - DOME_BAND)) < DOME_TOP_FRACTION
+
+
+def _observed(hm, mask):
+    """The mask's cells that the camera saw (all of them where the heightmap does not say)."""
+    return mask if hm.observed is None else mask & hm.observed
 
 
 def _is_hollow(hm, mask, top: float) -> bool:
     from scipy.ndimage import binary_erosion
 
-    inside = binary_erosion(mask, iterations=max(1, int(round(RIM_INSET / hm.grid.resolution))))
-    if hm.observed is not None:
-        inside &= hm.observed
+    inside = _observed(hm, binary_erosion(mask, iterations=max(1, int(round(RIM_INSET / hm.grid.resolution)))))
     if inside.sum() < 10:
         return False
     return float(np.median(hm.height[inside])) < top - HOLLOW_DEPTH
@@ -189,7 +193,7 @@ def fingers_land_on(hm, mask, p: Proposal) -> bool:
     """Whether the open fingers of grasp `p` would come down on the object's own seen surface
     (`mask`) above the fingertips' grasp height. Neighbours are the motion planner's to check."""
     close = np.array([np.sin(p.theta), -np.cos(p.theta)])  # the jaw closes along this
-    seen = mask if hm.observed is None else mask & hm.observed
+    seen = _observed(hm, mask)
     limit = p.z - FINGERTIP_BELOW_TCP + FINGER_HEIGHT_TOLERANCE
     for side in (1.0, -1.0):
         rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, side * close, (FINGER_FROM, FINGER_TO),
