@@ -55,6 +55,9 @@ class PhysicsConfig:
     settle_time: float = 0.6
 
 
+BIN_WALL = 0.01  # m: thickness of the bin's walls and floor
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     # Workspace on the table, world metres; the robot base is at the origin.
@@ -70,6 +73,23 @@ class WorldConfig:
     # outside the workspace; its quarters are about as far from the base as the old bin's.
     bin_size: tuple[float, float, float] = (0.40, 0.26, 0.18)
     bin_center: tuple[float, float] = (0.45, -0.51)
+
+    def bin_boxes(self) -> tuple[tuple[str, tuple, tuple], ...]:
+        """The bin as boxes standing on the table: (name, size x y z, centre x y z), its floor
+        first. The world builds the bin from these, and a policy may read them: a robot knows
+        where its own bin stands (it is not an observation of the scene)."""
+        (bx, by), (lx, ly, h), w = self.bin_center, self.bin_size, BIN_WALL
+        return (("bin_floor", (lx + 2 * w, ly + 2 * w, w), (bx, by, w / 2)),
+                ("bin_wall_near", (w, ly + 2 * w, h), (bx - lx / 2 - w / 2, by, h / 2)),
+                ("bin_wall_far", (w, ly + 2 * w, h), (bx + lx / 2 + w / 2, by, h / 2)),
+                ("bin_wall_left", (lx, w, h), (bx, by + ly / 2 + w / 2, h / 2)),
+                ("bin_wall_right", (lx, w, h), (bx, by - ly / 2 - w / 2, h / 2)))
+
+    def fixtures_from_above(self) -> tuple[tuple[float, float, float, float, float], ...]:
+        """What besides the objects stands on the table, seen from above: (x0, x1, y0, y1, top)
+        per box of the bin (the hand reaching past the workspace's edge meets its walls)."""
+        return tuple((c[0] - s[0] / 2, c[0] + s[0] / 2, c[1] - s[1] / 2, c[1] + s[1] / 2, c[2] + s[2] / 2)
+                     for _, s, c in self.bin_boxes())
 
 
 @dataclass(frozen=True)

@@ -197,3 +197,59 @@ def test_a_round_fruit_is_grasped_above_its_middle_and_a_box_three_centimetres_b
     assert first.z < 0.07 - 0.005  # and still on the fruit
     hm, seg = box_scene(0.06, 0.06, 0.07)
     assert grasp_proposals(hm, seg)[0].z == pytest.approx(0.07 - 0.03, abs=0.003)
+
+
+def _add_box(hm, x, y, sx, sy, height):
+    """A neighbour: an axis-aligned box of the given size and height put into the heightmap."""
+    gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))
+    hm.height[(np.abs(gx - x) <= sx / 2) & (np.abs(gy - y) <= sy / 2)] = height
+
+
+def test_a_grasp_whose_fingers_or_hand_would_meet_a_tall_neighbour_is_offered_after_one_clear_of_it():
+    # In 16-20-object clutter the first grasp of 29 of 51 objects could not be planned: a finger
+    # or the hand against a neighbour. A fruit 6 cm across, alone, is first grasped with the jaw
+    # closing along world x; with a standing box 1 cm beyond it on either side along x, where
+    # the fingers would go down, the jaw closing along y (the hand between the boxes) is first.
+    from tamp_rearr.policy.heuristic_actions import neighbour_in_the_way
+
+    hm, seg = dome_scene(0.060, 0.055, x=0.5, y=0.0)
+    alone = grasp_proposals(hm, seg)[0]
+    assert abs(np.sin(alone.theta)) > 0.9  # closing along (sin t, -cos t): world x
+    for side in (1.0, -1.0):
+        _add_box(hm, 0.5 + side * 0.06, 0.0, 0.04, 0.12, 0.17)
+    props = grasp_proposals(hm, seg)
+    assert neighbour_in_the_way(hm, seg.mask, alone)
+    first = props[0]
+    assert not neighbour_in_the_way(hm, seg.mask, first)
+    assert abs(np.cos(first.theta)) > 0.9  # closing along world y
+    blocked = [p for p in props if neighbour_in_the_way(hm, seg.mask, p)]
+    assert blocked and props[-len(blocked):] == blocked  # the blocked ones are still offered, last
+
+
+def test_a_grasp_near_the_bin_is_taken_with_the_hand_along_the_bin_not_reaching_over_its_wall():
+    # The hand is 21 cm long along the jaw's closing line. At the workspace's edge nearest the
+    # bin (y = -0.30; the bin's 18 cm wall stands at y = -0.38), a jaw closing along y puts the
+    # hand's end over the wall, where it cannot come down; closing along x it clears the wall.
+    from tamp_rearr.policy.heuristic_actions import neighbour_in_the_way
+
+    fixtures = WorldConfig().fixtures_from_above()
+    hm, seg = box_scene(0.05, 0.06, 0.04, x=0.5, y=-0.27, yaw=0.0)  # narrower along y: closes along y
+    assert not neighbour_in_the_way(hm, seg.mask, grasp_proposals(hm, seg)[0])  # no bin: as before
+    assert neighbour_in_the_way(hm, seg.mask, grasp_proposals(hm, seg)[0], fixtures)
+    first = grasp_proposals(hm, seg, fixtures)[0]
+    assert not neighbour_in_the_way(hm, seg.mask, first, fixtures)
+    assert abs(np.sin(first.theta)) > 0.9  # closing (sin t, -cos t) along x
+
+
+def test_a_push_whose_hand_would_sweep_a_tall_neighbour_beside_the_stroke_ranks_behind_the_others():
+    from tamp_rearr.policy.heuristic_actions import push_proposals
+
+    hm, seg = box_scene(0.05, 0.05, 0.04, x=0.5, y=0.0, yaw=0.0)
+    # A standing box 7 cm beside the +x stroke's line: the fingers pass it, the hand's body
+    # (8 cm up, 10 cm either side of the line) would not.
+    _add_box(hm, 0.58, 0.075, 0.04, 0.04, 0.15)
+    pushes = push_proposals(hm, seg)
+    along_x = next(p for p in pushes if abs(np.cos(p.theta) - 1.0) < 1e-6)
+    assert "sweep a neighbour" in along_x.why
+    swept = ["sweep" in p.why for p in pushes]
+    assert not all(swept) and swept == sorted(swept)  # every clear push before every swept one

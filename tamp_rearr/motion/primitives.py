@@ -18,12 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, Q_READY
-from tamp_rearr.config import MotionConfig, WorldConfig
+from tamp_rearr.config import BIN_WALL, MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import Plan, plan_transfer, tcp_yaw, timed_line, timed_polyline
 from tamp_rearr.motion.planning_scene import build_planning_scene
 from tamp_rearr.sim.footprint import convex_hull
-from tamp_rearr.sim.world import BIN_WALL
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
 # N of upward contact force on the open fingers that stops a grasp descent (they are resting

@@ -52,10 +52,13 @@ class ObjectHistory:
 class HeuristicActions:
     name = "heuristic"
 
+    def __init__(self, fixtures=()):
+        self.fixtures = tuple(fixtures)  # WorldConfig.fixtures_from_above: the bin's walls
+
     def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None):
         """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the selector's choice)."""
         proposals = [] if force == "PUSH" or (history.grasp_failures >= MAX_GRASP_FAILURES and force != "GRASP") \
-            else grasp_proposals(hm, seg)
+            else grasp_proposals(hm, seg, self.fixtures)
         # Each failed grasp moves on to the next proposal; one that could not even be planned
         # costs nothing, so the whole list is tried before a push, but three that went down
         # and closed on nothing call for a push.
@@ -63,7 +66,7 @@ class HeuristicActions:
         if proposals and (tried < len(proposals) or force == "GRASP"):
             p = proposals[tried % len(proposals)]
             return p, {"selector": self.name, "proposal": p.why}
-        pushes = push_proposals(hm, seg) if force != "GRASP" else []
+        pushes = push_proposals(hm, seg, fixtures=self.fixtures) if force != "GRASP" else []
         pushes = [p for p in pushes if (p.x, p.y, p.theta) not in history.failed_pushes]
         if not pushes:
             return None, {"selector": self.name, "proposal": "nothing to push"}
@@ -125,9 +128,10 @@ class QMapActions:
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
 
 
-def make_action_selector(kind: str, models_dir: Path, net_grid):
+def make_action_selector(kind: str, models_dir: Path, net_grid, fixtures=()):
+    """`fixtures`: WorldConfig.fixtures_from_above, which the heuristic keeps the hand clear of."""
     if kind == "heuristic":
-        return HeuristicActions()
+        return HeuristicActions(fixtures)
     if kind == "qnet":
         from tamp_rearr.policy.qnet import load_qnet
 

@@ -114,7 +114,8 @@ class SelectiveRearrangementAgent:
         self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
         self.classify_by_matching = scenario.perception.target_classification == "matching"
-        self.actions = make_action_selector(scenario.perception.actions, models_dir, self.net_grid)
+        self.actions = make_action_selector(scenario.perception.actions, models_dir, self.net_grid,
+                                            scenario.world.fixtures_from_above())
 
     # -- episode ----------------------------------------------------------------------------
     def run(self, env) -> None:

@@ -9,7 +9,7 @@ Everything comes from the heightmap and the segment (no simulator state).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import zip_longest
 
 import numpy as np
@@ -22,6 +22,7 @@ GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
 MIN_Z = 0.012  # m: fingertips above the table
 PUSH_BACK = 0.03  # m behind the object's edge where a push starts
 PUSH_LENGTH = 0.10  # m: the push primitive's stroke (motion.push_length)
+PUSH_HEIGHT = 0.025  # m: the TCP's height over the table while pushing (motion.push_height)
 # m of room that must stay between a pushed object's front and the edge of the camera's view
 # (the workspace) after the push: an object shoved out of view is lost to the policy, and one
 # shoved past the table's edge falls. A push that ends against a neighbour shoves it on by the
@@ -65,6 +66,24 @@ EDGE_CLOSING_TOLERANCE = 0.5
 DOME_BAND, DOME_TOP_FRACTION = 0.005, 0.6
 DOME_MIDDLE_CLEARANCE = 0.005  # m between the pads' lower edge and the dome's middle
 DOME_MIN_DEPTH = 0.008  # m: the pads still close this far below the top
+# What a grasp's hand meets besides its object, read from the heightmap (the motion planner,
+# which keeps 2 mm between the robot and a neighbour, has the last word). In 16-20-object
+# clutter the first proposal of 29 of 51 segments could not be planned, its fingers or hand
+# against a neighbour, and each failed plan costs a step's attempt. Seen from above: the open
+# fingers as above, 22 mm wide; the hand (assets/panda.py's collision mesh) 20.8 cm along the
+# jaw's closing line and 6.3 cm across it, its underside 3.7 cm above the TCP. A neighbour is
+# anything seen outside the object's mask (grown by the cells that mix the two) higher than
+# the fingertips under a finger, or higher than the hand's underside under the hand.
+FINGER_HALF_ALONG = 0.011
+HAND_HALF_LENGTH, HAND_HALF_WIDTH, HAND_ABOVE_TCP = 0.104, 0.032, 0.037
+NEIGHBOUR_MARGIN = 0.003  # m around the fingers and the hand
+OWN_EDGE_CELLS = 2
+MIN_NEIGHBOUR_HEIGHT = 0.004  # m: lower is the table
+# Where every proposal has a neighbour in the way: the jaw turned in steps of pi / 16 about the
+# centre (all 16 of the paper's rotations, a parallel jaw's theta and theta + pi being one),
+# the clear ones nearest the minor axis first, this many at most.
+EXTRA_YAWS = 16
+MAX_EXTRA_YAWS = 2
 
 
 @dataclass(frozen=True)
@@ -97,8 +116,9 @@ def _seen_cells(hm, mask):
     return hm.grid.to_world(*np.nonzero(seen))
 
 
-def grasp_proposals(hm, segment) -> list[Proposal]:
-    """Top-down grasps of a segment, best first."""
+def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
+    """Top-down grasps of a segment, best first: those clear of neighbours and `fixtures`
+    (WorldConfig.fixtures_from_above) as the heightmap shows them ahead of the rest."""
     mask = segment.mask
     top = _top(hm, mask)
     xs, ys = _seen_cells(hm, mask)
@@ -147,8 +167,86 @@ def grasp_proposals(hm, segment) -> list[Proposal]:
             reach = float(np.max(pts @ d)) - 0.006
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
-    out = [p for p in out if not fingers_land_on(hm, mask, p)]
-    return [p for p in out if _closes_along_the_edges(mask, p.theta)]
+    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(mask, p.theta)]
+    clear = [p for p in out if not neighbour_in_the_way(hm, mask, p, fixtures)]
+    extra = []
+    if not clear and span_minor <= JAW_LIMIT:
+        turns = sorted((k * np.pi / EXTRA_YAWS for k in range(1, EXTRA_YAWS)), key=lambda t: min(t, np.pi - t))
+        for t in turns:
+            turned = np.degrees(t if t <= np.pi / 2 else t - np.pi)
+            p = Proposal("GRASP", cx, cy, z, float(angle + t), f"minor axis turned {turned:+.0f} deg, clear")
+            if any(_jaw_angle(p.theta - q.theta) < np.radians(3.0) and np.hypot(p.x - q.x, p.y - q.y) < 1e-6
+                   for q in out):
+                continue  # already proposed (and blocked)
+            if span_across(p.theta) <= JAW_LIMIT - 0.01 and not fingers_land_on(hm, mask, p) \
+                    and _closes_along_the_edges(mask, p.theta) and not neighbour_in_the_way(hm, mask, p, fixtures):
+                extra.append(p)
+                if len(extra) == MAX_EXTRA_YAWS:
+                    break
+    # Clear of neighbours first; the blocked ones stay, last (the heightmap can be wrong: a tall
+    # neighbour's shadow is filled from its top).
+    return clear + extra + [p for p in out if p not in clear]
+
+
+def _jaw_angle(a: float) -> float:
+    """|a| as an angle between two jaw lines (theta and theta + pi are one grasp)."""
+    return abs((a + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def neighbour_in_the_way(hm, mask, p: Proposal, fixtures=()) -> bool:
+    """Whether grasp `p`'s open fingers would come down on a neighbour, or its hand would
+    reach one or a fixture (`fixtures`: WorldConfig.fixtures_from_above, the bin's walls), as far
+    as the heightmap shows (cells outside it are not known, so not counted)."""
+    other = _others(hm, mask)
+    close = np.array([np.sin(p.theta), -np.cos(p.theta)])
+    m = NEIGHBOUR_MARGIN
+    parts = [(side * close, (FINGER_FROM - m, FINGER_TO + m), FINGER_HALF_ALONG + m, p.z - FINGERTIP_BELOW_TCP)
+             for side in (1.0, -1.0)]
+    parts.append((close, (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), HAND_HALF_WIDTH + m, p.z + HAND_ABOVE_TCP))
+    return any(_higher_than(hm, other, fixtures, p.x, p.y, u, across, (-half, half), bottom)
+               for u, across, half, bottom in parts)
+
+
+def push_hand_in_the_way(hm, mask, p: Proposal, fixtures=()) -> bool:
+    """Whether push `p`'s hand, its body above the closed fingers, would sweep a neighbour or a
+    fixture over the stroke (the motion planner refuses such a push). What the fingers meet is
+    meant to be pushed, the object and whatever stands in its way alike; the hand's body, 6 cm
+    up and 21 cm across the push, is not."""
+    from scipy.ndimage import label
+
+    d = np.array([np.cos(p.theta), np.sin(p.theta)])
+    m = NEIGHBOUR_MARGIN
+    # What stands on the stroke's line is pushed along (the planner leaves out of the hand's
+    # check every object within 1.5 cm of it): the heightmap's blobs that reach the line.
+    blobs, _ = label(_others(hm, mask) & (hm.height > MIN_NEIGHBOUR_HEIGHT))
+    rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, d, (0.0, PUSH_LENGTH + 0.03), (-0.015, 0.015))
+    pushed_along = np.unique(blobs[rows[keep], cols[keep]])
+    other = _others(hm, mask) & ~np.isin(blobs, pushed_along[pushed_along > 0])
+    # The jaw closes across the push: the hand's length lies across the stroke.
+    return _higher_than(hm, other, fixtures, p.x, p.y, d, (-HAND_HALF_WIDTH - m, PUSH_LENGTH + HAND_HALF_WIDTH + m),
+                        (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), PUSH_HEIGHT + HAND_ABOVE_TCP)
+
+
+def _others(hm, mask):
+    """Cells that are not the object's: outside its mask grown by the cells mixing it with its
+    surroundings."""
+    from scipy.ndimage import binary_dilation
+
+    return ~binary_dilation(mask, iterations=OWN_EDGE_CELLS)
+
+
+def _higher_than(hm, other, fixtures, x, y, u, u_range, v_range, bottom: float) -> bool:
+    """Whether anything in the rectangle u_range x v_range of the frame at (x, y) with first
+    axis u stands higher than `bottom`: a seen cell of `other`, or a fixture."""
+    px, py = _rectangle_points(hm.grid, x, y, u, u_range, v_range)
+    rows, cols = hm.grid.to_cell(px, py)
+    keep = hm.grid.inside(rows, cols)
+    rows, cols = rows[keep], cols[keep]
+    near = other[rows, cols]
+    if np.any(hm.height[rows[near], cols[near]] > max(bottom, MIN_NEIGHBOUR_HEIGHT)):
+        return True
+    return any(top > bottom and np.any((px >= x0) & (px <= x1) & (py >= y0) & (py <= y1))
+               for x0, x1, y0, y1, top in fixtures)
 
 
 def _closes_along_the_edges(mask, theta: float) -> bool:
@@ -205,20 +303,26 @@ def fingers_land_on(hm, mask, p: Proposal) -> bool:
     return False
 
 
-def _rectangle_cells(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
-    """Heightmap cells (rows, cols, and which lie inside the grid) sampled at the grid's
-    resolution over the rectangle u_range x v_range (m) of the frame at (x, y) whose first axis
-    is the unit vector u (the second is u turned by +90 deg)."""
+def _rectangle_points(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
+    """World (x, y) points at the grid's resolution over the rectangle u_range x v_range (m) of
+    the frame at (x, y) whose first axis is the unit vector u (the second is u turned by +90 deg)."""
     v = np.array([-u[1], u[0]])
     a, b = np.meshgrid(np.arange(u_range[0], u_range[1] + 1e-9, grid.resolution),
                        np.arange(v_range[0], v_range[1] + 1e-9, grid.resolution))
     a, b = a.ravel(), b.ravel()
-    rows, cols = grid.to_cell(x + a * u[0] + b * v[0], y + a * u[1] + b * v[1])
+    return x + a * u[0] + b * v[0], y + a * u[1] + b * v[1]
+
+
+def _rectangle_cells(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
+    """Heightmap cells (rows, cols, and which lie inside the grid) of `_rectangle_points`."""
+    rows, cols = grid.to_cell(*_rectangle_points(grid, x, y, u, u_range, v_range))
     return rows, cols, grid.inside(rows, cols)
 
 
-def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
-    """Pushes through the segment's centroid, the direction with the most free space first."""
+def push_proposals(hm, segment, min_height: float = 0.006, fixtures=()) -> list[Proposal]:
+    """Pushes through the segment's centroid, the direction with the most free space first;
+    those whose start is blocked, that may tip the object, or whose hand would sweep a
+    neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest."""
     occupied = hm.height > min_height
     occupied &= ~segment.mask
     grid = hm.grid
@@ -258,9 +362,13 @@ def push_proposals(hm, segment, min_height: float = 0.006) -> list[Proposal]:
             # object, or the neighbour it was pushed into, out of view: a lemon, a sugar box, a
             # cup and a Rubik's cube (a target already home) in one episode, each a lost episode.
             continue
-        score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0)
-        scored.append((score, Proposal("PUSH", float(sx), float(sy), 0.0, float(angle),
-                                       f"free {free:.2f} m" + (", may tip it" if tips else ""))))
+        push = Proposal("PUSH", float(sx), float(sy), 0.0, float(angle), f"free {free:.2f} m" + (", may tip it" if tips else ""))
+        # A hand that would sweep a neighbour ranks behind every other push: the planner refuses it.
+        swept = push_hand_in_the_way(hm, segment.mask, push, fixtures)
+        if swept:
+            push = replace(push, why=push.why + ", the hand would sweep a neighbour")
+        score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if swept else 0.0)
+        scored.append((score, push))
     scored.sort(key=lambda item: -item[0])
     return [p for _, p in scored]
 

@@ -21,7 +21,6 @@ from tamp_rearr.types import Observation, PlanarPose
 TABLE_THICKNESS = 0.05
 TABLE_X = (-0.25, 1.0)
 TABLE_Y = (-0.8, 0.8)
-BIN_WALL = 0.01
 RENDERER = "vtk"
 # Parked objects (not in the current scene) wait below the table, in a grid 25 cm apart,
 # hidden from the camera (and from Meshcat's view from above) by the table.
@@ -77,16 +76,8 @@ def _add_table_and_bin(plant, config: WorldConfig):
     ):
         _add_box(plant, name, size, xyz, (0.15, 0.15, 0.15, 1), collide=False)
     # The bin: a floor and four walls standing on the table.
-    (bx, by), (lx, ly, h) = config.bin_center, config.bin_size
-    colour, w = (0.25, 0.45, 0.30, 1), BIN_WALL
-    _add_box(plant, "bin_floor", (lx + 2 * w, ly + 2 * w, w), (bx, by, w / 2), colour, mu)
-    for name, size, xyz in (
-        ("bin_wall_near", (w, ly + 2 * w, h), (bx - lx / 2 - w / 2, by, h / 2)),
-        ("bin_wall_far", (w, ly + 2 * w, h), (bx + lx / 2 + w / 2, by, h / 2)),
-        ("bin_wall_left", (lx, w, h), (bx, by + ly / 2 + w / 2, h / 2)),
-        ("bin_wall_right", (lx, w, h), (bx, by - ly / 2 - w / 2, h / 2)),
-    ):
-        _add_box(plant, name, size, xyz, colour, mu)
+    for name, size, xyz in config.bin_boxes():
+        _add_box(plant, name, size, xyz, (0.25, 0.45, 0.30, 1), mu)
 
 
 def _add_camera(builder, scene_graph, config: WorldConfig):
