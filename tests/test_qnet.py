@@ -121,14 +121,46 @@ def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_fa
     push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
     selector = QMapActions(_FixedMaps(push, grasp), GRID)
     seg = SimpleNamespace(mask=fine_mask)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), np.where(fine_mask, 0.05, 0.0).astype(np.float32),
+                        np.zeros(fine.shape, np.int32))
     history = ObjectHistory()
-    action, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history)
+    action, why = selector.decide(fine_hm, net_hm, seg, history)
     assert action.kind == "GRASP" and (why["q"]["rotation"], *why["q"]["cell"]) == (7, 65, 45)
     history.failed_grasps.append((action.x, action.y, why["q"]["rotation"]))
-    again, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history)
+    again, why = selector.decide(fine_hm, net_hm, seg, history)
     assert (why["q"]["rotation"], *why["q"]["cell"]) == (2, 61, 41), "the failed grasp is not repeated"
-    pushed, why = selector.decide(SimpleNamespace(grid=fine), net_hm, seg, history, force="PUSH")
+    pushed, why = selector.decide(fine_hm, net_hm, seg, history, force="PUSH")
     assert pushed.kind == "PUSH" and np.hypot(pushed.x - action.x, pushed.y - action.y) < 0.12
+
+
+def test_the_q_map_selector_grasps_a_round_fruit_above_its_middle_as_the_heuristic_does():
+    # Pinched at its widest part, an apple turns over in the jaw; the Q-maps' grasp height (3 cm
+    # below the local top) would put the pads there on a 7 cm fruit.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.heuristic_actions import FINGERTIP_BELOW_TCP
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    r2 = ((gx - 0.5) ** 2 + gy ** 2) / 0.0375 ** 2
+    mask = r2 <= 1.0
+    height = np.where(mask, 0.035 + 0.035 * np.sqrt(np.clip(1.0 - r2, 0.0, 1.0)), 0.0).astype(np.float32)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    coarse = downsample_mask(mask, 2, GRID.shape)
+    h, w = GRID.shape
+    coarse_height = np.where(coarse, 0.07, 0.0).astype(np.float32)
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), coarse_height, np.zeros((h, w), np.int32))
+    grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
+    grasp[0, GRID.to_cell(0.5, 0.0)[0], GRID.to_cell(0.5, 0.0)[1]] = 3.0  # at the fruit's centre
+    selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
+    action, _ = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=mask), ObjectHistory())
+    assert action.kind == "GRASP"
+    assert action.z - FINGERTIP_BELOW_TCP > 0.035 + 0.004  # the pads' lower edge above the middle
+    assert action.z < 0.07 - 0.005
 
 
 def test_no_push_carries_an_object_out_of_the_workspace():

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.policy.heuristic_actions import PUSH_LENGTH, Proposal, grasp_proposals, push_proposals
+from tamp_rearr.policy.heuristic_actions import (PUSH_LENGTH, Proposal, dome_grasp_z, grasp_proposals,
+                                                 push_proposals)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -123,6 +124,9 @@ class QMapActions:
         p = np.where(push_ok, push_q, -np.inf)
         choice = select_action(p, g, None, net_hm.height, self.net_grid)
         choice.push_map, choice.grasp_map = push_q, grasp_q
+        if choice.kind == "GRASP":
+            # A fruit pinched at its widest part turns over in the jaw: the heuristic's dome rule.
+            choice.z = max(choice.z, dome_grasp_z(hm, seg.mask) or choice.z)
         why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
         proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}

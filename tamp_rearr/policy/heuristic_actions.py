@@ -135,8 +135,7 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
     out = []
     hollow = _is_hollow(hm, mask, top)
     z = max(MIN_Z, top - GRASP_DEPTH)
-    if not hollow and _is_dome(hm, mask, top):
-        z = max(z, min(top / 2 + FINGERTIP_BELOW_TCP + DOME_MIDDLE_CLEARANCE, top - DOME_MIN_DEPTH))
+    z = max(z, dome_grasp_z(hm, mask, top, hollow) or z)
 
     def span_across(a):  # the width the jaw closes on at jaw yaw a (closing along a - pi/2)
         return float(np.ptp(pts @ np.array([np.sin(a), -np.cos(a)]))) + hm.grid.resolution
@@ -261,6 +260,16 @@ def _closes_along_the_edges(mask, theta: float) -> bool:
     if mask[0, :].any() or mask[-1, :].any():  # cut at a side edge: world y
         normals.append(np.array([0.0, 1.0]))
     return all(abs(float(close @ n)) <= EDGE_CLOSING_TOLERANCE for n in normals)
+
+
+def dome_grasp_z(hm, mask, top: float | None = None, hollow: bool | None = None) -> float | None:
+    """For a round solid object (a dome, see DOME_TOP_FRACTION), the lowest TCP height at which
+    the pads close above its middle; None for any other. Both selectors raise their grasps to it."""
+    top = _top(hm, mask) if top is None else top
+    hollow = _is_hollow(hm, mask, top) if hollow is None else hollow
+    if hollow or not _is_dome(hm, mask, top):
+        return None
+    return min(top / 2 + FINGERTIP_BELOW_TCP + DOME_MIDDLE_CLEARANCE, top - DOME_MIN_DEPTH)
 
 
 def _is_dome(hm, mask, top: float) -> bool:
