@@ -313,3 +313,22 @@ def test_grasps_that_could_not_be_planned_are_tried_again_once_the_scene_has_cha
                          ("DISCARD", "free", True), ("GRASP", "blocked", True), ("DISCARD", "blocked", True)], \
         scene.log
     assert agent.stop_reason.startswith("done")
+
+
+def test_an_object_whose_goal_spot_holder_waits_for_its_own_spot_is_not_redirected_to_it_for_ever(monkeypatch):
+    # A swap with no free buffer spot: the target's goal spot is held by an object that itself
+    # can only wait (its plan would put it straight back). The agent used to redirect to that
+    # occupant, defer it, and redirect again, without ever logging a step: a 3-7-object swap
+    # episode went round that until the benchmark was killed.
+    agent, scene = scripted_agent(monkeypatch, "BUFFER")
+    monkeypatch.setattr(agent, "_held_plan", lambda place, grasp, net_hm, seg: [("RETURN", None)])
+    agent.run(scene)
+    assert agent.stop_reason.startswith("gave up: every object left"), agent.stop_reason
+    assert scene.log == []  # nothing could be done, and nothing was
+
+
+def test_decisions_that_go_round_without_acting_end_the_episode(monkeypatch):
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    monkeypatch.setattr(agent, "_act", lambda env, obs, nxt, memory: None)  # never acts, never gives up
+    agent.run(scene)
+    assert agent.stop_reason.startswith("gave up: the decisions went round")

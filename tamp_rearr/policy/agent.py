@@ -59,6 +59,10 @@ MAX_GRASP_BLOCKED = 3
 # m: an executed action this near an object (its grasp or place site, a push's start or end)
 # may have moved the neighbours that kept its grasps from being planned: they are tried again.
 REPLAN_RADIUS = 0.15
+# Decisions in a row that may pass objects over (give way, defer, redirect) without logging a
+# step, before the agent stops: each one changes its memory, so a handful suffice unless they go
+# round in a loop.
+MAX_IDLE_DECISIONS = 50
 
 
 @dataclass
@@ -135,8 +139,14 @@ class SelectiveRearrangementAgent:
         memory = AgentMemory()
         held: HeldPlan | None = None
         self._sites = []  # where executed actions changed the scene (x, y)
+        idle = 0  # decisions in a row that logged no step
         while env.budget_left > 0:
             seen, seen_sites = len(self.trace), len(self._sites)
+            if idle >= MAX_IDLE_DECISIONS:
+                # Every decision since the last step passed an object over without trying
+                # anything: nothing will change the scene, so stop rather than go round for ever.
+                self.stop_reason = "gave up: the decisions went round the objects left without acting"
+                return
             if env.holding:
                 held = self._handle_held(env, held, memory)
             else:
@@ -152,6 +162,7 @@ class SelectiveRearrangementAgent:
                     self.stop_reason = ("gave up: every object left has had its share of attempts or waits for a "
                                         "goal spot that nothing can clear")
                     return
+            idle = 0 if len(self.trace) > seen else idle + 1
             if any(t.record.executed for t in self.trace[seen:]):
                 memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
                 memory.grasp_blocked.clear()  # and a blocked grasp may be clear
@@ -246,7 +257,9 @@ class SelectiveRearrangementAgent:
                     return self._push(env, push, why, base, memory, okey, (nxt.heightmap, net_hm, segments[occupant]))
             memory.deferred.add(key)
             return None
-        if occupant is not None:
+        if occupant is not None and okey not in memory.deferred:
+            # (A deferred occupant waits for its own goal spot: redirecting to it again would
+            # only defer it again, and the agent went round that for ever in a swap episode.)
             if memory.attempts.get(okey, 0) < MAX_ATTEMPTS_PER_OBJECT:
                 memory.attempts[key] -= 1  # not spent on this object after all
                 memory.attempts[okey] = memory.attempts.get(okey, 0) + 1
