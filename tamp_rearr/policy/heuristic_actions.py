@@ -167,7 +167,8 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
     out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(mask, p.theta)]
-    clear = [p for p in out if not neighbour_in_the_way(hm, mask, p, fixtures)]
+    others = _others(hm, mask)  # once per segment: a dilation of the whole grid
+    clear = [p for p in out if not _grasp_meets(hm, others, p, fixtures)]
     extra = []
     if not clear and span_minor <= JAW_LIMIT:
         turns = sorted((k * np.pi / EXTRA_YAWS for k in range(1, EXTRA_YAWS)), key=lambda t: min(t, np.pi - t))
@@ -178,7 +179,7 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
                    for q in out):
                 continue  # already proposed (and blocked)
             if span_across(p.theta) <= JAW_LIMIT - 0.01 and not fingers_land_on(hm, mask, p) \
-                    and _closes_along_the_edges(mask, p.theta) and not neighbour_in_the_way(hm, mask, p, fixtures):
+                    and _closes_along_the_edges(mask, p.theta) and not _grasp_meets(hm, others, p, fixtures):
                 extra.append(p)
                 if len(extra) == MAX_EXTRA_YAWS:
                     break
@@ -196,7 +197,11 @@ def neighbour_in_the_way(hm, mask, p: Proposal, fixtures=()) -> bool:
     """Whether grasp `p`'s open fingers would come down on a neighbour, or its hand would
     reach one or a fixture (`fixtures`: WorldConfig.fixtures_from_above, the bin's walls), as far
     as the heightmap shows (cells outside it are not known, so not counted)."""
-    other = _others(hm, mask)
+    return _grasp_meets(hm, _others(hm, mask), p, fixtures)
+
+
+def _grasp_meets(hm, other, p: Proposal, fixtures) -> bool:
+    """`neighbour_in_the_way` with the cells that are not the object's (`_others`) given."""
     close = np.array([np.sin(p.theta), -np.cos(p.theta)])
     m = NEIGHBOUR_MARGIN
     parts = [(side * close, (FINGER_FROM - m, FINGER_TO + m), FINGER_HALF_ALONG + m, p.z - FINGERTIP_BELOW_TCP)
@@ -206,21 +211,19 @@ def neighbour_in_the_way(hm, mask, p: Proposal, fixtures=()) -> bool:
                for u, across, half, bottom in parts)
 
 
-def push_hand_in_the_way(hm, mask, p: Proposal, fixtures=()) -> bool:
+def _push_hand_sweeps(hm, others, blobs, p: Proposal, fixtures) -> bool:
     """Whether push `p`'s hand, its body above the closed fingers, would sweep a neighbour or a
     fixture over the stroke (the motion planner refuses such a push). What the fingers meet is
     meant to be pushed, the object and whatever stands in its way alike; the hand's body, 6 cm
-    up and 21 cm across the push, is not."""
-    from scipy.ndimage import label
-
+    up and 21 cm across the push, is not. `others`: the cells not the object's (`_others`);
+    `blobs`: the connected pieces of those that stand on the table, labelled."""
     d = np.array([np.cos(p.theta), np.sin(p.theta)])
     m = NEIGHBOUR_MARGIN
     # What stands on the stroke's line is pushed along (the planner leaves out of the hand's
-    # check every object within 1.5 cm of it): the heightmap's blobs that reach the line.
-    blobs, _ = label(_others(hm, mask) & (hm.height > MIN_NEIGHBOUR_HEIGHT))
+    # check every object within 1.5 cm of it): the blobs that reach the line.
     rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, d, (0.0, PUSH_LENGTH + 0.03), (-0.015, 0.015))
     pushed_along = np.unique(blobs[rows[keep], cols[keep]])
-    other = _others(hm, mask) & ~np.isin(blobs, pushed_along[pushed_along > 0])
+    other = others & ~np.isin(blobs, pushed_along[pushed_along > 0])
     # The jaw closes across the push: the hand's length lies across the stroke.
     return _higher_than(hm, other, fixtures, p.x, p.y, d, (-HAND_HALF_WIDTH - m, PUSH_LENGTH + HAND_HALF_WIDTH + m),
                         (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), PUSH_HEIGHT + HAND_ABOVE_TCP)
@@ -332,9 +335,13 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=()) -> list[
     """Pushes through the segment's centroid, the direction with the most free space first;
     those whose start is blocked, that may tip the object, or whose hand would sweep a
     neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest."""
+    from scipy.ndimage import label
+
     occupied = hm.height > min_height
     occupied &= ~segment.mask
     grid = hm.grid
+    others = _others(hm, segment.mask)  # for the hand's sweep, once for all eight directions
+    blobs, _ = label(others & (hm.height > MIN_NEIGHBOUR_HEIGHT))
     cx, cy = segment.world_xy
     rows, cols = np.nonzero(segment.mask)
     xs, ys = grid.to_world(rows, cols)
@@ -373,7 +380,7 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=()) -> list[
             continue
         push = Proposal("PUSH", float(sx), float(sy), 0.0, float(angle), f"free {free:.2f} m" + (", may tip it" if tips else ""))
         # A hand that would sweep a neighbour ranks behind every other push: the planner refuses it.
-        swept = push_hand_in_the_way(hm, segment.mask, push, fixtures)
+        swept = _push_hand_sweeps(hm, others, blobs, push, fixtures)
         if swept:
             push = replace(push, why=push.why + ", the hand would sweep a neighbour")
         score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if swept else 0.0)
