@@ -1,6 +1,7 @@
 """The object library, object folders and the converted Panda model."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,3 +101,34 @@ def test_panda_conversion_is_cached_and_rebuilt_when_stale(tmp_path):
     stamp.write_text(json.dumps({"version": "stale"}))
     rebuilt = panda_files(cache=tmp_path)
     assert json.loads(stamp.read_text())["version"] == rebuilt.version
+
+
+def _build_cache_at(args):
+    """In a worker process: wait for the common start time, then build both cache entries."""
+    cache, start = args
+    import time as _time
+    from pathlib import Path as _Path
+
+    from tamp_rearr.assets.builtin_objects import builtin_library
+    from tamp_rearr.assets.panda import panda_files
+
+    _time.sleep(max(0.0, start - _time.time()))
+    library = builtin_library(cache=_Path(cache))
+    urdf = panda_files(cache=_Path(cache)).urdf
+    return sorted(library), str(urdf)
+
+
+def test_two_processes_building_an_empty_cache_at_once_both_get_it_whole(tmp_path):
+    # Benchmark workers on a fresh machine all find the cache empty at the same moment.
+    import multiprocessing as mp
+    import time
+
+    start = time.time() + 8.0  # both workers have imported by then
+    with mp.get_context("spawn").Pool(2) as pool:
+        results = pool.map(_build_cache_at, [(str(tmp_path), start)] * 2)
+    assert results[0] == results[1]
+    names, urdf = results[0]
+    assert Path(urdf).is_file()
+    folder = next(tmp_path.glob("objects-*"))
+    assert all((folder / f"{n}.sdf").is_file() for n in names)
+    assert not list(tmp_path.glob("*.tmp*")), "a half-built entry was left behind"

@@ -17,13 +17,12 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.assets.cache import cache_root
+from tamp_rearr.assets.cache import cache_root, private_build_dir, publish
 from tamp_rearr.assets.object_model import ObjectModel
 from tamp_rearr.sim.footprint import convex_hull
 
@@ -261,13 +260,10 @@ def builtin_library(cache: Path | None = None) -> dict[str, ObjectModel]:
         except ValueError:
             index = None
     if index is None or set(index) != {o.name for o in BUILTIN}:
-        tmp = folder.with_name(folder.name + ".tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        tmp = private_build_dir(folder)
         index = {o.name: _write_object(o, tmp) for o in BUILTIN}
         (tmp / "index.json").write_text(json.dumps(index))
-        shutil.rmtree(folder, ignore_errors=True)
-        tmp.rename(folder)
+        publish(tmp, folder, replace=folder.exists())
     return {
         o.name: ObjectModel(name=o.name, sdf=folder / f"{o.name}.sdf", mass=o.mass,
                             footprint=np.array(index[o.name]["footprint"]),

@@ -11,6 +11,7 @@ action needs no IK at all. How often it agrees with the full arm is measured
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,9 +82,9 @@ def hand_urdf() -> Path:
         if (element.tag == "link" and element.get("name") in HAND_LINKS) or (
                 element.tag == "joint" and element.get("name") in HAND_JOINTS):
             robot.append(element)
-    tmp = out.with_suffix(".tmp")
+    tmp = out.with_suffix(f".tmp{os.getpid()}")  # one per process: workers may build it at once
     ET.ElementTree(robot).write(tmp)
-    tmp.rename(out)
+    os.replace(tmp, out)
     return out
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.assets.cache import cache_root
+from tamp_rearr.assets.cache import cache_root, private_build_dir, publish
 from tamp_rearr.errors import AssetError
 
 CONVERTER_VERSION = 9
@@ -82,17 +82,15 @@ def panda_files(cache: Path | None = None) -> PandaFiles:
                 return PandaFiles(out / "panda.urdf", out / "panda.srdf", version)
         except (OSError, ValueError):
             pass  # a corrupt stamp means a rebuild
-    _convert(source, out)
-    stamp.write_text(json.dumps(want))
+    _convert(source, out, json.dumps(want), replace=out.exists())
     return PandaFiles(out / "panda.urdf", out / "panda.srdf", version)
 
 
-def _convert(source: Path, out: Path) -> None:
+def _convert(source: Path, out: Path, stamp: str, replace: bool) -> None:
     import trimesh  # only needed on the first build
 
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "meshes").mkdir(parents=True)
+    tmp = private_build_dir(out)
+    (tmp / "meshes").mkdir()
     tree = ET.parse(source / "urdf" / "panda.urdf")
     root = tree.getroot()
     for mesh in root.iter("mesh"):
@@ -131,8 +129,8 @@ def _convert(source: Path, out: Path) -> None:
                 joint.remove(child)
     tree.write(tmp / "panda.urdf")
     shutil.copy(source / "srdf" / "panda.srdf", tmp / "panda.srdf")
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
+    (tmp / "stamp.json").write_text(stamp)  # inside the build: the entry appears complete or not at all
+    publish(tmp, out, replace=replace)
 
 
 def _split_fingertip_pad(link) -> None:
