@@ -253,3 +253,23 @@ def test_a_push_whose_hand_would_sweep_a_tall_neighbour_beside_the_stroke_ranks_
     assert "sweep a neighbour" in along_x.why
     swept = ["sweep" in p.why for p in pushes]
     assert not all(swept) and swept == sorted(swept)  # every clear push before every swept one
+
+
+def test_the_pushes_offered_are_measured_for_the_scenarios_push_stroke():
+    # A scenario that lengthens motion.push_length must not be offered pushes that its longer
+    # stroke would carry out of view. In the middle of the table (x = 0.47) all eight directions
+    # fit a 10 cm stroke; a 20 cm stroke runs out of room towards the near and far edges (x).
+    from dataclasses import replace
+
+    from tamp_rearr.config import MotionConfig
+    from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
+
+    hm, seg = box_scene(0.05, 0.05, 0.05, x=0.47, y=0.0, yaw=0.0)
+    grid = hm.grid
+    for length, offered in ((0.10, 8), (0.20, 6)):
+        selector = make_action_selector("heuristic", None, grid, motion=replace(MotionConfig(), push_length=length))
+        history, seen = ObjectHistory(), set()
+        while (push := selector.decide(hm, None, seg, history, force="PUSH")[0]) is not None:
+            seen.add(round(float(push.theta), 3))
+            history.failed_pushes.append((push.x, push.y, push.theta))
+        assert len(seen) == offered, length

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.policy.heuristic_actions import (PUSH_LENGTH, Proposal, dome_grasp_z, grasp_proposals,
+from tamp_rearr.config import MotionConfig
+from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, dome_grasp_z, grasp_proposals,
                                                  push_proposals)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
@@ -53,8 +54,9 @@ class ObjectHistory:
 class HeuristicActions:
     name = "heuristic"
 
-    def __init__(self, fixtures=()):
+    def __init__(self, fixtures=(), stroke: PushStroke = PushStroke()):
         self.fixtures = tuple(fixtures)  # WorldConfig.fixtures_from_above: the bin's walls
+        self.stroke = stroke  # the PUSH primitive's length and height (MotionConfig)
 
     def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None):
         """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the selector's choice)."""
@@ -67,7 +69,7 @@ class HeuristicActions:
         if proposals and (tried < len(proposals) or force == "GRASP"):
             p = proposals[tried % len(proposals)]
             return p, {"selector": self.name, "proposal": p.why}
-        pushes = push_proposals(hm, seg, fixtures=self.fixtures) if force != "GRASP" else []
+        pushes = push_proposals(hm, seg, fixtures=self.fixtures, stroke=self.stroke) if force != "GRASP" else []
         pushes = [p for p in pushes if (p.x, p.y, p.theta) not in history.failed_pushes]
         if not pushes:
             return None, {"selector": self.name, "proposal": "nothing to push"}
@@ -78,9 +80,10 @@ class HeuristicActions:
 class QMapActions:
     name = "qnet"
 
-    def __init__(self, net, net_grid):
+    def __init__(self, net, net_grid, stroke: PushStroke = PushStroke()):
         self.net = net
         self.net_grid = net_grid
+        self.stroke = stroke  # the PUSH primitive's length: pushes that would leave the view are masked
         self._cache = None  # (id of the heightmap, maps): the occupant redirect reuses them
         # Fixed per grid: the world (x, y) of every cell, and the pushes whose stroke stays inside.
         self._cell_xy = net_grid.to_world(*np.indices(net_grid.shape))
@@ -116,7 +119,7 @@ class QMapActions:
         if force == "GRASP":
             push_ok[:] = False
         if self._pushes_inside is None:
-            self._pushes_inside = pushes_kept_inside(push_ok.shape, res, PUSH_LENGTH + PUSH_EDGE_MARGIN, 0.0)
+            self._pushes_inside = pushes_kept_inside(push_ok.shape, res, self.stroke.length + PUSH_EDGE_MARGIN, 0.0)
         push_ok = push_ok[None] & self._pushes_inside
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
@@ -132,12 +135,14 @@ class QMapActions:
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
 
 
-def make_action_selector(kind: str, models_dir: Path, net_grid, fixtures=()):
-    """`fixtures`: WorldConfig.fixtures_from_above, which the heuristic keeps the hand clear of."""
+def make_action_selector(kind: str, models_dir: Path, net_grid, fixtures=(), motion: MotionConfig | None = None):
+    """`fixtures`: WorldConfig.fixtures_from_above, which the heuristic keeps the hand clear of;
+    `motion`: the scenario's motion config, whose push the proposals are measured for."""
+    stroke = PushStroke.of(motion) if motion is not None else PushStroke()
     if kind == "heuristic":
-        return HeuristicActions(fixtures)
+        return HeuristicActions(fixtures, stroke)
     if kind == "qnet":
         from tamp_rearr.policy.qnet import load_qnet
 
-        return QMapActions(load_qnet(Path(models_dir) / "qnet.pt"), net_grid)
+        return QMapActions(load_qnet(Path(models_dir) / "qnet.pt"), net_grid, stroke)
     raise ValueError(f"unknown action selector {kind!r}; expected heuristic or qnet")

@@ -119,7 +119,7 @@ class SelectiveRearrangementAgent:
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
         self.classify_by_matching = scenario.perception.target_classification == "matching"
         self.actions = make_action_selector(scenario.perception.actions, models_dir, self.net_grid,
-                                            scenario.world.fixtures_from_above())
+                                            scenario.world.fixtures_from_above(), scenario.motion)
 
     # -- episode ----------------------------------------------------------------------------
     def run(self, env) -> None:

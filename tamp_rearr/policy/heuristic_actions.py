@@ -14,6 +14,8 @@ from itertools import zip_longest
 
 import numpy as np
 
+from tamp_rearr.config import MotionConfig
+
 # m: the widest span measured in the heightmap that the open jaw (80 mm between the pads) is
 # sent around. Spans read from the heightmap run 2-4 mm over the true width (cell size, the
 # sides seen in perspective), so a 73 mm box measures ~77 mm and must still be tried.
@@ -21,8 +23,6 @@ JAW_LIMIT = 0.079
 GRASP_DEPTH = 0.03  # m below the object's top where the finger pads close
 MIN_Z = 0.012  # m: fingertips above the table
 PUSH_BACK = 0.03  # m behind the object's edge where a push starts
-PUSH_LENGTH = 0.10  # m: the push primitive's stroke (motion.push_length)
-PUSH_HEIGHT = 0.025  # m: the TCP's height over the table while pushing (motion.push_height)
 # m of room that must stay between a pushed object's front and the edge of the camera's view
 # (the workspace) after the push: an object shoved out of view is lost to the policy, and one
 # shoved past the table's edge falls. A push that ends against a neighbour shoves it on by the
@@ -84,6 +84,19 @@ MIN_NEIGHBOUR_HEIGHT = 0.004  # m: lower is the table
 # the clear ones nearest the minor axis first, this many at most.
 EXTRA_YAWS = 16
 MAX_EXTRA_YAWS = 2
+
+
+@dataclass(frozen=True)
+class PushStroke:
+    """What the PUSH primitive will do, as the proposals must assume it: the stroke's length
+    and the TCP's height over the table (the scenario's motion.push_length, push_height)."""
+
+    length: float = MotionConfig.push_length
+    height: float = MotionConfig.push_height
+
+    @classmethod
+    def of(cls, motion: MotionConfig) -> "PushStroke":
+        return cls(motion.push_length, motion.push_height)
 
 
 @dataclass(frozen=True)
@@ -211,7 +224,7 @@ def _grasp_meets(hm, other, p: Proposal, fixtures) -> bool:
                for u, across, half, bottom in parts)
 
 
-def _push_hand_sweeps(hm, others, blobs, p: Proposal, fixtures) -> bool:
+def _push_hand_sweeps(hm, others, blobs, p: Proposal, fixtures, stroke: PushStroke = PushStroke()) -> bool:
     """Whether push `p`'s hand, its body above the closed fingers, would sweep a neighbour or a
     fixture over the stroke (the motion planner refuses such a push). What the fingers meet is
     meant to be pushed, the object and whatever stands in its way alike; the hand's body, 6 cm
@@ -221,12 +234,12 @@ def _push_hand_sweeps(hm, others, blobs, p: Proposal, fixtures) -> bool:
     m = NEIGHBOUR_MARGIN
     # What stands on the stroke's line is pushed along (the planner leaves out of the hand's
     # check every object within 1.5 cm of it): the blobs that reach the line.
-    rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, d, (0.0, PUSH_LENGTH + 0.03), (-0.015, 0.015))
+    rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, d, (0.0, stroke.length + 0.03), (-0.015, 0.015))
     pushed_along = np.unique(blobs[rows[keep], cols[keep]])
     other = others & ~np.isin(blobs, pushed_along[pushed_along > 0])
     # The jaw closes across the push: the hand's length lies across the stroke.
-    return _higher_than(hm, other, fixtures, p.x, p.y, d, (-HAND_HALF_WIDTH - m, PUSH_LENGTH + HAND_HALF_WIDTH + m),
-                        (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), PUSH_HEIGHT + HAND_ABOVE_TCP)
+    return _higher_than(hm, other, fixtures, p.x, p.y, d, (-HAND_HALF_WIDTH - m, stroke.length + HAND_HALF_WIDTH + m),
+                        (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), stroke.height + HAND_ABOVE_TCP)
 
 
 def _others(hm, mask):
@@ -331,10 +344,12 @@ def _rectangle_cells(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
     return rows, cols, grid.inside(rows, cols)
 
 
-def push_proposals(hm, segment, min_height: float = 0.006, fixtures=()) -> list[Proposal]:
+def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
+                   stroke: PushStroke = PushStroke()) -> list[Proposal]:
     """Pushes through the segment's centroid, the direction with the most free space first;
     those whose start is blocked, that may tip the object, or whose hand would sweep a
-    neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest."""
+    neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest.
+    `stroke`: the PUSH primitive's length and height, which the proposals are measured for."""
     from scipy.ndimage import label
 
     occupied = hm.height > min_height
@@ -370,7 +385,7 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=()) -> list[
         # fingers: a tall thin one is pushed along its length only.
         off_axis = abs((angle - segment.angle + np.pi / 2) % np.pi - np.pi / 2)
         tips = tippy and off_axis > PUSH_ALONG
-        travel = PUSH_LENGTH - PUSH_BACK  # how far the object moves if nothing stops it
+        travel = stroke.length - PUSH_BACK  # how far the object moves if nothing stops it
         needed = travel + (EDGE_ROOM if free >= travel else NEIGHBOUR_ROOM)
         if _room_to_edge(grid, cx, cy, ahead, d) < needed:
             # Towards the edge of view: not offered at all. Ranked last, such pushes were still
@@ -380,7 +395,7 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=()) -> list[
             continue
         push = Proposal("PUSH", float(sx), float(sy), 0.0, float(angle), f"free {free:.2f} m" + (", may tip it" if tips else ""))
         # A hand that would sweep a neighbour ranks behind every other push: the planner refuses it.
-        swept = _push_hand_sweeps(hm, others, blobs, push, fixtures)
+        swept = _push_hand_sweeps(hm, others, blobs, push, fixtures, stroke)
         if swept:
             push = replace(push, why=push.why + ", the hand would sweep a neighbour")
         score = free - (0.3 if start_blocked else 0.0) - (0.2 if tips else 0.0) - (0.5 if swept else 0.0)
