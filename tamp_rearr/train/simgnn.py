@@ -26,10 +26,13 @@ class TrainConfig:
     epochs: int = 25
     batch_size: int = 128
     lr: float = 1e-3
-    patience: int = 4
+    patience: int = 6
     seed: int = 0
-    cache_dir: str = "runs/simgnn_data"
-    checkpoint: str = "runs/simgnn_checkpoint.pt"
+    # The learning rate falls along a cosine from lr to lr_floor * lr over the epochs: at a
+    # constant rate the validation error stalled about 2x above its best (run of session 5).
+    lr_floor: float = 0.05
+    cache_dir: str = "runs/simgnn_data_v2"
+    checkpoint: str = "runs/simgnn_v2_checkpoint.pt"
     out: str = "models/simgnn.pt"
 
 
@@ -56,7 +59,7 @@ def evaluate(model, pairs, batch_size=256) -> dict:
 
 
 def train(cfg: TrainConfig, log=print) -> dict:
-    from tamp_rearr.train.simgnn_data import generate_dataset
+    from tamp_rearr.train.simgnn_data import DATA_VERSION, generate_dataset
 
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -71,15 +74,22 @@ def train(cfg: TrainConfig, log=print) -> dict:
     optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     history, best, best_state, stale, first_epoch = [], float("inf"), None, 0, 0
     ckpt = Path(cfg.checkpoint)
+    spent = 0.0  # seconds of earlier runs of this training, when it resumes
     if ckpt.is_file():  # resume
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
         model.load_state_dict(state["model"])
         optim.load_state_dict(state["optim"])
         history, best, stale, first_epoch = state["history"], state["best"], state["stale"], state["epoch"] + 1
         best_state = state["best_state"]
+        # The untrained figures are the first run's (older checkpoints did not keep them).
+        initial, spent = state.get("initial") or evaluate(SimGNN(), val_pairs), state.get("seconds", 0.0)
         log(f"resumed from {ckpt} after epoch {state['epoch']}")
-    initial = evaluate(model, val_pairs)
+    else:
+        initial = evaluate(model, val_pairs)
     for epoch in range(first_epoch, cfg.epochs):
+        rate = cfg.lr * (cfg.lr_floor + (1 - cfg.lr_floor) * 0.5 * (1 + np.cos(np.pi * epoch / max(cfg.epochs - 1, 1))))
+        for group in optim.param_groups:
+            group["lr"] = rate
         model.train()
         t0, total = time.perf_counter(), 0.0
         for g1, g2, y in _batches(train_pairs, cfg.batch_size, rng):
@@ -90,8 +100,8 @@ def train(cfg: TrainConfig, log=print) -> dict:
             optim.step()
             total += loss.item() * len(y)
         val = evaluate(model, val_pairs)
-        history.append({"epoch": epoch, "train_bce": total / len(train_pairs), **{f"val_{k}": v for k, v in val.items()},
-                        "seconds": time.perf_counter() - t0})
+        history.append({"epoch": epoch, "lr": rate, "train_bce": total / len(train_pairs),
+                        **{f"val_{k}": v for k, v in val.items()}, "seconds": time.perf_counter() - t0})
         log(f"epoch {epoch}: train BCE {total / len(train_pairs):.5f}, validation BCE {val['bce']:.5f}, "
             f"MSE {val['mse']:.2e} ({time.perf_counter() - t0:.0f} s)")
         if val["bce"] < best - 1e-6:
@@ -101,7 +111,8 @@ def train(cfg: TrainConfig, log=print) -> dict:
             stale += 1
         ckpt.parent.mkdir(parents=True, exist_ok=True)
         torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "history": history, "best": best,
-                    "stale": stale, "epoch": epoch, "best_state": best_state}, ckpt)
+                    "stale": stale, "epoch": epoch, "best_state": best_state, "initial": initial,
+                    "seconds": spent + time.perf_counter() - start}, ckpt)
         if stale >= cfg.patience:
             log(f"early stop: no validation improvement for {cfg.patience} epochs")
             break
@@ -119,13 +130,15 @@ def train(cfg: TrainConfig, log=print) -> dict:
         "training_data": {"pairs": len(train_pairs), "episodes": cfg.train_episodes, "val_pairs": len(val_pairs),
                           "val_episodes": cfg.val_episodes,
                           "source": "tamp_rearr/train/simgnn_data.py: Algorithm 2 pairs from sampled episode "
-                                    "layouts of 3-20 objects, labels exp(-GED/mean size), exact GED"},
+                                    "layouts of 3-20 objects (goals clear of the starting places, with a swap, or "
+                                    "drawn over them), labels exp(-GED/mean size), exact GED",
+                          "data_version": DATA_VERSION},
         "config": asdict(cfg),
         "command": f"tamp-rearr train simgnn --episodes {cfg.train_episodes} --val-episodes {cfg.val_episodes} "
                    f"--epochs {cfg.epochs}",
         "metrics": {"val_bce": final["bce"], "val_mse": final["mse"], "untrained_val_bce": initial["bce"],
                     "untrained_val_mse": initial["mse"]},
-        "history": history, "train_seconds": time.perf_counter() - start,
+        "history": history, "train_seconds": spent + time.perf_counter() - start,
     }
     out.with_suffix(".json").write_text(json.dumps(card, indent=1))
     log(f"wrote {out} and {out.with_suffix('.json')}: validation MSE {final['mse']:.2e}")

@@ -7,8 +7,8 @@ what the oracle segmenter would give for unoccluded objects), the accessibility 
 the state and of the goal are built exactly as at run time, and every candidate vertex v
 gives a pair (G_t - v, G_goal) labelled y = exp(-GED / mean size) with exact GED (the
 identity path, exact for our labels). A fraction of pairs get a few random edge flips
-(coverage beyond what layouts produce). Generation is cached per episode seed: a rerun
-reuses what exists.
+(coverage beyond what layouts produce). Seeds cycle through the sizes and, per size, through
+the swap rules (`SWAPS`). Generation is cached per episode seed: a rerun reuses what exists.
 """
 
 from __future__ import annotations
@@ -26,6 +26,17 @@ from tamp_rearr.perception.segmentation import describe
 from tamp_rearr.sim.footprint import place
 
 SIZES = ((3, 7), (8, 13), (14, 20))  # initial object counts, mixed in training
+# How goals may relate to starting places, cycled over the seeds of each size: none covered,
+# at least one swap, or drawn without regard to them. The last is how 20-object scenes are
+# made (scenarios/table3_20objects.yaml: ten goals clear of twenty footprints do not fit),
+# and the model trained without it was 22x the paper's error there: its largest scenes had at
+# most two covered goals, the benchmark's have many.
+SWAPS = (False, True, "any")
+DATA_VERSION = 2  # part of the cache folder's name: pairs made by other rules are not mixed in
+
+
+def swap_mode(seed: int, sizes=SIZES):
+    return SWAPS[(seed // len(sizes)) % len(SWAPS)]
 
 
 def _segments(names, poses, models, grid):
@@ -107,7 +118,7 @@ def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, progress=None) -> list
             chunk = pickle.loads(path.read_bytes())
         else:
             lo, hi = sizes[seed % len(sizes)]
-            key = (lo, hi, bool(seed % 2))
+            key = (lo, hi, swap_mode(seed, sizes))
             if key not in samplers:
                 samplers[key] = sampler_for(*key)
             key_sampler = samplers[key]
