@@ -33,21 +33,22 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
 
 
 def _axes(poly: np.ndarray) -> np.ndarray:
-    edges = np.roll(poly, -1, axis=0) - poly
+    edges = np.concatenate([poly[1:], poly[:1]]) - poly
     normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
-    lengths = np.linalg.norm(normals, axis=1, keepdims=True)
-    return normals[lengths[:, 0] > 1e-12] / lengths[lengths[:, 0] > 1e-12]
+    lengths = np.sqrt((normals ** 2).sum(axis=1))
+    keep = lengths > 1e-12
+    return normals[keep] / lengths[keep, None]
 
 
 def overlap(a: np.ndarray, b: np.ndarray, gap: float = 0.0) -> bool:
     """True when convex polygons a and b come closer than `gap` along every separating axis
     (the separating-axis test; with gap > 0 it is conservative near corners, which is the
-    safe side for sampling collision-free poses)."""
-    for axis in np.vstack([_axes(a), _axes(b)]):
-        pa, pb = a @ axis, b @ axis
-        if pa.max() + gap <= pb.min() or pb.max() + gap <= pa.min():
-            return False
-    return True
+    safe side for sampling collision-free poses). All axes are projected at once: layout
+    sampling for 20-object scenes spends most of its time here."""
+    axes = np.concatenate([_axes(a), _axes(b)]).T
+    pa, pb = a @ axes, b @ axes
+    separated = (pa.max(axis=0) + gap <= pb.min(axis=0)) | (pb.max(axis=0) + gap <= pa.min(axis=0))
+    return not separated.any()
 
 
 def inside(poly: np.ndarray, x_range, y_range, margin: float = 0.0) -> bool:
