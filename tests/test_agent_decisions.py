@@ -332,3 +332,41 @@ def test_decisions_that_go_round_without_acting_end_the_episode(monkeypatch):
     monkeypatch.setattr(agent, "_act", lambda env, obs, nxt, memory: None)  # never acts, never gives up
     agent.run(scene)
     assert agent.stop_reason.startswith("gave up: the decisions went round")
+
+
+class PushesOnly:
+    """Pushes every object (a blocked one's pushes cannot be planned while its neighbour stands);
+    grasps the free neighbour."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None):
+        kind = "GRASP" if seg.index == 1 and force != "PUSH" else "PUSH"
+        return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": kind}
+
+
+class PushedFreeOnceItsNeighbourIsGone(FreedByItsNeighbour):
+    """The sequenced object's pushes cannot be planned until its neighbour is in the bin; then
+    one push does what was needed (the scene is done)."""
+
+    def execute(self, action, decision):
+        on_blocked = np.hypot(action.x - self.blocked.world_xy[0], action.y - self.blocked.world_xy[1]) < 0.05
+        if action.kind == "PUSH" and on_blocked:
+            executed = self.cleared
+            self.done = executed
+            self.log.append(("PUSH", "blocked", executed))
+            return SimpleNamespace(executed=executed, success=executed, decision=decision)
+        return super().execute(action, decision)
+
+
+def test_attempts_that_could_not_be_planned_do_not_use_up_an_objects_share(monkeypatch):
+    # A large marker and a foam brick spent their six attempts on pushes and grasps that the
+    # hand could not plan among their neighbours; when the neighbours had gone, the agent gave
+    # up with both still on the table (16-20 objects, selective episode 1). Once the scene
+    # changes near such an object, the attempts that moved nothing are given back.
+    monkeypatch.setattr(agent_module, "MAX_ATTEMPTS_PER_OBJECT", 2)
+    agent, scene = agent_in(monkeypatch, PushedFreeOnceItsNeighbourIsGone, PushesOnly(), "BIN", place_xy=(0.0, 0.0))
+    agent.run(scene)
+    assert scene.log == [("PUSH", "blocked", False), ("PUSH", "blocked", False), ("GRASP", "free", True),
+                         ("DISCARD", "free", True), ("PUSH", "blocked", True)], scene.log
+    assert agent.stop_reason.startswith("done"), agent.stop_reason

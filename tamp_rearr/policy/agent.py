@@ -139,6 +139,7 @@ class SelectiveRearrangementAgent:
         memory = AgentMemory()
         held: HeldPlan | None = None
         self._sites = []  # where executed actions changed the scene (x, y)
+        self._moved: dict = {}  # object key -> its grasps and pushes that were executed
         idle = 0  # decisions in a row that logged no step
         while env.budget_left > 0:
             seen, seen_sites = len(self.trace), len(self._sites)
@@ -166,7 +167,7 @@ class SelectiveRearrangementAgent:
             if any(t.record.executed for t in self.trace[seen:]):
                 memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
                 memory.grasp_blocked.clear()  # and a blocked grasp may be clear
-                for history in memory.histories.values():
+                for key, history in memory.histories.items():
                     history.failed_pushes.clear()  # and a push that could not be planned may be
                     # So may a grasp, where the change was near enough to have moved the
                     # neighbours in its way (a flat screwdriver's grasps all failed to plan among
@@ -176,12 +177,21 @@ class SelectiveRearrangementAgent:
                     if history.last_xy is None or any(np.hypot(history.last_xy[0] - x, history.last_xy[1] - y)
                                                       < REPLAN_RADIUS for x, y in self._sites[seen_sites:]):
                         history.plan_failures = 0
+                        # Attempts that moved nothing do not use up its share: a large marker
+                        # and a foam brick spent theirs on grasps and pushes the hand could not
+                        # plan among their neighbours, and were still on the table when the
+                        # neighbours had gone and the agent gave up (16-20 objects, selective 1).
+                        if key in memory.attempts:
+                            memory.attempts[key] = min(memory.attempts[key], self._moved.get(key, 0))
             yield from self.trace[seen:]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
         """Execute through the Env and keep the step's full account (maps included) in the trace."""
         record = env.execute(action, decision)
         self.trace.append(StepTrace(record, getattr(self, "_nxt", None), place, qmaps))
+        if record.executed and action.kind in ("GRASP", "PUSH"):
+            key = decision.get("object_key")
+            self._moved[key] = self._moved.get(key, 0) + 1
         if record.executed and action.kind in ("GRASP", "PLACE", "PUSH"):
             self._sites.append((action.x, action.y))
             if action.kind == "PUSH":
