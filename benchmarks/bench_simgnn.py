@@ -1,6 +1,6 @@
 """SimGNN benchmark on held-out episodes (seeds never used in training).
 
-    python benchmarks/bench_simgnn.py [--episodes 20] [--sizes 5 10 20]
+    python benchmarks/bench_simgnn.py [--episodes 20] [--sizes 5 10 20] [--weights FILE]
 
 For sampled episode states of 5, 10 and 20 objects (tamp_rearr/train/simgnn_data.py), on
 the pairs Algorithm 2 scores, prints: the mean squared error of SimGNN's similarity against
@@ -31,10 +31,18 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--astar-pairs", type=int, default=6, help="A* pairs timed per size (it is slow)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 10, 20], help="objects per scene")
+    ap.add_argument("--weights", default=None, help="SimGNN weights to score (default: the shipped models/simgnn.pt)")
     args = ap.parse_args(argv)
     from tamp_rearr.errors import EpisodeError
 
-    simgnn = make_similarity("simgnn")
+    if args.weights:
+        from pathlib import Path
+
+        from tamp_rearr.graphs.simgnn import load_simgnn
+
+        simgnn = load_simgnn(Path(args.weights))
+    else:
+        simgnn = make_similarity("simgnn")
     rows = []
     skipped = {}
     for size in args.sizes:
