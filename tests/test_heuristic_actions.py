@@ -158,6 +158,27 @@ def test_an_object_cut_off_by_the_edge_of_view_is_grasped_with_the_jaw_closing_a
     assert any(abs(np.sin(p.theta)) > 0.9 for p in grasp_proposals(hm, seg))
 
 
+def test_a_tall_object_that_reaches_the_edge_only_by_its_shadow_is_not_taken_for_cut_off():
+    # A standing mustard bottle 2 cm inside the near edge (x = 0.25): the heightmap fills the
+    # shadow it casts away from the camera from its top, so its segment runs to the edge, but
+    # the camera saw none of those cells. Taken for cut off, it had no grasp at all (closing
+    # along the edge means across its 8.5 cm side), and it was left on the table.
+    from dataclasses import replace
+
+    hm, _ = box_scene(0.050, 0.085, 0.175, x=0.295, y=0.16, yaw=np.pi / 2)
+    gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))
+    shadow = (gx < 0.272) & (np.abs(gy - 0.16) <= 0.0425)  # from the bottle's near side to the edge
+    height = np.where(shadow, 0.175, hm.height).astype(np.float32)
+    hm = replace(hm, height=height, observed=~shadow)
+    seg = describe(0, height > 0.01, hm)
+    assert seg.mask[:, 0].any()  # the segment, shadow and all, reaches the edge
+    props = grasp_proposals(hm, seg)
+    assert props and abs(np.sin(props[0].theta)) > 0.9, props  # across its 5 cm side, closing along x
+    # Seen all the way to the edge, it is cut off: only grasps closing along the edge.
+    seen = replace(hm, observed=np.ones(hm.grid.shape, bool))
+    assert all(abs(np.sin(p.theta)) <= 0.5 for p in grasp_proposals(seen, describe(0, height > 0.01, seen)))
+
+
 def test_a_push_whose_closed_fingers_would_come_down_on_a_neighbour_ranks_last():
     from tamp_rearr.policy.heuristic_actions import push_proposals
 

@@ -115,10 +115,10 @@ def _top(hm, mask) -> float:
     return float(np.percentile(hm.height[mask], 95))
 
 
-def _seen_cells(hm, mask):
-    """World (x, y) of the mask's cells that the camera saw. Spans come from these: the
-    heightmap fills an object's occlusion shadow from its top, which widens the mask away
-    from the camera by up to a centimetre or two."""
+def _seen_mask(hm, mask):
+    """The mask's cells that the camera saw (gaps between pixels closed). The heightmap fills an
+    object's occlusion shadow from its top, which widens the mask away from the camera by up to
+    a centimetre or two (more for a tall one)."""
     seen = mask
     if hm.observed is not None:
         from scipy.ndimage import binary_closing
@@ -126,7 +126,12 @@ def _seen_cells(hm, mask):
         closed = binary_closing(mask & hm.observed, iterations=1)  # gaps between pixels
         if closed.sum() >= 0.5 * mask.sum():
             seen = closed
-    return hm.grid.to_world(*np.nonzero(seen))
+    return seen
+
+
+def _seen_cells(hm, mask):
+    """World (x, y) of the mask's cells that the camera saw: spans come from these."""
+    return hm.grid.to_world(*np.nonzero(_seen_mask(hm, mask)))
 
 
 def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
@@ -179,7 +184,8 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
             reach = float(np.max(pts @ d)) - 0.006
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
-    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(mask, p.theta)]
+    seen = _observed(hm, mask)  # not closed: a closing would erode the cells on the border
+    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta)]
     others = _others(hm, mask)  # once per segment: a dilation of the whole grid
     clear = [p for p in out if not _grasp_meets(hm, others, p, fixtures)]
     extra = []
@@ -192,7 +198,7 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
                    for q in out):
                 continue  # already proposed (and blocked)
             if span_across(p.theta) <= JAW_LIMIT - 0.01 and not fingers_land_on(hm, mask, p) \
-                    and _closes_along_the_edges(mask, p.theta) and not _grasp_meets(hm, others, p, fixtures):
+                    and _closes_along_the_edges(seen, p.theta) and not _grasp_meets(hm, others, p, fixtures):
                 extra.append(p)
                 if len(extra) == MAX_EXTRA_YAWS:
                     break
@@ -264,11 +270,16 @@ def _higher_than(hm, other, fixtures, x, y, u, u_range, v_range, bottom: float) 
                for x0, x1, y0, y1, top in fixtures)
 
 
-def _closes_along_the_edges(mask, theta: float) -> bool:
+def _closes_along_the_edges(seen, theta: float) -> bool:
     """For a segment cut off by the heightmap's edge (the object reaches out of the workspace),
     whether the jaw closes along that edge: its span and centre across the edge are not seen,
     so a jaw closing across it lands on what is hidden (a lemon at the far edge, its long side
-    cut short, was taken across that side and shoved out of view)."""
+    cut short, was taken across that side and shoved out of view). `seen`: the cells of the
+    segment that the camera saw (`_observed`). A tall object standing near the edge, wholly
+    inside, reaches it only with its filled-in shadow; taken for cut off, a mustard bottle and a
+    pudding box by the near edge had no grasp proposed and were left on the table (16-20
+    objects, selective episode 2, in three sessions' runs)."""
+    mask = seen
     close = np.array([np.sin(theta), -np.cos(theta)])
     normals = []
     if mask[:, 0].any() or mask[:, -1].any():  # cut at the near or far edge: world x
