@@ -220,6 +220,19 @@ def test_a_round_fruit_is_grasped_above_its_middle_and_a_box_three_centimetres_b
     assert grasp_proposals(hm, seg)[0].z == pytest.approx(0.07 - 0.03, abs=0.003)
 
 
+def test_a_small_round_fruit_is_grasped_with_the_pads_straddling_its_middle():
+    # Pinched above its middle, a plum (5.2 cm) crept down between the fingers and shot out of
+    # the jaw while it was carried (two in twenty 3-7-object episodes; a lemon the same way in a
+    # 16-20-object one). A fruit narrower than 6 cm is taken with the pads' lower edge a
+    # little below its middle, so their flat faces hold it at its widest.
+    from tamp_rearr.policy.heuristic_actions import FINGERTIP_BELOW_TCP
+
+    hm, seg = dome_scene(0.052, 0.050)
+    first = grasp_proposals(hm, seg)[0]
+    lower_edge = first.z - FINGERTIP_BELOW_TCP
+    assert 0.025 - 0.004 < lower_edge < 0.025  # just below the middle (half its height)
+
+
 def _add_box(hm, x, y, sx, sy, height):
     """A neighbour: an axis-aligned box of the given size and height put into the heightmap."""
     gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))

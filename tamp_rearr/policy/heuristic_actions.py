@@ -63,8 +63,16 @@ EDGE_CLOSING_TOLERANCE = 0.5
 # (point contact has no torsional friction) and its centre of mass, above that line, swings it
 # over: an apple came out of a grasp upside down and rolled off its goal. The pads' lower edge
 # is kept above the dome's middle instead (taken at half its height), and the ball hangs below.
+# But then the pads touch it with their lower edge on its upper half, pressing it down and in,
+# and a small fruit creeps down between the closing fingers and shoots out: held still on the
+# empty table, a plum and a lemon were gone in 0.5-5.5 s (an apple and an orange, wider, held
+# 6 s; docs/results.md, session 10). A fruit narrower than DOME_SMALL is taken with the pads
+# straddling its middle: none slid, though at some jaw yaws it turned 20-70 degrees in 6 s.
 DOME_BAND, DOME_TOP_FRACTION = 0.005, 0.6
 DOME_MIDDLE_CLEARANCE = 0.005  # m between the pads' lower edge and the dome's middle
+DOME_SMALL = 0.060  # m: seen width below which the pads straddle the middle instead (plum, lemon,
+# peach, strawberry: 4.4-5.4 cm in a rendered scene; apple, orange 7.2-7.4; pear 6.3, not measured)
+DOME_SMALL_CLEARANCE = -0.0025  # m: the pads' lower edge this far below a small dome's middle
 DOME_MIN_DEPTH = 0.008  # m: the pads still close this far below the top
 # What a grasp's hand meets besides its object, read from the heightmap (the motion planner,
 # which keeps 2 mm between the robot and a neighbour, has the last word). In 16-20-object
@@ -296,7 +304,17 @@ def dome_grasp_z(hm, mask, top: float | None = None, hollow: bool | None = None)
     hollow = _is_hollow(hm, mask, top) if hollow is None else hollow
     if hollow or not _is_dome(hm, mask, top):
         return None
-    return min(top / 2 + FINGERTIP_BELOW_TCP + DOME_MIDDLE_CLEARANCE, top - DOME_MIN_DEPTH)
+    clearance = DOME_SMALL_CLEARANCE if _narrowest(hm, mask) < DOME_SMALL else DOME_MIDDLE_CLEARANCE
+    return min(top / 2 + FINGERTIP_BELOW_TCP + clearance, top - DOME_MIN_DEPTH)
+
+
+def _narrowest(hm, mask) -> float:
+    """The seen part's smallest width over 12 directions (m)."""
+    xs, ys = _seen_cells(hm, mask)
+    pts = np.stack([xs, ys], axis=1)
+    angles = np.arange(12) * np.pi / 12
+    spans = np.ptp(pts @ np.stack([np.cos(angles), np.sin(angles)]), axis=0)
+    return float(spans.min()) + hm.grid.resolution
 
 
 def _is_dome(hm, mask, top: float) -> bool:
