@@ -123,10 +123,10 @@ def _top(hm, mask) -> float:
     return float(np.percentile(hm.height[mask], 95))
 
 
-def _seen_mask(hm, mask):
-    """The mask's cells that the camera saw (gaps between pixels closed). The heightmap fills an
-    object's occlusion shadow from its top, which widens the mask away from the camera by up to
-    a centimetre or two (more for a tall one)."""
+def _seen_cells(hm, mask):
+    """World (x, y) of the mask's cells that the camera saw. Spans come from these: the
+    heightmap fills an object's occlusion shadow from its top, which widens the mask away
+    from the camera by up to a centimetre or two."""
     seen = mask
     if hm.observed is not None:
         from scipy.ndimage import binary_closing
@@ -134,12 +134,7 @@ def _seen_mask(hm, mask):
         closed = binary_closing(mask & hm.observed, iterations=1)  # gaps between pixels
         if closed.sum() >= 0.5 * mask.sum():
             seen = closed
-    return seen
-
-
-def _seen_cells(hm, mask):
-    """World (x, y) of the mask's cells that the camera saw: spans come from these."""
-    return hm.grid.to_world(*np.nonzero(_seen_mask(hm, mask)))
+    return hm.grid.to_world(*np.nonzero(seen))
 
 
 def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
@@ -287,12 +282,11 @@ def _closes_along_the_edges(seen, theta: float) -> bool:
     inside, reaches it only with its filled-in shadow; taken for cut off, a mustard bottle and a
     pudding box by the near edge had no grasp proposed and were left on the table (16-20
     objects, selective episode 2, in three sessions' runs)."""
-    mask = seen
     close = np.array([np.sin(theta), -np.cos(theta)])
     normals = []
-    if mask[:, 0].any() or mask[:, -1].any():  # cut at the near or far edge: world x
+    if seen[:, 0].any() or seen[:, -1].any():  # cut at the near or far edge: world x
         normals.append(np.array([1.0, 0.0]))
-    if mask[0, :].any() or mask[-1, :].any():  # cut at a side edge: world y
+    if seen[0, :].any() or seen[-1, :].any():  # cut at a side edge: world y
         normals.append(np.array([0.0, 1.0]))
     return all(abs(float(close @ n)) <= EDGE_CLOSING_TOLERANCE for n in normals)
 
