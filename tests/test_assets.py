@@ -105,16 +105,12 @@ def test_panda_conversion_is_cached_and_rebuilt_when_stale(tmp_path):
 
 def _build_cache_at(args):
     """In a worker process: wait for the common start time, then build both cache entries."""
+    import time
+
     cache, start = args
-    import time as _time
-    from pathlib import Path as _Path
-
-    from tamp_rearr.assets.builtin_objects import builtin_library
-    from tamp_rearr.assets.panda import panda_files
-
-    _time.sleep(max(0.0, start - _time.time()))
-    library = builtin_library(cache=_Path(cache))
-    urdf = panda_files(cache=_Path(cache)).urdf
+    time.sleep(max(0.0, start - time.time()))
+    library = builtin_library(cache=Path(cache))
+    urdf = panda_files(cache=Path(cache)).urdf
     return sorted(library), str(urdf)
 
 

@@ -27,18 +27,14 @@ def private_build_dir(out: Path) -> Path:
 
 
 def publish(tmp: Path, out: Path, replace: bool = False) -> None:
-    """Move the finished build `tmp` (a folder or a file) to `out` in one rename. Where `out`
-    already exists, another process has published the same entry first: keep that one and
-    drop ours, unless `replace` (`out` is stale and must go)."""
-    if out.exists() and replace:
-        if out.is_dir():
-            shutil.rmtree(out, ignore_errors=True)
-        else:
-            out.unlink(missing_ok=True)
+    """Move the finished build folder `tmp` to `out` in one rename. Where `out` already exists,
+    another process has published the same entry first: keep that one and drop ours, unless
+    `replace` (`out` is stale and must go)."""
+    if replace:
+        shutil.rmtree(out, ignore_errors=True)
     try:
         os.rename(tmp, out)  # a folder onto an existing non-empty folder fails: that is the race
     except OSError:
         if not out.exists():
             raise
-    if tmp.exists():
-        shutil.rmtree(tmp, ignore_errors=True) if tmp.is_dir() else tmp.unlink(missing_ok=True)
+    shutil.rmtree(tmp, ignore_errors=True)  # what is left of ours when another's was kept

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from tamp_rearr.graphs.simgnn import SimGNN, batch_arrays
+from tamp_rearr.train.simgnn_data import DATA_VERSION
 
 
 @dataclass
@@ -31,8 +32,8 @@ class TrainConfig:
     # The learning rate falls along a cosine from lr to lr_floor * lr over the epochs: at a
     # constant rate the validation error stalled about 2x above its best (run of session 5).
     lr_floor: float = 0.05
-    cache_dir: str = "runs/simgnn_data_v2"
-    checkpoint: str = "runs/simgnn_v2_checkpoint.pt"
+    cache_dir: str = f"runs/simgnn_data_v{DATA_VERSION}"
+    checkpoint: str = f"runs/simgnn_v{DATA_VERSION}_checkpoint.pt"
     out: str = "models/simgnn.pt"
 
 
@@ -59,7 +60,7 @@ def evaluate(model, pairs, batch_size=256) -> dict:
 
 
 def train(cfg: TrainConfig, log=print) -> dict:
-    from tamp_rearr.train.simgnn_data import DATA_VERSION, generate_dataset
+    from tamp_rearr.train.simgnn_data import generate_dataset
 
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)

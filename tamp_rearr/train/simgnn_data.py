@@ -32,7 +32,9 @@ SIZES = ((3, 7), (8, 13), (14, 20))  # initial object counts, mixed in training
 # and the model trained without it was 22x the paper's error there: its largest scenes had at
 # most two covered goals, the benchmark's have many.
 SWAPS = (False, True, "any")
-DATA_VERSION = 2  # part of the cache folder's name: pairs made by other rules are not mixed in
+# In the names of the pair cache and the checkpoint (train/simgnn.py): pairs made by other rules
+# are not mixed in.
+DATA_VERSION = 2
 
 
 def swap_mode(seed: int, sizes=SIZES):
