@@ -43,6 +43,39 @@ def write_sdf(path, body):
                     f"<link name='l'>{body}</link></model></sdf>")
 
 
+def _flat_faces(part):
+    """The flat faces of an unrotated box or upright cylinder part: (axis, outward sign,
+    coordinate, (lo, hi) bounds on the other two axes)."""
+    if any(part.rpy) or part.kind not in ("box", "cylinder"):
+        return []
+    half = np.array(part.size) / 2 if part.kind == "box" else np.array([part.size[0], part.size[0], part.size[1] / 2])
+    centre = np.array(part.xyz)
+    faces = []
+    for axis in range(3) if part.kind == "box" else (2,):
+        others = [a for a in range(3) if a != axis]
+        bounds = tuple((centre[a] - half[a], centre[a] + half[a]) for a in others)
+        faces += [(axis, sign, centre[axis] + sign * half[axis], bounds) for sign in (-1, 1)]
+    return faces
+
+
+def test_no_two_parts_of_a_builtin_object_share_a_visible_face():
+    # Coplanar faces z-fight in the renderer: the colour the camera sees flickers with the pose,
+    # and the goal matching lost a potted meat can whose lid showed blue stripes in the goal image.
+    clashes = []
+    for obj in BUILTIN:
+        faces = [(i, f) for i, part in enumerate(obj.parts) for f in _flat_faces(part)]
+        bottom = min(c for _, (axis, sign, c, _) in faces if axis == 2 and sign < 0) if faces else None
+        for k, (i, (axis, sign, c, bounds)) in enumerate(faces):
+            for j, (axis2, sign2, c2, bounds2) in faces[k + 1:]:
+                if j == i or (axis, sign) != (axis2, sign2) or abs(c - c2) > 1e-6:
+                    continue
+                if axis == 2 and sign < 0 and abs(c - bottom) < 1e-6:
+                    continue  # on the table, out of sight
+                if all(min(a[1], b[1]) - max(a[0], b[0]) > 1e-6 for a, b in zip(bounds, bounds2)):
+                    clashes.append((obj.name, i, j, "xyz"[axis], sign))
+    assert not clashes
+
+
 def test_folder_errors_name_the_file(tmp_path):
     with pytest.raises(AssetError, match="not found"):
         folder_library(tmp_path / "absent")

@@ -93,13 +93,16 @@ RED, WHITE, YELLOW = (0.80, 0.10, 0.10, 1), (0.92, 0.92, 0.90, 1), (0.95, 0.80, 
 
 BUILTIN: tuple[ObjectDef, ...] = (
     # Boxes.
+    # No two parts share a visible face: coplanar faces z-fight in the renderer, and the colour
+    # the camera sees then flickers with the pose (a potted meat can's lid showed blue stripes
+    # in one image and none in the next, and the goal matching lost it).
     ObjectDef("sugar_box", "004", 0.514, (_box(0.175, 0.038, 0.089, (0.95, 0.95, 0.75, 1)),
-                                          _box(0.175, 0.039, 0.030, (0.20, 0.35, 0.80, 1), z0=0.030)), 2, "train"),
+                                          _box(0.176, 0.039, 0.030, (0.20, 0.35, 0.80, 1), z0=0.030)), 2, "train"),
     ObjectDef("pudding_box", "008", 0.187, (_box(0.110, 0.035, 0.089, (0.45, 0.25, 0.12, 1)),
                                             _box(0.040, 0.036, 0.040, (0.95, 0.85, 0.60, 1), z0=0.025)), 2, "test"),
     ObjectDef("gelatin_box", "009", 0.097, (_box(0.085, 0.073, 0.028, (0.90, 0.20, 0.45, 1)),
                                             _box(0.040, 0.074, 0.029, (0.98, 0.98, 0.98, 1))), 2, "train"),
-    ObjectDef("potted_meat_can", "010", 0.370, (_box(0.097, 0.050, 0.082, (0.15, 0.25, 0.60, 1)),
+    ObjectDef("potted_meat_can", "010", 0.370, (_box(0.097, 0.050, 0.0815, (0.15, 0.25, 0.60, 1)),
                                                 _box(0.098, 0.051, 0.012, (0.85, 0.85, 0.88, 1), z0=0.070)), 2, "train"),
     ObjectDef("foam_brick", "061", 0.028, (_box(0.075, 0.050, 0.050, (0.85, 0.30, 0.20, 1)),), 2, "train"),
     ObjectDef("rubiks_cube", "077", 0.095, (_box(0.057, 0.057, 0.057, (0.10, 0.60, 0.20, 1)),
