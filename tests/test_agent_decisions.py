@@ -370,3 +370,23 @@ def test_attempts_that_could_not_be_planned_do_not_use_up_an_objects_share(monke
     assert scene.log == [("PUSH", "blocked", False), ("PUSH", "blocked", False), ("GRASP", "free", True),
                          ("DISCARD", "free", True), ("PUSH", "blocked", True)], scene.log
     assert agent.stop_reason.startswith("done"), agent.stop_reason
+
+
+def test_the_goal_matching_is_told_where_the_agent_placed_a_goal_object(monkeypatch):
+    # A potted meat can placed turned looked different enough to lose its goal object and went
+    # to the bin as "not in the goal": the agent now tells the matching where it put it.
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    seen = []
+
+    def next_object(*args, **kwargs):
+        seen.append((scene.holding, dict(kwargs.get("remembered") or {})))
+        return ScriptedScene.next_object(scene)
+
+    monkeypatch.setattr(agent_module, "next_object", next_object)
+    agent.run(scene)
+    grid = agent.grid
+    assert [e[0] for e in scene.log if e[3]] == ["GRASP", "PLACE"]
+    first, after_place = seen[0][1], seen[-1][1]
+    assert first == {}  # nothing known before the first look
+    # Where the hand let it go (the goal spot), not where it was seen before the grasp.
+    assert after_place == {0: tuple(int(v) for v in grid.to_cell(*scene.goal.world_xy))}

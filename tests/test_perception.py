@@ -88,3 +88,37 @@ def test_goal_matching_keeps_a_target_seen_from_the_side_near_the_edge_of_view(g
     matching = match_to_goal(current, goal)
     for s in current:
         assert goal_name.get(matching.goal_of[s.index]) == name[s.label], name[s.label]
+
+
+def _patch(index, row, col, hist, height, color):
+    """A 12 x 12 cell segment with a hue histogram over 8 bins (`hist`: bin -> weight)."""
+    from tamp_rearr.perception.segmentation import Segment
+
+    mask = np.zeros((100, 100), bool)
+    mask[row - 6:row + 6, col - 6:col + 6] = True
+    h = np.zeros(8, np.float32)
+    for k, v in hist.items():
+        h[k] = v
+    return Segment(index=index, mask=mask, area=int(mask.sum()), centroid=(row, col),
+                   world_xy=(row * 0.002, col * 0.002), max_height=height, mean_height=0.8 * height,
+                   axes=(0.03, 0.024), angle=0.0, color_hist=h / h.sum(), mean_color=color)
+
+
+def test_goal_matching_keeps_a_remembered_object_that_now_looks_different():
+    goal = [_patch(0, 20, 20, {0: 1}, 0.08, (200, 40, 40)), _patch(1, 70, 70, {4: 1}, 0.05, (40, 40, 200))]
+    # The target, moved and seen from another side (placed turned), now costs its true pair
+    # more than MAX_COST; a non-target of a similar colour keeps it from standing out.
+    target = _patch(0, 50, 20, {0: 0.45, 2: 0.55}, 0.08, (170, 90, 60))
+    other_target = _patch(1, 70, 70, {4: 1}, 0.05, (40, 40, 200))
+    lookalike = _patch(2, 85, 40, {2: 0.6, 0: 0.4}, 0.07, (160, 100, 60))
+    stranger = _patch(3, 20, 80, {6: 1}, 0.03, (30, 200, 30))  # nothing like goal object 0
+    current = [target, other_target, lookalike, stranger]
+    plain = match_to_goal(current, goal)
+    assert plain.goal_of == {0: None, 1: 1, 2: None, 3: None} and not plain.tracked
+    # Remembered on the target (where it was placed): it keeps its goal object.
+    kept = match_to_goal(current, goal, remembered={0: (52, 23)})
+    assert kept.goal_of == {0: 0, 1: 1, 2: None, 3: None} and kept.tracked == {0}
+    # A remembered spot now under an object that looks nothing like it gives it nothing, and
+    # a goal object that the appearance matching already paired is not taken away.
+    assert match_to_goal(current, goal, remembered={0: (20, 80)}).goal_of[3] is None
+    assert match_to_goal(current, goal, remembered={1: (52, 23)}).goal_of == plain.goal_of

@@ -76,13 +76,16 @@ class NextObject:
     heightmap: object = field(default=None, repr=False)
     goal_heightmap: object = field(default=None, repr=False)
     timings: dict = field(default_factory=dict)
+    tracked: frozenset = frozenset()  # segments whose goal object came from `remembered`
 
 
 def next_object(observation, goal_observation, grid, segmenter, graph_kind: str = "accessibility",
-                similarity=ged_similarity, goal_cache: dict | None = None) -> NextObject:
+                similarity=ged_similarity, goal_cache: dict | None = None,
+                remembered: dict | None = None) -> NextObject:
     """From the current and goal RGB-D images alone: segment both, match objects to the goal,
     build both scene graphs, run Algorithm 2. `goal_cache` (a dict) keeps the goal image's
-    segmentation between calls of one episode."""
+    segmentation between calls of one episode; `remembered` (goal index -> heightmap cell) is
+    the caller's memory of where goal objects are, for the matching."""
     from tamp_rearr.perception.heightmap import make_heightmap
     from tamp_rearr.perception.matching import match_to_goal
 
@@ -99,7 +102,7 @@ def next_object(observation, goal_observation, grid, segmenter, graph_kind: str 
     segments = segmenter.segment(hm)
     t["segmentation_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    matching = match_to_goal(segments, goal_segments)
+    matching = match_to_goal(segments, goal_segments, remembered=remembered)
     goal_xy = {s.index: s.world_xy for s in goal_segments}
     at_goal = {s.index for s in segments if matching.goal_of[s.index] is not None
                and np.hypot(*np.subtract(s.world_xy, goal_xy[matching.goal_of[s.index]])) <= AT_GOAL_TOLERANCE}
@@ -115,4 +118,4 @@ def next_object(observation, goal_observation, grid, segmenter, graph_kind: str 
     t["sequencing_s"] = time.perf_counter() - start
     mask = None if result.chosen is None else next(s.mask for s in segments if s.index == result.chosen)
     return NextObject(result.chosen, mask, segments, goal_segments, dict(matching.goal_of), at_goal,
-                      current_graph, goal_graph, result.scores, hm, goal_hm, t)
+                      current_graph, goal_graph, result.scores, hm, goal_hm, t, matching.tracked)

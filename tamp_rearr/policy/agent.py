@@ -16,7 +16,9 @@ every goal-image object) and comes home once its spot is clear, which the sequen
 two pushes of it), or whose spot is taken while no buffer spot is free, waits until the scene
 changes. A PLACE is checked against the matched goal object (its centre, and the turn by
 mask registration). A plan that fails before anything moves gives way to the selector's next
-proposal in the same decision. Done: the sequencing finds nothing left to move (every goal
+proposal in the same decision. The agent remembers where it last matched or placed each goal
+object, and the goal matching keeps that identity where the object's look alone would lose it
+(an object placed turned shows another side to the camera). Done: the sequencing finds nothing left to move (every goal
 object matched within tolerance and nothing else on the table), or the step budget (executed
 actions) is spent, or every object left has had its attempts or waits.
 
@@ -33,6 +35,7 @@ import numpy as np
 
 from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, make_similarity, next_object
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
@@ -101,6 +104,10 @@ class AgentMemory:
     # of them is pushed. In 17-object clutter one such object took five rounds of four failed
     # grasps and a push while the next in order could be grasped at once.
     grasp_blocked: set = field(default_factory=set)
+    # Goal index -> a heightmap cell on that goal object, where it was last matched or placed:
+    # the goal matching keeps an identity there that appearance alone would lose (an object
+    # placed turned is seen from another side).
+    whereabouts: dict = field(default_factory=dict)
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -153,8 +160,11 @@ class SelectiveRearrangementAgent:
             else:
                 obs = env.observe()
                 nxt = next_object(obs, goal_obs, self.grid, self.segmenter, self.graph_kind, self.similarity,
-                                  goal_cache)
+                                  goal_cache, remembered=memory.whereabouts)
                 self._nxt = nxt
+                for s in nxt.current_segments:
+                    if nxt.goal_of.get(s.index) is not None:
+                        memory.whereabouts[nxt.goal_of[s.index]] = point_on(s.mask)
                 if nxt.chosen is None:
                     self.stop_reason = "done: every goal object matched at its goal, nothing else on the table"
                     return
@@ -228,7 +238,8 @@ class SelectiveRearrangementAgent:
                 "object_key": key, "goal_of": None if nxt.goal_of.get(index) is None else int(nxt.goal_of[index]),
                 "similarity_scores": {int(k): float(v) for k, v in nxt.scores.items()},
                 "segments": len(nxt.current_segments), "goal_segments": len(nxt.goal_segments),
-                "at_goal": sorted(int(i) for i in nxt.at_goal), "timings": nxt.timings}
+                "at_goal": sorted(int(i) for i in nxt.at_goal), "timings": nxt.timings,
+                "tracked": sorted(int(i) for i in nxt.tracked)}
         net_hm = make_heightmap(obs, self.net_grid)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
         action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key))
@@ -320,6 +331,7 @@ class SelectiveRearrangementAgent:
             give_way(key)
             return None
         history.grasp_failures = history.plan_failures = 0
+        memory.whereabouts.pop(_goal_index(key), None)  # in the hand now, not where it was
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
@@ -352,6 +364,9 @@ class SelectiveRearrangementAgent:
         record = self._execute(env, action, {**held.decision, "action": action.kind, "why": why}, held.place)
         if record.success:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
+            goal = _goal_index(held.object_key)
+            if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
+                memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
         return held
 
     # -- placement ----------------------------------------------------------------------------
@@ -453,6 +468,11 @@ class SelectiveRearrangementAgent:
             return f"goal:{int(goal)}"
         r, g, b = (int(round(c / 40)) for c in seg.mean_color)
         return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
+
+
+def _goal_index(key: str) -> int | None:
+    """The goal object an object key names (`_key`), or None for an object not in the goal."""
+    return int(key.split(":", 1)[1]) if key.startswith("goal:") else None
 
 
 def _agree_with_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDecision:
