@@ -390,3 +390,19 @@ def test_the_goal_matching_is_told_where_the_agent_placed_a_goal_object(monkeypa
     assert first == {}  # nothing known before the first look
     # Where the hand let it go (the goal spot), not where it was seen before the grasp.
     assert after_place == {0: tuple(int(v) for v in grid.to_cell(*scene.goal.world_xy))}
+
+
+def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_for_its_own(monkeypatch):
+    # 3-7 objects, swap episode 2: a buffered cup whose goal spot was held by a target that was
+    # itself waiting was picked up and put back in the same buffer spot three times in a row.
+    from tamp_rearr.policy.agent import AgentMemory
+
+    agent, scene = scripted_agent(monkeypatch, "BUFFER")
+    agent.trace, agent._moved, agent._sites = [], {}, []
+    memory = AgentMemory()
+    occupant_key = agent._key(scene.occupant, None)
+    memory.buffered.add("goal:0")
+    memory.deferred.add(occupant_key)
+    assert agent._act(scene, "current image", scene.next_object(), memory) is None
+    assert scene.log == []  # neither grasped nor pushed
+    assert "goal:0" in memory.deferred  # it waits too, until some action changes the scene

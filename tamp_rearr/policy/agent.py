@@ -264,12 +264,15 @@ class SelectiveRearrangementAgent:
         if place.kind == "BUFFER":
             base = {**base, "occupant": None if occupant is None else int(occupant), "occupant_key": okey}
         if place.kind == "BUFFER" and key in memory.buffered and (
-                okey is None or memory.attempts.get(okey, 0) >= MAX_ATTEMPTS_PER_OBJECT):
+                okey is None or memory.attempts.get(okey, 0) >= MAX_ATTEMPTS_PER_OBJECT or okey in memory.deferred):
             # Already in a buffer, and its goal spot is held by something grasps could not move
             # (or by nothing the segmentation sees): push the occupant off the spot, a couple
-            # of times at most, else leave this object where it is until the scene changes.
+            # of times at most, else leave this object where it is until the scene changes. An
+            # occupant that itself waits for its own goal spot is left alone, and so is this
+            # object: picked up again, it went back to the same buffer spot three times in a
+            # row (3-7 objects, swap episode 2).
             memory.attempts[key] -= 1
-            if okey is not None and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
+            if okey is not None and okey not in memory.deferred and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
                 push, why = self.actions.decide(nxt.heightmap, net_hm, segments[occupant], memory.history(okey),
                                                 force="PUSH")
                 if push is not None:
