@@ -46,8 +46,12 @@ class PhysicsConfig:
     """Everything about contact simulation, in one place (fed to MultibodyPlantConfig)."""
 
     time_step: float = 0.001
-    # Point contact: every geometry here is rigid, and point contact is the fastest stable choice.
-    contact_model: Literal["point", "hydroelastic_with_fallback"] = "point"
+    # Hydroelastic with fallback: the fingers are soft (hydroelastic) and every object is rigid
+    # hydroelastic, so a finger's contact with an object is a patch, with friction against
+    # turning; all other pairs (objects, table, bin) have no soft side and stay point contacts.
+    # With point contact everywhere a fruit pinched at two points turned over in the jaw.
+    contact_model: Literal["point", "hydroelastic_with_fallback"] = "hydroelastic_with_fallback"
+    finger_hydroelastic_modulus: float = 5e6  # Pa, the fingers' stiffness (a firm rubber)
     discrete_contact_approximation: Literal["lagged", "similar", "sap", "tamsi"] = "lagged"
     penetration_allowance: float = 0.001
     # Coulomb friction of the table and bin (objects carry their own, 0.8, in their SDF).
@@ -305,6 +309,9 @@ def validate(s: Scenario, file: str) -> None:
                     f"a height above the table inside world.camera.depth_range {[near, far]}")
     if not 0 < w.physics.time_step <= 0.01:
         raise _fail(file, "world.physics.time_step", w.physics.time_step, "seconds in (0, 0.01]")
+    if not 1e5 <= w.physics.finger_hydroelastic_modulus <= 1e9:
+        raise _fail(file, "world.physics.finger_hydroelastic_modulus", w.physics.finger_hydroelastic_modulus,
+                    "pascals in [1e5, 1e9]")
     e = s.episode
     _check_range(file, "episode.initial_objects", e.initial_objects, 1, "object counts")
     _check_range(file, "episode.goal_objects", e.goal_objects, 1, "object counts")

@@ -334,3 +334,31 @@ def test_an_apple_grasped_at_the_height_the_heightmap_proposes_stays_upright_in_
     out = robot.grasp(0.5750, -0.2354, z, 2.3376)
     assert out.held == "apple", out.reason
     assert np.degrees(world.tilt("apple")) < 20, (z, np.degrees(world.tilt("apple")))
+
+
+def test_a_strawberry_pinched_by_the_soft_fingers_neither_turns_over_nor_rolls_off_where_it_is_placed():
+    # With point contact everywhere the fingers held a fruit at one point each, and nothing
+    # resisted its turning about the line between them: a strawberry grasped here turned over
+    # by 129 degrees in the jaw and came to rest 8 cm from where it was placed. The fingers are
+    # hydroelastic now (a contact patch, with friction against turning).
+    from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
+    from tamp_rearr.perception.segmentation import make_segmenter
+    from tamp_rearr.policy.heuristic_actions import grasp_proposals
+
+    assert WORLD.physics.contact_model == "hydroelastic_with_fallback"
+    berry = builtin_library()["strawberry"]
+    world = World(WORLD, [berry])
+    robot = PandaPrimitives(world, {"strawberry": berry}, WORLD, MotionConfig())
+    reset(world, robot, {"strawberry": PlanarPose(0.6, 0.0, 0.0, -1.0)})
+    hm = make_heightmap(world.render(), HeightmapGrid.for_world(WORLD))
+    (segment,) = make_segmenter("depth").segment(hm)
+    grasp = grasp_proposals(hm, segment)[0]
+    out = robot.grasp(grasp.x, grasp.y, grasp.z, grasp.theta)
+    assert out.held == "strawberry", out.reason
+    assert np.degrees(world.tilt("strawberry")) < 20
+    out = robot.place(grasp.x - 0.15, grasp.y, grasp.theta)
+    assert out.executed, out.reason
+    world.advance(1.0)
+    rest = world.planar_pose("strawberry")
+    assert np.hypot(rest.x - (grasp.x - 0.15), rest.y - grasp.y) < 0.01
+    assert np.degrees(world.tilt("strawberry")) < 20

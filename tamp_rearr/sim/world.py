@@ -14,7 +14,7 @@ import numpy as np
 from tamp_rearr.assets.object_folder import make_parser
 from tamp_rearr.assets.object_model import ObjectModel
 from tamp_rearr.assets.gantry_hand import HAND_REST, add_gantry_hand
-from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, add_panda, filter_self_collisions
+from tamp_rearr.assets.panda import FINGER_BODIES, FINGERS_OPEN, Q_OBSERVE, add_panda, filter_self_collisions
 from tamp_rearr.config import WorldConfig
 from tamp_rearr.types import Observation, PlanarPose
 
@@ -22,6 +22,7 @@ TABLE_THICKNESS = 0.05
 TABLE_X = (-0.25, 1.0)
 TABLE_Y = (-0.8, 0.8)
 RENDERER = "vtk"
+HYDRO_RESOLUTION = 0.005  # m, the hydroelastic meshing hint (boxes and convex hulls ignore it)
 # Parked objects (not in the current scene) wait below the table, in a grid 25 cm apart,
 # hidden from the camera (and from Meshcat's view from above) by the table.
 PARK_Z = -1.0
@@ -107,6 +108,29 @@ def _add_camera(builder, scene_graph, config: WorldConfig):
     return sensor
 
 
+def _soft_fingers(plant, scene_graph, robot, object_bodies, modulus: float) -> None:
+    """Hydroelastic properties for the grip: the robot's fingers compliant, every object rigid.
+    A finger touching an object then makes a contact patch, whose friction resists the object
+    turning about the line between the fingers; no other pair has a compliant side, so objects
+    among themselves, on the table and in the bin keep point contact (the fallback)."""
+    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddRigidHydroelasticProperties,
+                                  ProximityProperties, RoleAssign)
+
+    inspector = scene_graph.model_inspector()
+    source = plant.get_source_id()
+
+    def assign(body, add):
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            props = ProximityProperties(inspector.GetProximityProperties(gid))  # keeps the friction
+            add(props)
+            scene_graph.AssignRole(source, gid, props, RoleAssign.kReplace)
+    for name in FINGER_BODIES:
+        assign(plant.GetBodyByName(name, robot), lambda props: AddCompliantHydroelasticProperties(
+            HYDRO_RESOLUTION, modulus, props))
+    for body in object_bodies:
+        assign(body, lambda props: AddRigidHydroelasticProperties(HYDRO_RESOLUTION, props))
+
+
 def _identity():
     from pydrake.math import RigidTransform
 
@@ -157,6 +181,9 @@ class World:
             handles[model.name] = ObjectHandle(model, instance, plant.get_body(body_index), -1)
         plant.Finalize()
         filter_self_collisions(plant, scene_graph, self.panda)
+        if p.contact_model != "point":
+            _soft_fingers(plant, scene_graph, self.panda, [h.body for h in handles.values()],
+                          p.finger_hydroelastic_modulus)
         for h in handles.values():
             h.label = int(h.body.index())  # MultibodyPlant labels each body's geometry by index
         self.objects = handles
