@@ -406,3 +406,18 @@ def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_f
     assert agent._act(scene, "current image", scene.next_object(), memory) is None
     assert scene.log == []  # neither grasped nor pushed
     assert "goal:0" in memory.deferred  # it waits too, until some action changes the scene
+
+
+def test_the_agent_does_not_call_it_done_while_a_goal_object_is_nowhere_to_be_seen():
+    # 3-7 selective episode 6: a strawberry rolled out of the camera's view during its
+    # placement; with nothing left to move, the agent said "done: every goal object matched".
+    from tamp_rearr.policy.agent import _nothing_left
+
+    grid = HeightmapGrid.for_world(scenario_from_dict({"name": "x"}).world)
+    box = _segment(grid, 0, 0.40, 0.10, (200.0, 40.0, 40.0))
+    goals = [_segment(grid, 0, 0.40, 0.10, (200.0, 40.0, 40.0)), _segment(grid, 1, 0.55, -0.10, (40.0, 40.0, 200.0))]
+    gone = NextObject(chosen=None, mask=None, current_segments=[box], goal_segments=goals, goal_of={0: 0})
+    assert _nothing_left(gone).startswith("stopped") and "[1]" in _nothing_left(gone)
+    home = NextObject(chosen=None, mask=None, current_segments=[box, goals[1]], goal_segments=goals,
+                      goal_of={0: 0, 1: 1})
+    assert _nothing_left(home).startswith("done")

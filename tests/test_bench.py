@@ -124,3 +124,11 @@ def test_a_benchmark_killed_with_sigterm_takes_its_workers_down_with_it(tmp_path
         for w in workers:
             if Path(f"/proc/{w}").exists():
                 os.kill(w, signal.SIGKILL)
+
+
+def test_shortfalls_name_an_agent_that_stopped_with_a_goal_object_out_of_sight():
+    from tamp_rearr.eval.bench import shortfalls
+
+    row = {"outcomes": [], "budget_reached": False,
+           "stop_reason": "stopped: nothing left to move, but goal objects [1] of the goal image are not seen"}
+    assert shortfalls(row) == ["the agent " + row["stop_reason"]]

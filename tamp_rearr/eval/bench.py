@@ -258,7 +258,7 @@ def shortfalls(row: dict) -> list[str]:
             out.append(f"non-target {o['name']} not in the bin")
     if row.get("budget_reached"):
         out.append(f"step budget reached ({row.get('planning_steps')} actions)")
-    elif (row.get("stop_reason") or "").startswith("gave up"):
+    elif (row.get("stop_reason") or "").startswith(("gave up", "stopped")):
         out.append("the agent " + row["stop_reason"])
     return out
 

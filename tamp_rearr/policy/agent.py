@@ -166,7 +166,7 @@ class SelectiveRearrangementAgent:
                     if nxt.goal_of.get(s.index) is not None:
                         memory.whereabouts[nxt.goal_of[s.index]] = point_on(s.mask)
                 if nxt.chosen is None:
-                    self.stop_reason = "done: every goal object matched at its goal, nothing else on the table"
+                    self.stop_reason = _nothing_left(nxt)
                     return
                 held = self._act(env, obs, nxt, memory)
                 if held is False:
@@ -471,6 +471,17 @@ class SelectiveRearrangementAgent:
             return f"goal:{int(goal)}"
         r, g, b = (int(round(c / 40)) for c in seg.mean_color)
         return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
+
+
+def _nothing_left(nxt) -> str:
+    """Why the episode ends when the sequencing finds nothing to move: done, unless some goal
+    object was not seen on the table at all (it left the camera's view, or lies hidden)."""
+    matched = {g for g in nxt.goal_of.values() if g is not None}
+    unseen = sorted(int(g.index) for g in nxt.goal_segments if g.index not in matched)
+    if unseen:
+        return (f"stopped: nothing left to move, but goal objects {unseen} of the goal image are not seen on the "
+                "table")
+    return "done: every goal object matched at its goal, nothing else on the table"
 
 
 def _goal_index(key: str) -> int | None:
