@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tamp_rearr.assets.panda import FINGERS_OPEN, Q_OBSERVE, Q_READY
+from tamp_rearr.assets.panda import FINGER_BODIES, FINGERS_OPEN, Q_OBSERVE, Q_READY
 from tamp_rearr.config import BIN_WALL, MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import Plan, plan_transfer, tcp_yaw, timed_line, timed_polyline
@@ -39,7 +39,6 @@ PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a
 SWING_WAIT = 0.6  # s a placement waits at most, before letting go, for the held object to come to rest
 SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in the jaw
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
-FINGER_BODIES = ("panda_leftfinger", "panda_rightfinger")
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
 PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
 PUSH_START_OVERLAP = 0.001  # m the closed fingers may reach into an object at the push's start

@@ -18,9 +18,10 @@ changes. A PLACE is checked against the matched goal object (its centre, and the
 mask registration). A plan that fails before anything moves gives way to the selector's next
 proposal in the same decision. The agent remembers where it last matched or placed each goal
 object, and the goal matching keeps that identity where the object's look alone would lose it
-(an object placed turned shows another side to the camera). Done: the sequencing finds nothing left to move (every goal
-object matched within tolerance and nothing else on the table), or the step budget (executed
-actions) is spent, or every object left has had its attempts or waits.
+(an object placed turned shows another side to the camera). Done: the sequencing finds nothing
+left to move (every goal object matched within tolerance and nothing else on the table), or
+the step budget (executed actions) is spent, or every object left has had its attempts or
+waits. With nothing left to move but a goal object nowhere in view, it stops and says so.
 
 The agent sees the world only through the `Env` interface (observe, goal_observation,
 execute, holding, budget_left); every decision goes into its step's `StepRecord.decision`.
