@@ -83,7 +83,7 @@ class GraspThenPush:
 
     name = "scripted"
 
-    def decide(self, hm, net_hm, seg, history, force=None):
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
         kind = "PUSH" if force == "PUSH" else "GRASP"
         return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.3 * history.grasp_failures,
                         "scripted"), {"proposal": kind}
@@ -258,7 +258,7 @@ class GraspsThenPushes:
 
     name = "scripted"
 
-    def decide(self, hm, net_hm, seg, history, force=None):
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
         kind = "PUSH" if force == "PUSH" or history.plan_failures >= 2 else "GRASP"
         return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.3 * history.plan_failures,
                         "scripted"), {"proposal": kind}
@@ -340,7 +340,7 @@ class PushesOnly:
 
     name = "scripted"
 
-    def decide(self, hm, net_hm, seg, history, force=None):
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
         kind = "GRASP" if seg.index == 1 and force != "PUSH" else "PUSH"
         return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": kind}
 
@@ -421,3 +421,36 @@ def test_the_agent_does_not_call_it_done_while_a_goal_object_is_nowhere_to_be_se
     home = NextObject(chosen=None, mask=None, current_segments=[box, goals[1]], goal_segments=goals,
                       goal_of={0: 0, 1: 1})
     assert _nothing_left(home).startswith("done")
+
+
+class RecordingPushes(GraspThenPush):
+    """Pushes every object, noting the cells it was told to keep out of."""
+
+    def __init__(self):
+        self.protected = []
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        self.protected.append(protected)
+        return super().decide(hm, net_hm, seg, history, force="PUSH")
+
+
+def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
+    # The cells of every segment the matching finds at its goal go to the action selector,
+    # which keeps pushes out of them; those of the pushed object itself and of objects not yet
+    # home do not.
+    selector = RecordingPushes()
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    agent.actions = selector
+    grid = HeightmapGrid.for_world(agent.scenario.world)
+    home = _segment(grid, 2, 0.40, 0.15, (40.0, 200.0, 40.0))
+    monkeypatch.setattr(scene, "next_object", lambda *a, **k: NextObject(
+        chosen=0, mask=scene.target.mask, current_segments=[scene.target, scene.occupant, home],
+        goal_segments=[scene.goal], goal_of={0: 0, 1: None, 2: 1}, scores={0: 0.9, 1: 0.5},
+        heightmap="heightmap", at_goal={2}))
+    monkeypatch.setattr(agent_module, "next_object", scene.next_object)
+    agent.trace, agent._moved, agent._sites = [], {}, []
+    from tamp_rearr.policy.agent import AgentMemory
+
+    agent._act(scene, "current image", scene.next_object(), AgentMemory())
+    assert scene.log and scene.log[0][0] == "PUSH"
+    assert selector.protected and all(p is not None and np.array_equal(p, home.mask) for p in selector.protected)

@@ -307,3 +307,29 @@ def test_the_pushes_offered_are_measured_for_the_scenarios_push_stroke():
             seen.add(round(float(push.theta), 3))
             history.failed_pushes.append((push.x, push.y, push.theta))
         assert len(seen) == offered, length
+
+
+def test_no_push_is_offered_that_would_shove_the_object_into_one_at_its_goal():
+    # 3-7 objects, swap episode 2: a pudding box pushed with no room ahead tipped a mustard
+    # bottle standing on its goal spot, and the episode was lost. Here a standing object at its
+    # goal is off the push's centre line (which a free-length check along it misses) but in the
+    # box's path along +x.
+    from tamp_rearr.policy.action_selection import HeuristicActions, ObjectHistory
+    from tamp_rearr.policy.heuristic_actions import push_proposals
+
+    hm, seg = box_scene(0.05, 0.05, 0.04, x=0.5, y=0.0, yaw=0.0)
+    _add_box(hm, 0.575, 0.035, 0.04, 0.04, 0.15)
+    gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))
+    home = (np.abs(gx - 0.575) <= 0.02) & (np.abs(gy - 0.035) <= 0.02)
+
+    def directions(pushes):
+        return {round(float(np.degrees(p.theta))) % 360 for p in pushes}
+
+    assert directions(push_proposals(hm, seg)) == set(range(0, 360, 45))  # not known to be home
+    kept = directions(push_proposals(hm, seg, protected=home))
+    assert 0 not in kept and 45 not in kept  # along +x and +x+y the box would meet it
+    assert {90, 180, 270, 315} <= kept  # clear of it
+    selector, history = HeuristicActions(), ObjectHistory()
+    for history.pushes in range(6):
+        push, _ = selector.decide(hm, None, seg, history, force="PUSH", protected=home)
+        assert round(float(np.degrees(push.theta))) % 360 in kept

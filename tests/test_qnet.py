@@ -133,6 +133,34 @@ def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_fa
     assert pushed.kind == "PUSH" and np.hypot(pushed.x - action.x, pushed.y - action.y) < 0.12
 
 
+def test_the_q_map_selector_pushes_clear_of_objects_at_their_goal():
+    from types import SimpleNamespace
+
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    h, w = GRID.shape
+    height = np.zeros((h, w), np.float32)
+    height[60:70, 40:50] = 0.05  # the sequenced object
+    height[60:70, 55:60] = 0.12  # a standing object at its goal, 2 cm beyond it along +x
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), height, np.zeros((h, w), np.int32))
+    fine_mask, fine_home = np.zeros(fine.shape, bool), np.zeros(fine.shape, bool)
+    fine_mask[120:140, 80:100] = True
+    fine_home[120:140, 110:120] = True
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), np.zeros(fine.shape, np.float32),
+                        np.zeros(fine.shape, np.int32))
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    push[0, 65, 37] = 2.0  # the best: along +x, into the object at its goal
+    push[4, 57, 45] = 1.0  # along +y, clear of it
+    selector = QMapActions(_FixedMaps(push, np.zeros_like(push)), GRID)
+    seg = SimpleNamespace(mask=fine_mask)
+    chosen = lambda protected: selector.decide(fine_hm, net_hm, seg, ObjectHistory(), force="PUSH",
+                                               protected=protected)[1]["q"]
+    assert (chosen(None)["rotation"], *chosen(None)["cell"]) == (0, 65, 37)
+    assert (chosen(fine_home)["rotation"], *chosen(fine_home)["cell"]) == (4, 57, 45)
+
+
 def test_the_q_map_selector_grasps_a_round_fruit_above_its_middle_as_the_heuristic_does():
     # Pinched at its widest part, an apple turns over in the jaw; the Q-maps' grasp height (3 cm
     # below the local top) would put the pads there on a 7 cm fruit.

@@ -58,8 +58,9 @@ class HeuristicActions:
         self.fixtures = tuple(fixtures)  # WorldConfig.fixtures_from_above: the bin's walls
         self.stroke = stroke  # the PUSH primitive's length and height (MotionConfig)
 
-    def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None):
-        """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the selector's choice)."""
+    def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None, protected=None):
+        """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the selector's choice).
+        `protected`: cells (of `hm`) of the objects at their goal, which pushes keep out of."""
         proposals = [] if force == "PUSH" or (history.grasp_failures >= MAX_GRASP_FAILURES and force != "GRASP") \
             else grasp_proposals(hm, seg, self.fixtures)
         # Each failed grasp moves on to the next proposal; one that could not even be planned
@@ -69,7 +70,8 @@ class HeuristicActions:
         if proposals and (tried < len(proposals) or force == "GRASP"):
             p = proposals[tried % len(proposals)]
             return p, {"selector": self.name, "proposal": p.why}
-        pushes = push_proposals(hm, seg, fixtures=self.fixtures, stroke=self.stroke) if force != "GRASP" else []
+        pushes = push_proposals(hm, seg, fixtures=self.fixtures, stroke=self.stroke, protected=protected) \
+            if force != "GRASP" else []
         pushes = [p for p in pushes if (p.x, p.y, p.theta) not in history.failed_pushes]
         if not pushes:
             return None, {"selector": self.name, "proposal": "nothing to push"}
@@ -96,11 +98,14 @@ class QMapActions:
             self._cache = (net_hm, q_maps(self.net, heightmap_channels(net_hm.color, net_hm.height)))
         return self._cache[1]
 
-    def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None):
-        """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the higher Q)."""
+    def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None, protected=None):
+        """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the higher Q).
+        `protected`: cells (of `hm`) of the objects at their goal: no push whose fingers' stroke
+        would reach one."""
         from scipy.ndimage import binary_dilation
 
-        from tamp_rearr.policy.qnet import action_masks, grasp_angles, pushes_kept_inside, select_action
+        from tamp_rearr.policy.qnet import (action_masks, grasp_angles, pushes_kept_inside, pushes_reaching,
+                                            select_action)
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
@@ -121,6 +126,9 @@ class QMapActions:
         if self._pushes_inside is None:
             self._pushes_inside = pushes_kept_inside(push_ok.shape, res, self.stroke.length + PUSH_EDGE_MARGIN, 0.0)
         push_ok = push_ok[None] & self._pushes_inside
+        if protected is not None:
+            home = downsample_mask(protected & ~seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
+            push_ok &= ~pushes_reaching(home, res, self.stroke.length + PUSH_NEAR_OBJECT / 2)
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)

@@ -242,15 +242,16 @@ class SelectiveRearrangementAgent:
                 "at_goal": sorted(int(i) for i in nxt.at_goal), "timings": nxt.timings,
                 "tracked": sorted(int(i) for i in nxt.tracked)}
         net_hm = make_heightmap(obs, self.net_grid)
+        home = _home_cells(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
-        action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key))
+        action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key), protected=home)
         if action is None:
             return None
         if action.kind == "PUSH":
             # A push because its grasps failed to plan in an earlier look: the next object first.
             if memory.history(key).plan_failures and give_way(key):
                 return None
-            return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg))
+            return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
         goal_segments = {g.index: g for g in nxt.goal_segments}
 
         def place_for(i, s, g):
@@ -275,11 +276,12 @@ class SelectiveRearrangementAgent:
             memory.attempts[key] -= 1
             if okey is not None and okey not in memory.deferred and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
                 push, why = self.actions.decide(nxt.heightmap, net_hm, segments[occupant], memory.history(okey),
-                                                force="PUSH")
+                                                force="PUSH", protected=home)
                 if push is not None:
                     base = {**base, "chosen_segment": int(occupant), "object_key": okey, "redirected_from": int(index),
                             "why": "push the occupant that grasps could not move off a buffered object's goal spot"}
-                    return self._push(env, push, why, base, memory, okey, (nxt.heightmap, net_hm, segments[occupant]))
+                    return self._push(env, push, why, base, memory, okey,
+                                      (nxt.heightmap, net_hm, segments[occupant]), home)
             memory.deferred.add(key)
             return None
         if occupant is not None and okey not in memory.deferred:
@@ -291,11 +293,11 @@ class SelectiveRearrangementAgent:
                 oseg = segments[occupant]
                 base = {**base, "chosen_segment": int(occupant), "object_key": okey,
                         "redirected_from": int(index), "why": "clear the goal spot of the sequenced object first"}
-                action, why = self.actions.decide(nxt.heightmap, net_hm, oseg, memory.history(okey))
+                action, why = self.actions.decide(nxt.heightmap, net_hm, oseg, memory.history(okey), protected=home)
                 if action is None:
                     return None
                 if action.kind == "PUSH":
-                    return self._push(env, action, why, base, memory, okey, (nxt.heightmap, net_hm, oseg))
+                    return self._push(env, action, why, base, memory, okey, (nxt.heightmap, net_hm, oseg), home)
                 grasp, seg, key, seg_index = action, oseg, okey, occupant
                 place = place_for(occupant, seg, grasp)
         history = memory.history(key)
@@ -321,14 +323,14 @@ class SelectiveRearrangementAgent:
             if record.executed or env.budget_left <= 0:
                 return None  # the hand went down and came back empty: look again
             # Planning failed before anything moved: the selector's next proposal, same image.
-            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history)
+            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history, protected=home)
             if action is None:
                 give_way(key)
                 return None
             if action.kind == "PUSH":
                 if give_way(key):
                     return None
-                return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg))
+                return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
             grasp = action
             place = place_for(seg_index, seg, grasp)
         else:
@@ -340,9 +342,10 @@ class SelectiveRearrangementAgent:
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
 
-    def _push(self, env, push, why, base, memory, key, seen):
+    def _push(self, env, push, why, base, memory, key, seen, protected=None):
         """Push; a push whose plan fails before anything moves gives way to the selector's
-        next push on the same image (`seen`: the heightmaps and the segment it decided on)."""
+        next push on the same image (`seen`: the heightmaps and the segment it decided on;
+        `protected`: the cells of the objects at their goal, which pushes keep out of)."""
         history = memory.history(key)
         for _ in range(MAX_PLANS_PER_DECISION):
             record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
@@ -351,7 +354,7 @@ class SelectiveRearrangementAgent:
                 history.pushes += record.executed
                 break
             history.failed_pushes.append((push.x, push.y, push.theta))
-            push, why = self.actions.decide(*seen, history, force="PUSH")
+            push, why = self.actions.decide(*seen, history, force="PUSH", protected=protected)
             if push is None or (push.x, push.y, push.theta) in history.failed_pushes:
                 break  # no other push to offer
         if record.success:
@@ -483,6 +486,15 @@ def _nothing_left(nxt) -> str:
         return (f"stopped: nothing left to move, but goal objects {unseen} of the goal image are not seen on the "
                 "table")
     return "done: every goal object matched at its goal, nothing else on the table"
+
+
+def _home_cells(nxt) -> np.ndarray | None:
+    """Heightmap cells of the objects matched at their goal, which pushes keep out of (None: none)."""
+    home = None
+    for s in nxt.current_segments:
+        if s.index in nxt.at_goal:
+            home = s.mask.copy() if home is None else home | s.mask
+    return home
 
 
 def _goal_index(key: str) -> int | None:

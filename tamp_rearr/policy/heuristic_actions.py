@@ -38,6 +38,10 @@ PUSH_FRICTION = 0.7
 # at push height, so anything seen higher than this (less a margin) is under them.
 CLOSED_JAW_HALF_WIDTH, CLOSED_JAW_HALF_LENGTH = 0.027, 0.011
 PUSH_TIP_HEIGHT = 0.012
+# m beyond the stroke's travel within which an object at its goal counts as pushed into: a
+# pudding box shoved with no room ahead tipped a mustard bottle standing on its goal (3-7
+# objects, swap episode 2), and the episode was lost.
+HOME_MARGIN = 0.01
 PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 # The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
@@ -368,11 +372,13 @@ def _rectangle_cells(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
 
 
 def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
-                   stroke: PushStroke = PushStroke()) -> list[Proposal]:
+                   stroke: PushStroke = PushStroke(), protected=None) -> list[Proposal]:
     """Pushes through the segment's centroid, the direction with the most free space first;
     those whose start is blocked, that may tip the object, or whose hand would sweep a
     neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest.
-    `stroke`: the PUSH primitive's length and height, which the proposals are measured for."""
+    `stroke`: the PUSH primitive's length and height, which the proposals are measured for.
+    `protected`: heightmap cells of objects already at their goal; no push that would carry the
+    object into one is offered."""
     from scipy.ndimage import label
 
     occupied = hm.height > min_height
@@ -416,6 +422,12 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
             # object, or the neighbour it was pushed into, out of view: a lemon, a sugar box, a
             # cup and a Rubik's cube (a target already home) in one episode, each a lost episode.
             continue
+        if protected is not None and _sweeps_into(grid, protected & ~segment.mask, pts + (cx, cy), d,
+                                                  travel + HOME_MARGIN):
+            # Into an object already at its goal: not offered at all. Ranked last, such pushes
+            # were still taken once the planner had refused the rest, and each knocked a home
+            # object off its goal (a mustard bottle three times in one swap episode).
+            continue
         push = Proposal("PUSH", float(sx), float(sy), 0.0, float(angle), f"free {free:.2f} m" + (", may tip it" if tips else ""))
         # A hand that would sweep a neighbour ranks behind every other push: the planner refuses it.
         swept = _push_hand_sweeps(hm, others, blobs, push, fixtures, stroke)
@@ -425,6 +437,20 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
         scored.append((score, push))
     scored.sort(key=lambda item: -item[0])
     return [p for _, p in scored]
+
+
+def _sweeps_into(grid, protected, cells_xy: np.ndarray, d: np.ndarray, reach: float) -> bool:
+    """Whether the object's cells (`cells_xy`, world x, y), slid along d by up to `reach`,
+    cover any `protected` cell: what a push would shove it into (and shove on)."""
+    if not protected.any():
+        return False
+    step = grid.resolution
+    for s in np.arange(step, reach + step / 2, step):
+        rows, cols = grid.to_cell(cells_xy[:, 0] + s * d[0], cells_xy[:, 1] + s * d[1])
+        keep = grid.inside(rows, cols)
+        if protected[rows[keep], cols[keep]].any():
+            return True
+    return False
 
 
 def _push_start_blocked(hm, sx: float, sy: float, d: np.ndarray) -> bool:

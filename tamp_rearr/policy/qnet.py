@@ -169,6 +169,26 @@ def pushes_kept_inside(shape: tuple[int, int], resolution: float, length: float,
     return out
 
 
+def pushes_reaching(cells: np.ndarray, resolution: float, length: float, half_width: float = 0.02) -> np.ndarray:
+    """(16, H, W) bool: the push of each rotation from each cell comes within `half_width`
+    (the closed fingers, and what they shove) of one of `cells` (H, W bool) along its first
+    `length` of stroke."""
+    from scipy.ndimage import binary_dilation
+
+    h, w = cells.shape
+    out = np.zeros((NUM_ROTATIONS, h, w), bool)
+    if not cells.any():
+        return out
+    grown = binary_dilation(cells, iterations=max(1, int(round(half_width / resolution))))
+    for r, a in enumerate(push_angles()):
+        for s in np.arange(0.0, length + resolution / 2, resolution):
+            dc, dr = int(round(np.cos(a) * s / resolution)), int(round(np.sin(a) * s / resolution))
+            # A start at (row, col) reaches (row + dr, col + dc) after s.
+            src = grown[max(dr, 0):h + min(dr, 0), max(dc, 0):w + min(dc, 0)]
+            out[r, max(-dr, 0):h + min(-dr, 0), max(-dc, 0):w + min(-dc, 0)] |= src
+    return out
+
+
 def grasp_height(height: np.ndarray, row: int, col: int, resolution: float) -> float:
     """TCP height for a grasp at a cell: GRASP_DEPTH below the highest point within 1 cm."""
     k = max(1, int(round(0.01 / resolution)))
