@@ -425,8 +425,8 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
         if protected is not None and _sweeps_into(grid, protected & ~segment.mask, pts + (cx, cy), d,
                                                   travel + HOME_MARGIN):
             # Into an object already at its goal: not offered at all. Ranked last, such pushes
-            # were still taken once the planner had refused the rest, and each knocked a home
-            # object off its goal (a mustard bottle three times in one swap episode).
+            # were still taken once the planner had refused the rest, and in one swap episode
+            # three of them each knocked objects at their goal off it.
             continue
         push = Proposal("PUSH", float(sx), float(sy), 0.0, float(angle), f"free {free:.2f} m" + (", may tip it" if tips else ""))
         # A hand that would sweep a neighbour ranks behind every other push: the planner refuses it.
