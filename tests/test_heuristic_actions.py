@@ -333,3 +333,35 @@ def test_no_push_is_offered_that_would_shove_the_object_into_one_at_its_goal():
     for history.pushes in range(6):
         push, _ = selector.decide(hm, None, seg, history, force="PUSH", protected=home)
         assert round(float(np.degrees(push.theta))) % 360 in kept
+
+
+def _is_end_grasp(p) -> bool:
+    import re
+
+    return re.match(r"minor axis, [+-]0\.(55|70|85)", p.why) is not None
+
+
+def test_a_long_object_boxed_in_about_its_middle_is_offered_grasps_nearer_its_ends():
+    # 16-20 selective episode 1: a lying marker with an apple beside its middle had no grasp the
+    # planner could reach at its centre or 1.5 cm either side, and it stayed on the table.
+    from tamp_rearr.policy.heuristic_actions import END_INSET, neighbour_in_the_way
+
+    hm, seg = box_scene(0.025, 0.124, 0.019, x=0.5, y=0.0, yaw=0.0)  # along world x
+    assert not any(_is_end_grasp(p) for p in grasp_proposals(hm, seg))  # alone: not needed
+    _add_box(hm, 0.525, 0.065, 0.06, 0.06, 0.07)  # an apple-sized neighbour beside its middle, +x of centre
+    props = grasp_proposals(hm, seg)
+    first = props[0]
+    assert _is_end_grasp(first) and not neighbour_in_the_way(hm, seg.mask, first)
+    assert first.x < 0.5 - 0.03  # nearer the end away from the neighbour
+    assert abs(first.x - 0.5) <= 0.062 - END_INSET and abs(first.y) < 0.003  # the pads still on the marker
+    # The grasps nearer the centre are still offered, ahead of the end grasps found in the way.
+    standard = [i for i, p in enumerate(props) if p.why in ("minor axis", "minor axis, -0.25", "minor axis, +0.25")]
+    blocked_ends = [i for i, p in enumerate(props) if _is_end_grasp(p) and neighbour_in_the_way(hm, seg.mask, p)]
+    assert len(standard) == 3 and blocked_ends and max(standard) < min(blocked_ends)
+
+
+def test_a_short_object_boxed_in_is_not_offered_end_grasps():
+    hm, seg = box_scene(0.04, 0.06, 0.04, x=0.5, y=0.0, yaw=0.0)
+    _add_box(hm, 0.5, 0.07, 0.08, 0.04, 0.15)
+    _add_box(hm, 0.5, -0.07, 0.08, 0.04, 0.15)
+    assert not any(_is_end_grasp(p) for p in grasp_proposals(hm, seg))

@@ -96,6 +96,17 @@ MIN_NEIGHBOUR_HEIGHT = 0.004  # m: lower is the table
 # the clear ones nearest the minor axis first, this many at most.
 EXTRA_YAWS = 16
 MAX_EXTRA_YAWS = 2
+# Where that finds nothing clear either, a long object (its length at least ELONGATED times its
+# width: a marker, a tool, a box on its side) is also offered grasps nearer its ends, at these
+# fractions of its half-length from the centre, the jaw straight and turned by YAW_DODGE, while
+# the pads' centre stays END_INSET inside the end: a lying marker with an apple beside its middle
+# had no grasp the planner could reach at its centre or 1.5 cm either side (16-20 selective
+# episode 1) and stayed on the table, while seven grasps 4-6 cm from its centre could be planned.
+# The heightmap's check is the cautious one there (it found every one of them in the way), so
+# those it finds blocked are offered too, last.
+ELONGATED = 2.0
+END_SLIDES = (0.55, -0.55, 0.7, -0.7, 0.85, -0.85)
+END_INSET = 0.005
 
 
 @dataclass(frozen=True)
@@ -209,9 +220,39 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
                 extra.append(p)
                 if len(extra) == MAX_EXTRA_YAWS:
                     break
+    ends = []
+    if not clear and not extra and span_minor <= JAW_LIMIT and span_major >= ELONGATED * span_minor:
+        ends = _end_grasps(hm, mask, pts, (cx, cy), z, angle, span_major, seen)
+        extra = [p for p in ends if not _grasp_meets(hm, others, p, fixtures)]
     # Clear of neighbours first; the blocked ones stay, last (the heightmap can be wrong: a tall
     # neighbour's shadow is filled from its top).
-    return clear + extra + [p for p in out if p not in clear]
+    return clear + extra + [p for p in out if p not in clear] + [p for p in ends if p not in extra]
+
+
+def _end_grasps(hm, mask, pts, centre, z, angle, span_major, seen) -> list[Proposal]:
+    """Grasps across a long object nearer its ends (`END_SLIDES`), the jaw across its minor axis
+    and turned by +-YAW_DODGE, where the object under the pads fits the jaw and the fingers
+    would not come down on it. `pts`: the seen cells about `centre`; `seen`: the observed cells."""
+    major = np.array([np.cos(angle), np.sin(angle)])
+    half = 0.5 * span_major
+    out = []
+    for t in END_SLIDES:
+        along = t * half
+        if abs(along) > half - END_INSET:
+            continue  # the pads would close past the object's end
+        band = pts[np.abs(pts @ major - along) <= FINGER_HALF_ALONG]  # the cells between the pads
+        if len(band) < 2:
+            continue
+        x, y = np.asarray(centre) + along * major
+        for turn, why in ((0.0, ""), (YAW_DODGE, " turned +12 deg"), (-YAW_DODGE, " turned -12 deg")):
+            a = angle + turn
+            closing = np.array([np.sin(a), -np.cos(a)])
+            if np.ptp(band @ closing) + hm.grid.resolution > (JAW_LIMIT if turn == 0.0 else JAW_LIMIT - 0.01):
+                continue
+            p = Proposal("GRASP", float(x), float(y), z, float(a), f"minor axis, {t:+.2f}{why}")
+            if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta):
+                out.append(p)
+    return out
 
 
 def _jaw_angle(a: float) -> float:
