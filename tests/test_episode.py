@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from conftest import SCENARIOS
 from tamp_rearr.sim.clutter import CLUTTER_THRESHOLD
 from tamp_rearr.sim.episode import MIN_DISPLACEMENT, load_episode, save_episode
 from tamp_rearr.sim.footprint import overlap, place
@@ -106,3 +107,24 @@ def test_table3_twenty_objects_generate_with_goals_drawn_over_the_starting_place
     for t in s.targets:  # goals still keep clear of each other
         assert not any(overlap(footprint(gen, t, s.goal_poses[t]), footprint(gen, u, s.goal_poses[u]))
                        for u in s.targets if u != t)
+
+
+def test_the_step_log_says_which_object_a_step_knocked_over():
+    # A standing mustard bottle knocked over lies wider than the jaw: the step log names it.
+    from types import SimpleNamespace
+
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from tamp_rearr.config import load_scenario
+    from tamp_rearr.sim.env import SimEnv
+
+    env = SimEnv(load_scenario(SCENARIOS / "quickstart.yaml"))
+    env.reset(0)
+    before, tilts = env._poses(), env._tilts()
+    assert env._events(before, SimpleNamespace(reason="pushed"), None, tilts) == []
+    name = sorted(env.episode.spec.objects)[0]
+    world = env.world
+    p = world.pose(name).translation()
+    world.plant.SetFreeBodyPose(world.plant_context, world.objects[name].body,
+                                RigidTransform(RollPitchYaw(np.pi / 2, 0.0, 0.0), [p[0], p[1], 0.05]))
+    assert env._events(before, SimpleNamespace(reason="pushed"), None, tilts) == [f"{name} toppled over"]

@@ -280,8 +280,9 @@ def test_a_push_whose_hand_would_sweep_a_tall_neighbour_beside_the_stroke_ranks_
 
     hm, seg = box_scene(0.05, 0.05, 0.04, x=0.5, y=0.0, yaw=0.0)
     # A standing box 7 cm beside the +x stroke's line: the fingers pass it, the hand's body
-    # (8 cm up, 10 cm either side of the line) would not.
-    _add_box(hm, 0.58, 0.075, 0.04, 0.04, 0.15)
+    # (6 cm up, 10 cm either side of the line) would not. (Lower than TOPPLE_HEIGHT, so the
+    # push along +45 degrees that shoves the box into it is still offered.)
+    _add_box(hm, 0.58, 0.075, 0.04, 0.04, 0.10)
     pushes = push_proposals(hm, seg)
     along_x = next(p for p in pushes if abs(np.cos(p.theta) - 1.0) < 1e-6)
     assert "sweep a neighbour" in along_x.why
@@ -318,7 +319,7 @@ def test_no_push_is_offered_that_would_shove_the_object_into_one_at_its_goal():
     from tamp_rearr.policy.heuristic_actions import push_proposals
 
     hm, seg = box_scene(0.05, 0.05, 0.04, x=0.5, y=0.0, yaw=0.0)
-    _add_box(hm, 0.575, 0.035, 0.04, 0.04, 0.15)
+    _add_box(hm, 0.575, 0.035, 0.04, 0.04, 0.10)  # lower than TOPPLE_HEIGHT: only its being home counts
     gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))
     home = (np.abs(gx - 0.575) <= 0.02) & (np.abs(gy - 0.035) <= 0.02)
 
@@ -365,3 +366,19 @@ def test_a_short_object_boxed_in_is_not_offered_end_grasps():
     _add_box(hm, 0.5, 0.07, 0.08, 0.04, 0.15)
     _add_box(hm, 0.5, -0.07, 0.08, 0.04, 0.15)
     assert not any(_is_end_grasp(p) for p in grasp_proposals(hm, seg))
+
+
+def test_no_push_is_offered_that_would_shove_the_object_into_a_tall_neighbour():
+    # 16-20 selective episode 2: a sugar box pushed with no room ahead knocked a standing mustard
+    # bottle over, which then lay wider than the jaw and stayed on the table.
+    from tamp_rearr.policy.heuristic_actions import TOPPLE_HEIGHT, push_proposals
+
+    def directions(pushes):
+        return {round(float(np.degrees(p.theta))) % 360 for p in pushes}
+
+    hm, seg = box_scene(0.05, 0.05, 0.04, x=0.5, y=0.0, yaw=0.0)
+    _add_box(hm, 0.56, 0.0, 0.05, 0.06, TOPPLE_HEIGHT - 0.02)  # a can just ahead along +x
+    assert 0 in directions(push_proposals(hm, seg))  # shoved on: allowed
+    _add_box(hm, 0.56, 0.0, 0.05, 0.06, TOPPLE_HEIGHT + 0.05)  # a standing bottle there instead
+    kept = directions(push_proposals(hm, seg))
+    assert 0 not in kept and {135, 180, 225} <= kept

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import MotionConfig
-from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, dome_grasp_z, grasp_proposals,
-                                                 push_proposals)
+from tamp_rearr.policy.heuristic_actions import (TOPPLE_HEIGHT, Proposal, PushStroke, dome_grasp_z,
+                                                 grasp_proposals, push_proposals)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -101,7 +101,7 @@ class QMapActions:
     def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None, protected=None):
         """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the higher Q).
         `protected`: cells (of `hm`) of the objects at their goal: no push whose fingers' stroke
-        would reach one."""
+        would reach one, nor a neighbour taller than TOPPLE_HEIGHT."""
         from scipy.ndimage import binary_dilation
 
         from tamp_rearr.policy.qnet import (action_masks, grasp_angles, pushes_kept_inside, pushes_reaching,
@@ -126,9 +126,11 @@ class QMapActions:
         if self._pushes_inside is None:
             self._pushes_inside = pushes_kept_inside(push_ok.shape, res, self.stroke.length + PUSH_EDGE_MARGIN, 0.0)
         push_ok = push_ok[None] & self._pushes_inside
+        # No push into an object at its goal or a tall neighbour (heuristic_actions.TOPPLE_HEIGHT).
+        keep_out = (net_hm.height > TOPPLE_HEIGHT) & ~binary_dilation(mask, iterations=2)
         if protected is not None:
-            home = downsample_mask(protected & ~seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
-            push_ok &= ~pushes_reaching(home, res, self.stroke.length + PUSH_NEAR_OBJECT / 2)
+            keep_out |= downsample_mask(protected & ~seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
+        push_ok &= ~pushes_reaching(keep_out, res, self.stroke.length + PUSH_NEAR_OBJECT / 2)
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)

@@ -42,6 +42,11 @@ PUSH_TIP_HEIGHT = 0.012
 # pudding box shoved with no room ahead tipped a mustard bottle standing on its goal (3-7
 # objects, swap episode 2), and the episode was lost.
 HOME_MARGIN = 0.01
+# m: a neighbour standing taller than this (a mustard bottle, a sugar box on its end) topples
+# when the pushed object is shoved into it, and lies wider than the jaw afterwards: a sugar box
+# pushed with no room ahead knocked a standing mustard bottle over, which no grasp could then
+# take (16-20 selective episode 2). Pushes keep out of such neighbours as out of home objects.
+TOPPLE_HEIGHT = 0.12
 PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 # The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
@@ -419,13 +424,17 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
     neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest.
     `stroke`: the PUSH primitive's length and height, which the proposals are measured for.
     `protected`: heightmap cells of objects already at their goal; no push that would carry the
-    object into one is offered."""
+    object into one, or into a neighbour taller than TOPPLE_HEIGHT, is offered."""
     from scipy.ndimage import label
 
     occupied = hm.height > min_height
     occupied &= ~segment.mask
     grid = hm.grid
     others = _others(hm, segment.mask)  # for the hand's sweep, once for all eight directions
+    # What the pushed object must not be shoved into: objects at their goal, tall neighbours.
+    keep_out = others & (hm.height > TOPPLE_HEIGHT)
+    if protected is not None:
+        keep_out |= protected & ~segment.mask
     blobs, _ = label(others & (hm.height > MIN_NEIGHBOUR_HEIGHT))
     cx, cy = segment.world_xy
     rows, cols = np.nonzero(segment.mask)
@@ -463,11 +472,10 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
             # object, or the neighbour it was pushed into, out of view: a lemon, a sugar box, a
             # cup and a Rubik's cube (a target already home) in one episode, each a lost episode.
             continue
-        if protected is not None and _sweeps_into(grid, protected & ~segment.mask, pts + (cx, cy), d,
-                                                  travel + HOME_MARGIN):
-            # Into an object already at its goal: not offered at all. Ranked last, such pushes
-            # were still taken once the planner had refused the rest, and in one swap episode
-            # three of them each knocked objects at their goal off it.
+        if _sweeps_into(grid, keep_out, pts + (cx, cy), d, travel + HOME_MARGIN):
+            # Into an object already at its goal, or a tall one: not offered at all. Ranked
+            # last, such pushes were still taken once the planner had refused the rest, and in
+            # one swap episode three of them each knocked objects at their goal off it.
             continue
         push = Proposal("PUSH", float(sx), float(sy), 0.0, float(angle), f"free {free:.2f} m" + (", may tip it" if tips else ""))
         # A hand that would sweep a neighbour ranks behind every other push: the planner refuses it.

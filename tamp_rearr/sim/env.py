@@ -28,6 +28,9 @@ ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
 FAILED_PLANS_PER_ACTION = 3
 
 
+TOPPLE_TILT = np.radians(45.0)  # rad: a change of tilt that the step log calls toppled over
+
+
 def push_signal(before_depth: np.ndarray, after_depth: np.ndarray, motion) -> tuple[int, bool]:
     """The paper's push signal: (depth pixels that changed by more than push_depth_change,
     whether at least push_changed_pixels did)."""
@@ -127,6 +130,7 @@ class SimEnv:
         start = time.perf_counter()
         before_depth = self.world.render().depth if action.kind == "PUSH" else None
         before = self._poses()
+        tilts = self._tilts()
         held_before = self.robot.held
         r = self.robot
         if action.kind == "GRASP":
@@ -151,7 +155,7 @@ class SimEnv:
         record = StepRecord(
             step=len(self.log), action=asdict(action), executed=out.executed, success=success, reason=out.reason,
             finger_width=out.finger_width, depth_changed_pixels=changed, plan_times=list(out.plan_times),
-            sim_time=out.sim_time, wall_time=time.perf_counter() - start, events=self._events(before, out, held_before),
+            sim_time=out.sim_time, wall_time=time.perf_counter() - start, events=self._events(before, out, held_before, tilts),
             decision=dict(decision or {}))
         if out.grasp_yaw is not None:
             record.decision.setdefault("grasp_yaw", out.grasp_yaw)
@@ -165,9 +169,21 @@ class SimEnv:
     def _poses(self) -> dict:
         return {n: self.world.planar_pose(n) for n in self.episode.spec.objects}
 
-    def _events(self, before: dict, out, held_before) -> list:
+    def _tilts(self) -> dict:
+        return {n: self.world.tilt(n) for n in self.episode.spec.objects}
+
+    def _events(self, before: dict, out, held_before, tilts_before: dict | None = None) -> list:
         """Things that happened to objects during the step, from simulator truth."""
         events = []
+        if tilts_before is not None:
+            # An object the step knocked over (or stood up), in the hand or on the table (not in
+            # the bin): one knocked over may lie wider than the jaw afterwards, and the step log
+            # says where that happened.
+            now = self._poses()
+            for name, tilt in self._tilts().items():
+                if abs(tilt - tilts_before[name]) > TOPPLE_TILT and before[name].z > -0.05 \
+                        and not in_bin(now[name], self.scenario.world):
+                    events.append(f"{name} toppled over" if tilt > tilts_before[name] else f"{name} stood up")
         wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
 
         def inside(p) -> bool:  # within 5 cm of the workspace
