@@ -33,6 +33,13 @@ MAX_FAILURES_PER_OBJECT = 3
 # After this many placements, a target within the completion tolerance (5 cm) is left alone:
 # re-placing it chases the last centimetre for ever (a lying cylinder rolls a little).
 MAX_PLACEMENTS = 2
+# When the goal's yaw cannot be planned (a wrist limit, the hand against a neighbour), the
+# goal is tried at the yaws the object looks the same at (its symmetry), then turned by these
+# (degrees): the paper's completion is by position. Without them a strawberry and a gelatin box
+# went from their pick-up spot to their goal and back three times each (3-7 swap episodes 12
+# and 17), and their episodes were lost.
+PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)
+MAX_GOAL_YAWS = 8  # placements tried per goal (failed plans are logged steps)
 
 
 @dataclass(frozen=True)
@@ -276,12 +283,28 @@ class OraclePolicy:
         if dest is None:
             env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": why})
             return
+        if why == "target to its goal":
+            if not self._place_home(env, state, name, dest, {"policy": "oracle", "object": name}):
+                failures[name] = failures.get(name, 0) + 1
+            return
         x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
         record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name, "why": why})
         if not record.executed:
             failures[name] = failures.get(name, 0) + 1
-        elif why == "target to its goal":
-            self.placements[name] = self.placements.get(name, 0) + 1
+
+    def _place_home(self, env, state, name, goal, tag) -> bool:
+        """Place the held target on its goal: at the goal's yaw, else at a yaw it looks the same
+        at, else turned (`goal_yaws`). True if a placement was executed."""
+        for yaw, turned in goal_yaws(goal.yaw, state["models"][name].symmetry):
+            x, y, tcp_yaw = _tcp_from_in_hand(type(goal)(goal.x, goal.y, goal.z, yaw), state["X_TO"])
+            why = "target to its goal, turned (its goal's yaw cannot be planned)" if turned else "target to its goal"
+            if env.execute(Action("PLACE", x, y, 0.0, tcp_yaw), {**tag, "why": why}).executed:
+                # Turned, it stays: its goal's yaw could not be reached, and it is home by position.
+                self.placements[name] = MAX_PLACEMENTS if turned else self.placements.get(name, 0) + 1
+                return True
+            if env.budget_left <= 0:
+                break
+        return False
 
     def _settle_held(self, env, state, failures) -> None:
         """Something is still in the hand (its placement failed): bin it if it is not a target,
@@ -292,17 +315,13 @@ class OraclePolicy:
             if env.execute(Action("DISCARD"), {**tag, "why": "held non-target"}).executed:
                 return
         else:
-            options = []
-            if not self._goal_blockers(name, state):
-                options.append((state["spec"].goal_poses[name], "target to its goal"))
+            if not self._goal_blockers(name, state) and \
+                    self._place_home(env, state, name, state["spec"].goal_poses[name], tag):
+                return
             spot = self._buffer_spot(name, state)
             if spot is not None:
-                options.append((type(state["poses"][name])(spot[0], spot[1], 0.0, spot[2]), "held target to a buffer"))
-            for dest, why in options:
-                x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
-                if env.execute(Action("PLACE", x, y, 0.0, yaw), {**tag, "why": why}).executed:
-                    if why == "target to its goal":
-                        self.placements[name] = self.placements.get(name, 0) + 1
+                x, y, yaw = _tcp_from_in_hand(type(state["poses"][name])(spot[0], spot[1], 0.0, spot[2]), state["X_TO"])
+                if env.execute(Action("PLACE", x, y, 0.0, yaw), {**tag, "why": "held target to a buffer"}).executed:
                     return
         failures[name] = failures.get(name, 0) + 1
         # Last resort: straight down where it is and let go, or, if even that cannot be
@@ -336,6 +355,19 @@ class OraclePolicy:
                              {"policy": "oracle", "object": name, "why": "singulate: no grasp reaches it"})
         failures[name] = failures.get(name, 0) + 1  # pushes count too, so they cannot repeat for ever
         return record.executed
+
+
+def goal_yaws(goal_yaw: float, symmetry: int) -> list[tuple[float, bool]]:
+    """Yaws to place an object at for its goal, (yaw, turned), at most MAX_GOAL_YAWS: the goal's,
+    then those its yaw symmetry makes the same (every 45 degrees for a round object), then
+    PLACE_TURNS_DEG off the goal's (turned: a rotation error, but home by position)."""
+    same = [k * np.pi / 4 for k in range(1, 8)] if symmetry == 0 else \
+        [k * 2 * np.pi / symmetry for k in range(1, max(symmetry, 1))]
+    out = [(goal_yaw, False)] + [(goal_yaw + d, False) for d in same]
+    if symmetry != 0:
+        out += [(goal_yaw + np.radians(d), True) for d in PLACE_TURNS_DEG
+                if yaw_error(goal_yaw + np.radians(d), goal_yaw, symmetry) > 1e-6]
+    return [(float(np.arctan2(np.sin(y), np.cos(y))), t) for y, t in out][:MAX_GOAL_YAWS]
 
 
 def _tcp_releasing_at(dest, ox: float, oy: float, oyaw: float) -> tuple[float, float, float]:
