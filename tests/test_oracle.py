@@ -53,3 +53,21 @@ def test_a_goal_placement_that_cannot_be_planned_is_tried_at_yaws_that_look_the_
     box = goal_yaws(0.3, 2)
     assert [t for _, t in box[:2]] == [False, False] and yaw_error(box[1][0], 0.3, 2) < 1e-9 and all(t for _, t in box[2:])
     assert not any(t for _, t in goal_yaws(0.3, 0))
+
+
+def test_tall_targets_go_home_after_the_others():
+    # 3-7 swap episode 17: home first, a standing mustard bottle kept the hand from a
+    # strawberry's goal 8 cm away at every yaw.
+    from types import SimpleNamespace
+
+    from tamp_rearr.policy.oracle import OraclePolicy
+    from tamp_rearr.types import PlanarPose
+
+    models = {n: SimpleNamespace(height=h, footprint=None) for n, h in
+              (("mustard_bottle", 0.175), ("strawberry", 0.04), ("gelatin_box", 0.03))}
+    poses = {n: PlanarPose(0.3 + 0.15 * i, 0.0, 0.0, 0.0) for i, n in enumerate(models)}
+    oracle = OraclePolicy()
+    oracle._crowding = lambda name, poses, models: 0  # equally crowded
+    assert oracle._home_order(list(models), poses, models)[-1] == "mustard_bottle"
+    oracle._crowding = lambda name, poses, models: {"mustard_bottle": 0, "strawberry": 5, "gelatin_box": 2}[name]
+    assert oracle._home_order(list(models), poses, models) == ["gelatin_box", "strawberry", "mustard_bottle"]

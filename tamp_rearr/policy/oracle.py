@@ -40,6 +40,10 @@ MAX_PLACEMENTS = 2
 # and 17), and their episodes were lost.
 PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)
 MAX_GOAL_YAWS = 8  # placements tried per goal (failed plans are logged steps)
+# m: targets standing taller than this go home after the others. Home first, a mustard bottle
+# stood 8 cm from a strawberry's goal, and the hand could reach that goal at no yaw (3-7 swap
+# episode 17).
+TALL = 0.12
 
 
 @dataclass(frozen=True)
@@ -142,6 +146,7 @@ class OraclePolicy:
     def run(self, env: SimEnv) -> None:
         failures: dict = {}
         self.placements: dict = {}
+        self.goal_failed = None  # the held target whose goal no yaw could reach, this hold
         # Objects no grasp could reach in the scene as it is; forgotten once anything moves.
         self.unreachable: set = set()
         executed = 0
@@ -184,7 +189,7 @@ class OraclePolicy:
                 return True
         # 2. Targets whose goal is free go home.
         free = [t for t in usable(todo["targets"]) if not self._goal_blockers(t, state)]
-        for t in sorted(free, key=lambda n: self._crowding(n, poses, models)):
+        for t in self._home_order(free, poses, models):
             if self._pick(env, state, t, ("goal",), failures, "target to its goal"):
                 return True
         # 3. A swap cycle (or goals blocked by unmovable things): buffer one blocking target.
@@ -207,6 +212,11 @@ class OraclePolicy:
         return False
 
     # -- geometry -----------------------------------------------------------------------------
+    def _home_order(self, targets, poses, models) -> list[str]:
+        """Targets free to go home, in the order to take them: tall ones (TALL) last, else the
+        least crowded first."""
+        return sorted(targets, key=lambda n: (models[n].height > TALL, self._crowding(n, poses, models)))
+
     @staticmethod
     def _fp(models, name, pose):
         return place(models[name].footprint, pose.x, pose.y, pose.yaw)
@@ -280,12 +290,14 @@ class OraclePolicy:
 
     def _follow_through(self, env, name, dest, failures, why) -> None:
         state = env.privileged_state()
+        self.goal_failed = None
         if dest is None:
             env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": why})
             return
         if why == "target to its goal":
             if not self._place_home(env, state, name, dest, {"policy": "oracle", "object": name}):
                 failures[name] = failures.get(name, 0) + 1
+                self.goal_failed = name  # every goal yaw was tried: _settle_held goes to a buffer
             return
         x, y, yaw = _tcp_from_in_hand(dest, state["X_TO"])
         record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name, "why": why})
@@ -315,7 +327,7 @@ class OraclePolicy:
             if env.execute(Action("DISCARD"), {**tag, "why": "held non-target"}).executed:
                 return
         else:
-            if not self._goal_blockers(name, state) and \
+            if self.goal_failed != name and not self._goal_blockers(name, state) and \
                     self._place_home(env, state, name, state["spec"].goal_poses[name], tag):
                 return
             spot = self._buffer_spot(name, state)
