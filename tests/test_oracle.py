@@ -55,19 +55,37 @@ def test_a_goal_placement_that_cannot_be_planned_is_tried_at_yaws_that_look_the_
     assert not any(t for _, t in goal_yaws(0.3, 0))
 
 
-def test_tall_targets_go_home_after_the_others():
-    # 3-7 swap episode 17: home first, a standing mustard bottle kept the hand from a
-    # strawberry's goal 8 cm away at every yaw.
+
+def test_a_held_target_whose_goal_no_yaw_reached_goes_to_a_buffer_without_trying_them_again():
+    # 3-7 swap episode 17: each time round, the seven placements that had just failed were tried
+    # a second time before the strawberry went to a buffer.
     from types import SimpleNamespace
+
+    import numpy as np
+    from pydrake.math import RigidTransform, RollPitchYaw
 
     from tamp_rearr.policy.oracle import OraclePolicy
     from tamp_rearr.types import PlanarPose
 
-    models = {n: SimpleNamespace(height=h, footprint=None) for n, h in
-              (("mustard_bottle", 0.175), ("strawberry", 0.04), ("gelatin_box", 0.03))}
-    poses = {n: PlanarPose(0.3 + 0.15 * i, 0.0, 0.0, 0.0) for i, n in enumerate(models)}
+    tried = []
+
+    class Env:
+        budget_left = 20
+
+        def execute(self, action, decision):
+            tried.append(decision["why"])
+            return SimpleNamespace(executed=decision["why"] == "held target to a buffer")
+
     oracle = OraclePolicy()
-    oracle._crowding = lambda name, poses, models: 0  # equally crowded
-    assert oracle._home_order(list(models), poses, models)[-1] == "mustard_bottle"
-    oracle._crowding = lambda name, poses, models: {"mustard_bottle": 0, "strawberry": 5, "gelatin_box": 2}[name]
-    assert oracle._home_order(list(models), poses, models) == ["gelatin_box", "strawberry", "mustard_bottle"]
+    oracle.placements, oracle.goal_failed = {}, "box"
+    oracle._goal_blockers = lambda name, state: []
+    oracle._buffer_spot = lambda name, state: (0.4, 0.0, 0.0)
+    state = {"held": "box", "models": {"box": SimpleNamespace(symmetry=2)},
+             "spec": SimpleNamespace(non_targets=[], goal_poses={"box": PlanarPose(0.5, 0.1, 0.0, 0.3)}),
+             "poses": {"box": PlanarPose(0.6, -0.1, 0.0, 0.0)},
+             "X_TO": RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.0, 0.0, 0.03])}
+    oracle._settle_held(Env(), state, {})
+    assert tried == ["held target to a buffer"]
+    oracle.goal_failed, tried[:] = None, []  # a fresh hold: its goal is tried first
+    oracle._settle_held(Env(), state, {})
+    assert tried[0] == "target to its goal" and tried[-1] == "held target to a buffer"

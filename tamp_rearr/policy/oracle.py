@@ -40,10 +40,6 @@ MAX_PLACEMENTS = 2
 # and 17), and their episodes were lost.
 PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)
 MAX_GOAL_YAWS = 8  # placements tried per goal (failed plans are logged steps)
-# m: targets standing taller than this go home after the others. Home first, a mustard bottle
-# stood 8 cm from a strawberry's goal, and the hand could reach that goal at no yaw (3-7 swap
-# episode 17).
-TALL = 0.12
 
 
 @dataclass(frozen=True)
@@ -189,7 +185,7 @@ class OraclePolicy:
                 return True
         # 2. Targets whose goal is free go home.
         free = [t for t in usable(todo["targets"]) if not self._goal_blockers(t, state)]
-        for t in self._home_order(free, poses, models):
+        for t in sorted(free, key=lambda n: self._crowding(n, poses, models)):
             if self._pick(env, state, t, ("goal",), failures, "target to its goal"):
                 return True
         # 3. A swap cycle (or goals blocked by unmovable things): buffer one blocking target.
@@ -212,11 +208,6 @@ class OraclePolicy:
         return False
 
     # -- geometry -----------------------------------------------------------------------------
-    def _home_order(self, targets, poses, models) -> list[str]:
-        """Targets free to go home, in the order to take them: tall ones (TALL) last, else the
-        least crowded first."""
-        return sorted(targets, key=lambda n: (models[n].height > TALL, self._crowding(n, poses, models)))
-
     @staticmethod
     def _fp(models, name, pose):
         return place(models[name].footprint, pose.x, pose.y, pose.yaw)
