@@ -454,3 +454,17 @@ def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
     agent._act(scene, "current image", scene.next_object(), AgentMemory())
     assert scene.log and scene.log[0][0] == "PUSH"
     assert selector.protected and all(p is not None and np.array_equal(p, home.mask) for p in selector.protected)
+
+
+def test_an_object_with_no_path_to_the_bin_is_put_back_down_not_let_go_in_the_air(monkeypatch):
+    # 16-20 selective episode 2: a sugar box held near its end had no collision-free path to the
+    # bin; the jaw opened at the lift height, and the box fell over, wider than the jaw.
+    agent, scene = scripted_agent(monkeypatch, "BIN")
+    grasp = Proposal("GRASP", 0.45, 0.1, 0.05, 0.3, "scripted")
+    to_bin = PlaceDecision("BIN", 0.0, 0.0, 0.0, 0.2, 0.0, np.zeros(1), np.zeros(1))
+    plan = agent._held_plan(to_bin, grasp, None, scene.target)
+    assert [kind for kind, _ in plan] == ["DISCARD", "RETURN"]
+    assert plan[1][1] == ("place", 0.45, 0.1, 0.3)  # where it was picked up, at the grasp's yaw
+    home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)
+    assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-2:] == ["RETURN", "DISCARD"]

@@ -433,6 +433,11 @@ class SelectiveRearrangementAgent:
             # where it was picked up (that spot is free now), unturned.
             plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
         plan.append(("DISCARD", ("bin",)))
+        if place.kind == "BIN":
+            # No path to the bin with it (a long box held near its end): put it back down where
+            # it was picked up rather than open the jaw in the air. Let go from the lift height,
+            # a sugar box fell over and lay wider than the jaw (16-20 selective episode 2).
+            plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
         return plan
 
     @staticmethod
