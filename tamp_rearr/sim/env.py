@@ -175,11 +175,11 @@ class SimEnv:
     def _events(self, before: dict, out, held_before, tilts_before: dict | None = None) -> list:
         """Things that happened to objects during the step, from simulator truth."""
         events = []
+        now = self._poses()
         if tilts_before is not None:
             # An object the step knocked over (or stood up), in the hand or on the table (not in
             # the bin): one knocked over may lie wider than the jaw afterwards, and the step log
             # says where that happened.
-            now = self._poses()
             for name, tilt in self._tilts().items():
                 if abs(tilt - tilts_before[name]) > TOPPLE_TILT and before[name].z > -0.05 \
                         and not in_bin(now[name], self.scenario.world):
@@ -188,7 +188,7 @@ class SimEnv:
 
         def inside(p) -> bool:  # within 5 cm of the workspace
             return wx[0] - 0.05 <= p.x <= wx[1] + 0.05 and wy[0] - 0.05 <= p.y <= wy[1] + 0.05
-        for name, p in self._poses().items():
+        for name, p in now.items():
             was = before[name]
             on_table_before = was.z > -0.05 and not in_bin(was, self.scenario.world)
             off = p.z < -0.05 or not (-0.25 <= p.x <= 1.0 and -0.8 <= p.y <= 0.8)
