@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
 
 from tamp_rearr.assets.builtin_objects import builtin_library
 from tamp_rearr.assets.panda import Q_READY
@@ -213,6 +214,28 @@ def test_a_place_beside_a_standing_neighbour_fails_to_plan_instead_of_dropping_t
     assert not out.executed and "neighbour is in the way" in out.reason, out.reason
     assert robot.held == "foam_brick" and world.planar_pose("foam_brick").z > 0.05
     assert world.tilt("sugar_box") < 0.05
+
+
+def test_planning_can_assume_an_object_elsewhere_or_gone_without_moving_anything(cell):
+    # The oracle's look-ahead asks whether a grasp would still be reachable with another object
+    # standing at its goal: a standing sugar box beside the brick, along the 20 cm hand, is in
+    # the way at both jaw yaws; assumed gone, the grasp is reachable again.
+    world, models, robot = cell
+    reset(world, robot, {"foam_brick": PlanarPose(0.50, 0.10, 0.0, 0.0), "sugar_box": PlanarPose(0.50, -0.30, 0.0, 0.0)})
+    cand = grasp_candidates(models["foam_brick"], world.planar_pose("foam_brick"))[0]
+    grasp = (cand.x, cand.y, cand.z, cand.theta)
+    assert robot.choose_grasp_yaw(*grasp)[0] is not None
+    jaw = np.array([-np.sin(cand.theta), np.cos(cand.theta)])  # the direction the jaw closes in
+    beside = RigidTransform([cand.x + 0.08 * jaw[0], cand.y + 0.08 * jaw[1], 0.0])
+    with robot.assuming({"sugar_box": beside}):
+        assert robot.choose_grasp_yaw(*grasp)[0] is None
+    assert robot.choose_grasp_yaw(*grasp)[0] is not None  # the assumption ends with the block
+    assert world.planar_pose("sugar_box").y == pytest.approx(-0.30, abs=1e-3)  # and nothing moved
+    world.set_pose("sugar_box", PlanarPose(float(beside.translation()[0]), float(beside.translation()[1]), 0.0, 0.0))
+    world.advance(0.2)
+    assert robot.choose_grasp_yaw(*grasp)[0] is None
+    with robot.assuming({"sugar_box": None}):
+        assert robot.choose_grasp_yaw(*grasp)[0] is not None
 
 
 def test_push_moves_the_object_it_hits(cell):

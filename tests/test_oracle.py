@@ -77,9 +77,11 @@ def test_a_held_target_whose_goal_no_yaw_reached_goes_to_a_buffer_without_trying
             return SimpleNamespace(executed=decision["why"] == "held target to a buffer")
 
     oracle = OraclePolicy()
-    oracle.placements, oracle.goal_failed = {}, "box"
+    oracle.placements, oracle.goal_failed, oracle.spot_failed = {}, "box", None
     oracle._goal_blockers = lambda name, state: []
-    oracle._buffer_spot = lambda name, state: (0.4, 0.0, 0.0)
+    oracle._pending = lambda state: {"targets": ["box"], "non_targets": []}
+    oracle._would_block = lambda env, state, target, pending, at=None: None
+    oracle._buffer_spots = lambda name, state, env=None, pending=(): [PlanarPose(0.4, 0.0, 0.0, 0.0)]
     state = {"held": "box", "models": {"box": SimpleNamespace(symmetry=2)},
              "spec": SimpleNamespace(non_targets=[], goal_poses={"box": PlanarPose(0.5, 0.1, 0.0, 0.3)}),
              "poses": {"box": PlanarPose(0.6, -0.1, 0.0, 0.0)},
@@ -89,3 +91,72 @@ def test_a_held_target_whose_goal_no_yaw_reached_goes_to_a_buffer_without_trying
     oracle.goal_failed, tried[:] = None, []  # a fresh hold: its goal is tried first
     oracle._settle_held(Env(), state, {})
     assert tried[0] == "target to its goal" and tried[-1] == "held target to a buffer"
+
+
+def test_a_target_whose_goal_would_keep_the_hand_from_another_targets_goal_waits():
+    # 3-7 swap episode 17: a mustard bottle went home first and then stood 8-10 cm from the
+    # strawberry's goal, in the way of the hand at every yaw, and the strawberry never got home.
+    import types
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from tamp_rearr.assets.builtin_objects import builtin_library
+    from tamp_rearr.config import MotionConfig, WorldConfig
+    from tamp_rearr.motion.primitives import PandaPrimitives
+    from tamp_rearr.policy.oracle import OraclePolicy, _transform
+    from tamp_rearr.sim.env import SimEnv
+    from tamp_rearr.sim.world import World
+    from tamp_rearr.types import PlanarPose
+
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("foam_brick", "sugar_box")}
+    world = World(WorldConfig(), list(models.values()))
+    poses = {"foam_brick": PlanarPose(0.50, -0.20, 0.0, 0.0), "sugar_box": PlanarPose(0.35, -0.32, 0.0, 0.0)}
+    for name, pose in poses.items():
+        world.set_pose(name, pose)
+    env = SimpleNamespace(robot=PandaPrimitives(world, models, WorldConfig(), MotionConfig()))
+    env.privileged_grasp_feasible = types.MethodType(SimEnv.privileged_grasp_feasible, env)
+    brick_goal = PlanarPose(0.50, 0.10, 0.0, 0.0)
+
+    def state(box_goal):
+        return {"spec": SimpleNamespace(goal_poses={"foam_brick": brick_goal, "sugar_box": box_goal}),
+                "poses": poses, "models": models, "X": {n: _transform(p) for n, p in poses.items()}}
+
+    oracle = OraclePolicy()
+    # Beside a corner of the brick's goal, turned 45 degrees: in the way of the 20 cm hand
+    # whether it comes down across the brick's width or along it.
+    in_the_way = PlanarPose(0.56, 0.035, 0.0, np.pi / 4)
+    assert oracle._would_block(env, state(in_the_way), "sugar_box", ["foam_brick", "sugar_box"]) == "foam_brick's goal"
+    # Standing well clear of the hand's reach, it goes home at once.
+    clear = PlanarPose(0.35, 0.32, 0.0, 0.0)
+    assert oracle._would_block(env, state(clear), "sugar_box", ["foam_brick", "sugar_box"]) is None
+    # The brick's goal does not keep the hand from the box, wherever the box's goal is.
+    assert oracle._would_block(env, state(in_the_way), "foam_brick", ["foam_brick", "sugar_box"]) is None
+
+
+def test_a_neighbour_placed_at_its_own_goal_does_not_block_a_goal_the_generator_put_3mm_from_it():
+    # 3-7 swap episode 2: a screwdriver, once home, counted as standing on the brick's goal
+    # beside it (goals may be 3 mm apart), and the brick never went home.
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.policy.oracle import OraclePolicy
+    from tamp_rearr.types import PlanarPose
+
+    square = SimpleNamespace(footprint=np.array([[-0.03, -0.03], [0.03, -0.03], [0.03, 0.03], [-0.03, 0.03]]))
+    goals = {"brick": PlanarPose(0.50, 0.0, 0.0, 0.0), "driver": PlanarPose(0.50, 0.063, 0.0, 0.0)}
+
+    def blockers(poses, targets=("brick", "driver")):
+        state = {"spec": SimpleNamespace(goal_poses={t: goals[t] for t in targets}), "poses": poses,
+                 "models": {n: square for n in poses}, "world_config": WorldConfig()}
+        return OraclePolicy()._goal_blockers("brick", state)
+
+    at_home = {"brick": PlanarPose(0.35, -0.2, 0.0, 0.0), "driver": PlanarPose(0.50, 0.062, 0.0, 0.0)}
+    assert blockers(at_home) == []
+    # The same spot held by an object that is not at its own goal is in the way (5 mm margin) ...
+    assert blockers(at_home, targets=("brick",)) == ["driver"]
+    # ... and so is a home object that really stands on the goal.
+    assert blockers({**at_home, "driver": PlanarPose(0.50, 0.055, 0.0, 0.0)}) == ["driver"]

@@ -13,6 +13,7 @@ never looks at images: success signals that need the camera are the environment'
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,11 +114,30 @@ class PandaPrimitives:
         self.held: str | None = None
         self.discards = 0  # objects dropped into the bin so far (each goes to the next quarter)
         self.grasp_tcp_height: float | None = None  # TCP height above the table at pick-up
+        # Poses that planning queries assume instead of the simulated ones (None: the object is
+        # gone), for the oracle's look-ahead; empty outside `assuming`. Nothing moves.
+        self._assumed: dict = {}
+
+    @contextmanager
+    def assuming(self, poses: dict):
+        """Plan as if the named objects stood at the given RigidTransforms (None: absent)."""
+        saved = self._assumed
+        self._assumed = {**saved, **poses}
+        try:
+            yield self
+        finally:
+            self._assumed = saved
+
+    def _pose_of(self, name: str):
+        return self._assumed[name] if name in self._assumed else self.world.pose(name)
+
+    def _present(self) -> list[str]:
+        return [n for n in self.world.in_scene() if not (n in self._assumed and self._assumed[n] is None)]
 
     # -- helpers -----------------------------------------------------------------------------
     def _scene(self, exclude=(), with_held=True):
         world = self.world
-        obstacles = [(self.models[n], world.pose(n)) for n in world.in_scene()
+        obstacles = [(self.models[n], self._pose_of(n)) for n in self._present()
                      if n not in exclude and n != self.held]
         held = None
         if with_held and self.held is not None:
@@ -247,7 +267,7 @@ class PandaPrimitives:
         check). The outline is its footprint prism in its full pose, so a toppled object's
         outline is right too."""
         best, top = None, -1.0
-        for name in self.world.in_scene():
+        for name in self._present():
             outline, height = self._outline(name)
             if _contains(outline, x, y) and height > top:
                 best, top = name, height
@@ -262,7 +282,7 @@ class PandaPrimitives:
         points = [start + s * d + w * n for s in np.arange(0.0, np.linalg.norm(end - start) + 0.03, 0.005)
                   for w in (-half_width, 0.0, half_width)]
         met = []
-        for name in self.world.in_scene():
+        for name in self._present():
             outline, _ = self._outline(name)
             if any(_contains(outline, *p) for p in points):
                 met.append(name)
@@ -280,7 +300,7 @@ class PandaPrimitives:
         m = self.models[name]
         fp = np.asarray(m.footprint)
         corners = np.vstack([np.c_[fp, np.full(len(fp), z)] for z in (m.bottom_z, m.bottom_z + m.height)])
-        X = self.world.pose(name)
+        X = self._pose_of(name)
         return corners @ X.rotation().matrix().T + X.translation()
 
     def _which_is_held(self) -> str | None:

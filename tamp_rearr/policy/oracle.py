@@ -30,6 +30,7 @@ HOME_POSITION_TOL = 0.015  # m: a target this close to its goal (and within the 
 HOME_YAW_TOL = np.radians(10.0)
 MAX_JAW = 0.075  # m: widest object span the 8 cm jaw closes on reliably
 MAX_FAILURES_PER_OBJECT = 3
+HOME_OVERLAP = 0.003  # m an object at its own goal may reach into another's goal (placement error)
 # After this many placements, a target within the completion tolerance (5 cm) is left alone:
 # re-placing it chases the last centimetre for ever (a lying cylinder rolls a little).
 MAX_PLACEMENTS = 2
@@ -40,6 +41,14 @@ MAX_PLACEMENTS = 2
 # and 17), and their episodes were lost.
 PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)
 MAX_GOAL_YAWS = 8  # placements tried per goal (failed plans are logged steps)
+# The look-ahead (`_would_block`): goals farther than this (m) from another target's grasp or
+# goal cannot put the hand's 21 cm in its way; grasps tried per check (each a few IK solves).
+LOOKAHEAD_REACH = 0.25
+LOOKAHEAD_GRASPS = 3
+# Buffer spots offered for a target, nearest first, and how far apart (m): the nearest free one
+# was beyond the wrist's limits for a mustard bottle, which then went home, in the way.
+BUFFER_SPOTS = 5
+BUFFER_SPACING = 0.05
 
 
 @dataclass(frozen=True)
@@ -137,12 +146,14 @@ class OraclePolicy:
 
     def __init__(self, rng: np.random.Generator | None = None):
         self.rng = rng or np.random.default_rng(0)
+        self.goal_failed = self.spot_failed = None  # per hold; see run()
 
     # -- episode ---------------------------------------------------------------------------
     def run(self, env: SimEnv) -> None:
         failures: dict = {}
         self.placements: dict = {}
-        self.goal_failed = None  # the held target whose goal no yaw could reach, this hold
+        self.goal_failed = None  # the held target not to take home this hold (its goal failed, or a buffer did)
+        self.spot_failed = None  # the buffer spot that has just failed to plan, this hold
         # Objects no grasp could reach in the scene as it is; forgotten once anything moves.
         self.unreachable: set = set()
         executed = 0
@@ -183,10 +194,15 @@ class OraclePolicy:
         for name in sorted(usable(todo["non_targets"]), key=lambda n: self._crowding(n, poses, models)):
             if self._pick(env, state, name, ("bin",), failures, "discard non-target"):
                 return True
-        # 2. Targets whose goal is free go home.
-        free = [t for t in usable(todo["targets"]) if not self._goal_blockers(t, state)]
-        for t in sorted(free, key=lambda n: self._crowding(n, poses, models)):
-            if self._pick(env, state, t, ("goal",), failures, "target to its goal"):
+        # 2. Targets whose goal is free go home; one that would stand in the hand's way to
+        # another target (its grasp or its goal) waits until that one is home.
+        free = sorted((t for t in usable(todo["targets"]) if not self._goal_blockers(t, state)),
+                      key=lambda n: self._crowding(n, poses, models))
+        waiting = []
+        for t in free:
+            if self._would_block(env, state, t, todo["targets"]):
+                waiting.append(t)
+            elif self._pick(env, state, t, ("goal",), failures, "target to its goal"):
                 return True
         # 3. A swap cycle (or goals blocked by unmovable things): buffer one blocking target.
         blocked = [t for t in usable(todo["targets"]) if t not in free]
@@ -196,6 +212,10 @@ class OraclePolicy:
                         failures.get(blocker, 0) < MAX_FAILURES_PER_OBJECT:
                     if self._pick(env, state, blocker, ("buffer",), failures, f"buffer: it blocks {t}'s goal"):
                         return True
+        # 3b. Nothing else moved: the waiting targets go home after all.
+        for t in waiting:
+            if self._pick(env, state, t, ("goal",), failures, "target to its goal"):
+                return True
         # 4. Nothing graspable: push a stuck object away from its neighbours.
         stuck = [n for n in todo["non_targets"] + todo["targets"] if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT]
         for name in stuck:
@@ -218,19 +238,55 @@ class OraclePolicy:
                    and overlap(mine, self._fp(models, n, p), gap=0.03))
 
     def _goal_blockers(self, target, state) -> list[str]:
+        """Objects on or within 5 mm of the target's goal footprint; an object at its own goal
+        only if it reaches HOME_OVERLAP into it. The generator leaves goals as little as 3 mm
+        apart (`episode.min_gap`): a screwdriver placed home 'blocked' a brick's goal beside it
+        for the rest of 3-7 swap episode 2."""
         spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
         goal = self._fp(models, target, spec.goal_poses[target])
-        return [n for n, p in poses.items() if n != target and p.z > -0.05 and not in_bin(p, cfg)
-                and overlap(goal, self._fp(models, n, p), gap=0.005)]
 
-    def _buffer_spot(self, name, state):
-        """A free spot for `name` (at its current yaw), clear of every object and every goal."""
+        def home(n, p):
+            g = spec.goal_poses.get(n)
+            return g is not None and np.hypot(p.x - g.x, p.y - g.y) <= HOME_POSITION_TOL
+
+        return [n for n, p in poses.items() if n != target and p.z > -0.05 and not in_bin(p, cfg)
+                and overlap(goal, self._fp(models, n, p), gap=-HOME_OVERLAP if home(n, p) else 0.005)]
+
+    def _would_block(self, env, state, target, pending, at=None) -> str | None:
+        """What another pending target would lose if `target` stood at `at` (default: its
+        goal): the grasp where it lies now ("U's grasp") or its own goal ("U's goal"), each
+        reachable with `target` gone but not with it there (the planner decides, with the pose
+        assumed); None if nothing. A standing mustard bottle 8-10 cm from a strawberry's goal
+        kept the hand from it at every yaw (3-7 swap episode 17)."""
+        spec, poses, models = state["spec"], state["poses"], state["models"]
+        goal = spec.goal_poses[target] if at is None else at
+        there = _transform(goal)
+        for other in pending:
+            if other == target:
+                continue
+            for where, pose, X in (("grasp", poses[other], state["X"][other]),
+                                   ("goal", spec.goal_poses[other], None)):
+                if np.hypot(pose.x - goal.x, pose.y - goal.y) > LOOKAHEAD_REACH:
+                    continue
+                without = {target: None} if X is not None else {target: None, other: _transform(pose)}
+                grasps = [Action("GRASP", c.x, c.y, c.z, c.theta)
+                          for c in grasp_candidates(models[other], pose, X)[:LOOKAHEAD_GRASPS]]
+                if not any(env.privileged_grasp_feasible(a, without) for a in grasps):
+                    continue  # out of reach either way: not this target's doing
+                if not any(env.privileged_grasp_feasible(a, {**without, target: there}) for a in grasps):
+                    return f"{other}'s {where}"
+        return None
+
+    def _buffer_spots(self, name, state, env=None, pending=()) -> list:
+        """Free spots for `name` (at its current yaw), clear of every object and every goal,
+        nearest first and at least BUFFER_SPACING apart, at most BUFFER_SPOTS; with `env`, those
+        where it would stand in the hand's way to a `pending` target (`_would_block`) go last."""
         spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
         yaw = poses[name].yaw
         blocked = [self._fp(models, n, p) for n, p in poses.items() if n != name and p.z > -0.05
                    and not in_bin(p, cfg)]
         blocked += [self._fp(models, t, g) for t, g in spec.goal_poses.items()]
-        best = None
+        free = []
         for x in np.arange(cfg.workspace_x[0] + 0.04, cfg.workspace_x[1] - 0.04, 0.02):
             for y in np.arange(cfg.workspace_y[0] + 0.04, cfg.workspace_y[1] - 0.04, 0.02):
                 poly = place(models[name].footprint, x, y, yaw)
@@ -238,55 +294,67 @@ class OraclePolicy:
                     continue
                 if any(overlap(poly, b, gap=0.02) for b in blocked):
                     continue
-                d = np.hypot(x - poses[name].x, y - poses[name].y)
-                if best is None or d < best[0]:
-                    best = (d, float(x), float(y), yaw)
-        return None if best is None else best[1:]
+                free.append((float(np.hypot(x - poses[name].x, y - poses[name].y)), float(x), float(y)))
+        spots = []
+        for _, x, y in sorted(free):
+            if all(np.hypot(x - a.x, y - a.y) >= BUFFER_SPACING for a in spots):
+                spots.append(type(poses[name])(x, y, poses[name].z, yaw))
+                if len(spots) == BUFFER_SPOTS:
+                    break
+        if env is not None:
+            others = [t for t in pending if t != name]
+            clear = [p for p in spots if not self._would_block(env, state, name, others, at=p)]
+            spots = clear + [p for p in spots if p not in clear]
+        return spots
 
     # -- actions ------------------------------------------------------------------------------
     def _pick(self, env, state, name, purpose, failures, why) -> bool:
-        """Grasp `name` and follow through (bin, goal or buffer). True if the arm did something."""
+        """Grasp `name` and follow through (bin, goal or buffer). True if the arm did something.
+        A grasp is taken only if what follows can be planned too: the goal at one of its yaws
+        (`goal_yaws`, in order), one of the buffer spots, or the bin."""
         poses, models, spec = state["poses"], state["models"], state["spec"]
         pose = poses[name]
         if purpose[0] == "goal":
-            dest = spec.goal_poses[name]
+            goal = spec.goal_poses[name]
+            dests = [type(goal)(goal.x, goal.y, goal.z, yaw) for yaw, _ in goal_yaws(goal.yaw, models[name].symmetry)]
         elif purpose[0] == "buffer":
-            spot = self._buffer_spot(name, state)
-            if spot is None:
-                return False
-            dest = type(pose)(spot[0], spot[1], pose.z, spot[2])
+            dests = self._buffer_spots(name, state, env, self._pending(state)["targets"])
         else:
-            dest = None
+            dests = [None]
         cands = grasp_candidates(models[name], pose, state["X"][name])
         k = failures.get(name, 0) % max(1, len(cands))
-        for cand in cands[k:] + cands[:k]:  # after a failed grasp, lead with the next candidate
-            then = ("bin",)
-            if dest is not None:
-                # Where the TCP must go for the object to land on dest, if the grasp holds the
-                # object where the candidate says.
-                then = ("place", *_tcp_for(dest, pose, cand))
-            action = Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then)
-            if not env.privileged_grasp_feasible(action):
-                continue  # unreachable this way: try the next grasp (checked without acting)
-            record = env.execute(action, {"policy": "oracle", "object": name, "why": why})
-            if not record.executed:
-                continue
-            if not record.success:
-                failures[name] = failures.get(name, 0) + 1
+        # A brick 31 cm from the robot's base could be grasped every way, but no grasp let the
+        # wrist turn it to its goal's yaw, and it stayed where it was (3-7 swap episode 2).
+        for index, dest in enumerate(dests):
+            for cand in cands[k:] + cands[:k]:  # after a failed grasp, lead with the next candidate
+                then = ("bin",)
+                if dest is not None:
+                    # Where the TCP must go for the object to land on dest, if the grasp holds the
+                    # object where the candidate says.
+                    then = ("place", *_tcp_for(dest, pose, cand))
+                action = Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then)
+                if not env.privileged_grasp_feasible(action):
+                    continue  # unreachable this way: try the next grasp (checked without acting)
+                record = env.execute(action, {"policy": "oracle", "object": name, "why": why})
+                if not record.executed:
+                    continue
+                if not record.success:
+                    failures[name] = failures.get(name, 0) + 1
+                    return True
+                self._follow_through(env, name, dest, failures, why, first=index)
                 return True
-            self._follow_through(env, name, dest, failures, why)
-            return True
         self.unreachable.add(name)
         return False
 
-    def _follow_through(self, env, name, dest, failures, why) -> None:
+    def _follow_through(self, env, name, dest, failures, why, first: int = 0) -> None:
         state = env.privileged_state()
-        self.goal_failed = None
+        self.goal_failed = self.spot_failed = None
         if dest is None:
             env.execute(Action("DISCARD"), {"policy": "oracle", "object": name, "why": why})
             return
         if why == "target to its goal":
-            if not self._place_home(env, state, name, dest, {"policy": "oracle", "object": name}):
+            goal = state["spec"].goal_poses[name]
+            if not self._place_home(env, state, name, goal, {"policy": "oracle", "object": name}, first):
                 failures[name] = failures.get(name, 0) + 1
                 self.goal_failed = name  # every goal yaw was tried: _settle_held goes to a buffer
             return
@@ -294,11 +362,14 @@ class OraclePolicy:
         record = env.execute(Action("PLACE", x, y, 0.0, yaw), {"policy": "oracle", "object": name, "why": why})
         if not record.executed:
             failures[name] = failures.get(name, 0) + 1
+            self.goal_failed = name  # it was bound for a buffer: _settle_held tries the other spots
+            self.spot_failed = dest
 
-    def _place_home(self, env, state, name, goal, tag) -> bool:
+    def _place_home(self, env, state, name, goal, tag, first: int = 0) -> bool:
         """Place the held target on its goal: at the goal's yaw, else at a yaw it looks the same
-        at, else turned (`goal_yaws`). True if a placement was executed."""
-        for yaw, turned in goal_yaws(goal.yaw, state["models"][name].symmetry):
+        at, else turned (`goal_yaws`, from its `first`: those before it were found out of reach
+        when the grasp was chosen). True if a placement was executed."""
+        for yaw, turned in goal_yaws(goal.yaw, state["models"][name].symmetry)[first:]:
             x, y, tcp_yaw = _tcp_from_in_hand(type(goal)(goal.x, goal.y, goal.z, yaw), state["X_TO"])
             why = "target to its goal, turned (its goal's yaw cannot be planned)" if turned else "target to its goal"
             if env.execute(Action("PLACE", x, y, 0.0, tcp_yaw), {**tag, "why": why}).executed:
@@ -318,14 +389,20 @@ class OraclePolicy:
             if env.execute(Action("DISCARD"), {**tag, "why": "held non-target"}).executed:
                 return
         else:
+            pending = self._pending(state)["targets"]
             if self.goal_failed != name and not self._goal_blockers(name, state) and \
+                    not self._would_block(env, state, name, pending) and \
                     self._place_home(env, state, name, state["spec"].goal_poses[name], tag):
                 return
-            spot = self._buffer_spot(name, state)
-            if spot is not None:
-                x, y, yaw = _tcp_from_in_hand(type(state["poses"][name])(spot[0], spot[1], 0.0, spot[2]), state["X_TO"])
+            for spot in self._buffer_spots(name, state, env, pending):
+                failed = self.spot_failed
+                if failed is not None and np.hypot(spot.x - failed.x, spot.y - failed.y) < 0.01:
+                    continue  # it has just failed to plan
+                x, y, yaw = _tcp_from_in_hand(type(spot)(spot.x, spot.y, 0.0, spot.yaw), state["X_TO"])
                 if env.execute(Action("PLACE", x, y, 0.0, yaw), {**tag, "why": "held target to a buffer"}).executed:
                     return
+                if env.budget_left <= 0:
+                    break
         failures[name] = failures.get(name, 0) + 1
         # Last resort: straight down where it is and let go, or, if even that cannot be
         # planned, open the jaw right here.
@@ -371,6 +448,13 @@ def goal_yaws(goal_yaw: float, symmetry: int) -> list[tuple[float, bool]]:
         out += [(goal_yaw + np.radians(d), True) for d in PLACE_TURNS_DEG
                 if yaw_error(goal_yaw + np.radians(d), goal_yaw, symmetry) > 1e-6]
     return [(float(np.arctan2(np.sin(y), np.cos(y))), t) for y, t in out][:MAX_GOAL_YAWS]
+
+
+def _transform(pose):
+    """RigidTransform of an object standing at a planar pose (its resting orientation)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    return RigidTransform(RollPitchYaw(0.0, 0.0, pose.yaw), [pose.x, pose.y, pose.z])
 
 
 def _tcp_releasing_at(dest, ox: float, oy: float, oyaw: float) -> tuple[float, float, float]:

@@ -208,11 +208,18 @@ class SimEnv:
         return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed)
 
     # -- the oracle's view (privileged) ----------------------------------------------------
-    def privileged_grasp_feasible(self, action: Action) -> bool:
+    def privileged_grasp_feasible(self, action: Action, assume: dict | None = None) -> bool:
         """For the oracle: would this GRASP find a reachable, collision-free grasp (and what
-        follows) in the scene as it is? Plans only; nothing moves and nothing is logged."""
-        yaw, _ = self.robot.choose_grasp_yaw(action.x, action.y, max(action.z, MIN_GRASP_Z), action.theta, action.then)
-        return yaw is not None
+        follows) in the scene as it is, or, with `assume` ({name: RigidTransform, or None for
+        gone}), in the scene as it would be? Plans only; nothing moves and nothing is logged."""
+        def plan():
+            return self.robot.choose_grasp_yaw(action.x, action.y, max(action.z, MIN_GRASP_Z), action.theta,
+                                               action.then)[0]
+
+        if not assume:
+            return plan() is not None
+        with self.robot.assuming(assume):
+            return plan() is not None
 
     def privileged_state(self) -> dict:
         """Simulator truth for the oracle policy: spec (targets, goals), current poses, models,
