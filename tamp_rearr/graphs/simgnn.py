@@ -11,8 +11,11 @@ Architecture (as the paper's section 3.3 uses it):
 
 Node features (what scene-graph vertices carry, `FEATURES` values): is-robot, is-not-in-the-
 goal, and a one-hot of the goal identity K (goal objects are numbered 0..MAX_GOALS-1 within
-an episode), so that a current vertex and a goal vertex of the same identity look alike.
-Graphs are padded to a common size in a batch; masks keep the padding out of every sum.
+an episode), so that a current vertex and a goal vertex of the same identity look alike;
+`batch_arrays` appends the vertex's degree / DEGREE_SCALE (the model's input is
+`INPUT_FEATURES` wide): the edge count is half of what GED counts, and the GCN's normalised
+sums hide it. Graphs are padded to a common size in a batch; masks keep the padding out of
+every sum.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ import torch
 from torch import nn
 
 MAX_GOALS = 24
-FEATURES = 2 + MAX_GOALS
+FEATURES = 2 + MAX_GOALS  # per vertex, as `node_features` (and the training cache) store them
+DEGREE_SCALE = 4.0
+INPUT_FEATURES = FEATURES + 1  # and the degree
 BINS = 16
 
 
@@ -57,13 +62,15 @@ def batch_graphs(graphs: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor
 def batch_arrays(encoded: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The same from (features, adjacency) arrays, as the training data stores them."""
     n = max(1, max(len(x) for x, _ in encoded))
-    X = torch.zeros(len(encoded), n, FEATURES)
+    X = torch.zeros(len(encoded), n, INPUT_FEATURES)
     A = torch.zeros(len(encoded), n, n)
     M = torch.zeros(len(encoded), n)
     for b, (x, a) in enumerate(encoded):
         k = len(x)
-        X[b, :k] = torch.from_numpy(np.asarray(x, dtype=np.float32))
-        a_hat = np.asarray(a, dtype=np.float32) + np.eye(k, dtype=np.float32)
+        a = np.asarray(a, dtype=np.float32)
+        X[b, :k, :FEATURES] = torch.from_numpy(np.asarray(x, dtype=np.float32))
+        X[b, :k, FEATURES] = torch.from_numpy(a.sum(axis=1) / DEGREE_SCALE)
+        a_hat = a + np.eye(k, dtype=np.float32)
         d = 1.0 / np.sqrt(a_hat.sum(axis=1))
         A[b, :k, :k] = torch.from_numpy(a_hat * d[:, None] * d[None, :])
         M[b, :k] = 1.0
@@ -111,7 +118,7 @@ class TensorNetwork(nn.Module):
 class SimGNN(nn.Module):
     def __init__(self, filters=(128, 64, 32), slices: int = 16, bins: int = BINS):
         super().__init__()
-        dims = (FEATURES,) + tuple(filters)
+        dims = (INPUT_FEATURES,) + tuple(filters)
         self.gcn = nn.ModuleList(GCNLayer(a, b) for a, b in zip(dims[:-1], dims[1:]))
         self.pool = AttentionPooling(filters[-1])
         self.ntn = TensorNetwork(filters[-1], slices)

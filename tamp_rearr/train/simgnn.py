@@ -32,26 +32,42 @@ class TrainConfig:
     # The learning rate falls along a cosine from lr to lr_floor * lr over the epochs: at a
     # constant rate the validation error stalled about 2x above its best (run of session 5).
     lr_floor: float = 0.05
+    # Each size class (simgnn_data.SIZES) weighs the same in the loss: 3-7-object scenes give
+    # 14 % of the pairs but the widest spread of similarities (std 0.23 against 0.06 at 14-20),
+    # and their error was twice the 14-20 one.
+    balance_sizes: bool = True
     cache_dir: str = f"runs/simgnn_data_v{DATA_VERSION}"
-    checkpoint: str = f"runs/simgnn_v{DATA_VERSION}_checkpoint.pt"
+    checkpoint: str = f"runs/simgnn_v{DATA_VERSION}_degree_checkpoint.pt"  # the model with the degree feature
     out: str = "models/simgnn.pt"
 
 
-def _batches(pairs, batch_size, rng=None):
+def size_weights(pairs) -> np.ndarray:
+    """Per-pair loss weights (mean 1) that give each size class of SIZES the same total."""
+    from tamp_rearr.train.simgnn_data import SIZES
+
+    cls = np.array([next(i for i, (lo, hi) in enumerate(SIZES) if p[5] <= hi) for p in pairs])
+    counts = np.bincount(cls, minlength=len(SIZES)).astype(float)
+    present = counts > 0
+    return len(pairs) / (present.sum() * counts[cls])
+
+
+def _batches(pairs, batch_size, rng=None, weights=None):
     order = np.arange(len(pairs)) if rng is None else rng.permutation(len(pairs))
     for i in range(0, len(order), batch_size):
-        chunk = [pairs[j] for j in order[i:i + batch_size]]
+        idx = order[i:i + batch_size]
+        chunk = [pairs[j] for j in idx]
         g1 = batch_arrays([(p[0], p[1]) for p in chunk])
         g2 = batch_arrays([(p[2], p[3]) for p in chunk])
         y = torch.tensor([p[4] for p in chunk], dtype=torch.float32)
-        yield g1, g2, y
+        w = torch.ones(len(chunk)) if weights is None else torch.tensor(weights[idx], dtype=torch.float32)
+        yield g1, g2, y, w
 
 
 def evaluate(model, pairs, batch_size=256) -> dict:
     model.eval()
     losses, errors = [], []
     with torch.no_grad():
-        for g1, g2, y in _batches(pairs, batch_size):
+        for g1, g2, y, _ in _batches(pairs, batch_size):
             pred = model(g1, g2).clamp(1e-6, 1 - 1e-6)
             losses.append(torch.nn.functional.binary_cross_entropy(pred, y, reduction="sum").item())
             errors.append(((pred - y) ** 2).sum().item())
@@ -71,6 +87,7 @@ def train(cfg: TrainConfig, log=print) -> dict:
     val_pairs = generate_dataset(val_seeds, Path(cfg.cache_dir))
     log(f"data: {len(train_pairs)} training pairs ({cfg.train_episodes} episodes), {len(val_pairs)} validation pairs "
         f"({cfg.val_episodes} episodes), {time.perf_counter() - start:.0f} s")
+    weights = size_weights(train_pairs) if cfg.balance_sizes else None
     model = SimGNN()
     optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     history, best, best_state, stale, first_epoch = [], float("inf"), None, 0, 0
@@ -93,9 +110,9 @@ def train(cfg: TrainConfig, log=print) -> dict:
             group["lr"] = rate
         model.train()
         t0, total = time.perf_counter(), 0.0
-        for g1, g2, y in _batches(train_pairs, cfg.batch_size, rng):
+        for g1, g2, y, w in _batches(train_pairs, cfg.batch_size, rng, weights):
             pred = model(g1, g2).clamp(1e-6, 1 - 1e-6)
-            loss = torch.nn.functional.binary_cross_entropy(pred, y)
+            loss = (torch.nn.functional.binary_cross_entropy(pred, y, reduction="none") * w).mean()
             optim.zero_grad()
             loss.backward()
             optim.step()
@@ -126,7 +143,8 @@ def train(cfg: TrainConfig, log=print) -> dict:
         "name": "simgnn", "file": out.name,
         "architecture": "SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, "
                         "FC 32-16-8-4-1, sigmoid (tamp_rearr/graphs/simgnn.py)",
-        "node_features": "is-robot, is-not-in-goal, one-hot goal identity (24)",
+        "node_features": "is-robot, is-not-in-goal, one-hot goal identity (24), degree / 4",
+        "loss_weights": "each size class weighs the same" if cfg.balance_sizes else "none",
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "training_data": {"pairs": len(train_pairs), "episodes": cfg.train_episodes, "val_pairs": len(val_pairs),
                           "val_episodes": cfg.val_episodes,
