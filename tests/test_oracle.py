@@ -117,6 +117,7 @@ def test_a_target_whose_goal_would_keep_the_hand_from_another_targets_goal_waits
         world.set_pose(name, pose)
     env = SimpleNamespace(robot=PandaPrimitives(world, models, WorldConfig(), MotionConfig()))
     env.privileged_grasp_feasible = types.MethodType(SimEnv.privileged_grasp_feasible, env)
+    env.privileged_any_grasp_feasible = types.MethodType(SimEnv.privileged_any_grasp_feasible, env)
     brick_goal = PlanarPose(0.50, 0.10, 0.0, 0.0)
 
     def state(box_goal):

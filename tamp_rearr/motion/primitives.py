@@ -117,16 +117,20 @@ class PandaPrimitives:
         # Poses that planning queries assume instead of the simulated ones (None: the object is
         # gone), for the oracle's look-ahead; empty outside `assuming`. Nothing moves.
         self._assumed: dict = {}
+        # Within `assuming`, planning scenes by what is in them: the questions it asks (several
+        # grasps of one object) share scenes, and building one costs a quarter of a second.
+        self._scene_cache: dict | None = None
 
     @contextmanager
     def assuming(self, poses: dict):
         """Plan as if the named objects stood at the given RigidTransforms (None: absent)."""
-        saved = self._assumed
+        saved, cache = self._assumed, self._scene_cache
         self._assumed = {**saved, **poses}
+        self._scene_cache = {}
         try:
             yield self
         finally:
-            self._assumed = saved
+            self._assumed, self._scene_cache = saved, cache
 
     def _pose_of(self, name: str):
         return self._assumed[name] if name in self._assumed else self.world.pose(name)
@@ -142,7 +146,12 @@ class PandaPrimitives:
         held = None
         if with_held and self.held is not None:
             held = (self.models[self.held], world.hand_pose().inverse() @ world.pose(self.held))
-        return build_planning_scene(self.wcfg, obstacles, held)
+        if self._scene_cache is None:
+            return build_planning_scene(self.wcfg, obstacles, held)
+        key = tuple((m.name, X.GetAsMatrix34().tobytes()) for m, X in obstacles + ([held] if held else []))
+        if key not in self._scene_cache:
+            self._scene_cache[key] = build_planning_scene(self.wcfg, obstacles, held)
+        return self._scene_cache[key]
 
     def _ik(self, scene, position, yaw, seed, min_distance, finger, outcome, seed_only: bool = False):
         """IK from the given seed, then (unless `seed_only`) from the ready pose turned towards
@@ -307,10 +316,11 @@ class PandaPrimitives:
         return object_between_fingers(self.world, self.cfg.grasp_width_threshold)
 
     # -- grasp yaw ---------------------------------------------------------------------------
-    def choose_grasp_yaw(self, x, y, z, theta, then=None) -> tuple[float | None, str]:
+    def choose_grasp_yaw(self, x, y, z, theta, then=None, quick: bool = False) -> tuple[float | None, str]:
         """theta or theta + pi (the same parallel-jaw grasp), whichever keeps both the grasp and
         what follows reachable. `then`: None, ("bin",) or ("place", x, y, yaw) where yaw is the
-        hand yaw at release for grasp yaw `theta`."""
+        hand yaw at release for grasp yaw `theta`. `quick`: the pre-grasp and grasp poses
+        only, not the straight descent between them (a look-ahead's question)."""
         scene = self._scene()
         # The fingers may touch the object they grasp, but the hand must clear its neighbours.
         around = self._scene(exclude=[self._object_at(x, y)])
@@ -326,8 +336,8 @@ class PandaPrimitives:
             if not grasp.success:
                 reasons.append(f"yaw {yaw:.2f}: grasp pose beyond the joint limits or against a neighbour")
                 continue
-            if self._straight(scene, (x, y, z + self.cfg.approach_height), (x, y, z), yaw, pre.q_arm,
-                              FINGERS_OPEN, dummy) is None:
+            if not quick and self._straight(scene, (x, y, z + self.cfg.approach_height), (x, y, z), yaw, pre.q_arm,
+                                            FINGERS_OPEN, dummy) is None:
                 reasons.append(f"yaw {yaw:.2f}: no straight descent (the arm would change its IK branch)")
                 continue
             if then is not None and then[0] == "place":

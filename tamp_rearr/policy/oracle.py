@@ -41,9 +41,11 @@ MAX_PLACEMENTS = 2
 # and 17), and their episodes were lost.
 PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)
 MAX_GOAL_YAWS = 8  # placements tried per goal (failed plans are logged steps)
-# The look-ahead (`_would_block`): goals farther than this (m) from another target's grasp or
-# goal cannot put the hand's 21 cm in its way; grasps tried per check (each a few IK solves).
-LOOKAHEAD_REACH = 0.25
+# The look-ahead (`_would_block`): a goal farther than half the hand's 21 cm (plus half the
+# other object's length) from another target's grasp or goal cannot put the hand in its way,
+# nor can one lower than that target plus LOOKAHEAD_TALLER (m); grasps tried per question.
+HAND_HALF_LENGTH = 0.11
+LOOKAHEAD_TALLER = 0.0
 LOOKAHEAD_GRASPS = 3
 # Buffer spots offered for a target, nearest first, and how far apart (m): the nearest free one
 # was beyond the wrist's limits for a mustard bottle, which then went home, in the way.
@@ -261,26 +263,34 @@ class OraclePolicy:
         spec, poses, models = state["spec"], state["poses"], state["models"]
         goal = spec.goal_poses[target] if at is None else at
         there = _transform(goal)
+        outline = self._fp(models, target, goal)
         for other in pending:
-            if other == target:
+            # Only a neighbour standing taller than the object grasped reaches the hand's body
+            # (the planner is asked only then: each question builds planning scenes).
+            if other == target or models[target].height < models[other].height + LOOKAHEAD_TALLER:
                 continue
+            reach = HAND_HALF_LENGTH + 0.5 * float(np.ptp(models[other].footprint, axis=0).max())
             for where, pose, X in (("grasp", poses[other], state["X"][other]),
                                    ("goal", spec.goal_poses[other], None)):
-                if np.hypot(pose.x - goal.x, pose.y - goal.y) > LOOKAHEAD_REACH:
-                    continue
+                square = place(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * reach, pose.x, pose.y, 0.0)
+                if not overlap(outline, square):
+                    continue  # beyond the hand's length at any yaw
                 without = {target: None} if X is not None else {target: None, other: _transform(pose)}
                 grasps = [Action("GRASP", c.x, c.y, c.z, c.theta)
                           for c in grasp_candidates(models[other], pose, X)[:LOOKAHEAD_GRASPS]]
-                if not any(env.privileged_grasp_feasible(a, without) for a in grasps):
+                # The grasp's two poses only (a look-ahead runs every step; the descent between
+                # them, many IK solves, is checked when the grasp is taken).
+                if not env.privileged_any_grasp_feasible(grasps, without, quick=True):
                     continue  # out of reach either way: not this target's doing
-                if not any(env.privileged_grasp_feasible(a, {**without, target: there}) for a in grasps):
+                if not env.privileged_any_grasp_feasible(grasps, {**without, target: there}, quick=True):
                     return f"{other}'s {where}"
         return None
 
     def _buffer_spots(self, name, state, env=None, pending=()) -> list:
         """Free spots for `name` (at its current yaw), clear of every object and every goal,
-        nearest first and at least BUFFER_SPACING apart, at most BUFFER_SPOTS; with `env`, those
-        where it would stand in the hand's way to a `pending` target (`_would_block`) go last."""
+        nearest first and at least BUFFER_SPACING apart, at most BUFFER_SPOTS; with `env`, the
+        nearest where it would not stand in the hand's way to a `pending` target (`_would_block`)
+        goes first."""
         spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
         yaw = poses[name].yaw
         blocked = [self._fp(models, n, p) for n, p in poses.items() if n != name and p.z > -0.05
@@ -295,16 +305,19 @@ class OraclePolicy:
                 if any(overlap(poly, b, gap=0.02) for b in blocked):
                     continue
                 free.append((float(np.hypot(x - poses[name].x, y - poses[name].y)), float(x), float(y)))
+        # Standing on the table (the look-ahead assumes it there), not at the height it is held at.
+        rest = spec.goal_poses[name].z if name in spec.goal_poses else 0.0
         spots = []
         for _, x, y in sorted(free):
             if all(np.hypot(x - a.x, y - a.y) >= BUFFER_SPACING for a in spots):
-                spots.append(type(poses[name])(x, y, poses[name].z, yaw))
+                spots.append(type(poses[name])(x, y, rest, yaw))
                 if len(spots) == BUFFER_SPOTS:
                     break
-        if env is not None:
+        if env is not None:  # the nearest spot out of every other target's way first
             others = [t for t in pending if t != name]
-            clear = [p for p in spots if not self._would_block(env, state, name, others, at=p)]
-            spots = clear + [p for p in spots if p not in clear]
+            clear = next((p for p in spots if not self._would_block(env, state, name, others, at=p)), None)
+            if clear is not None:
+                spots = [clear] + [p for p in spots if p is not clear]
         return spots
 
     # -- actions ------------------------------------------------------------------------------

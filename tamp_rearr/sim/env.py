@@ -208,18 +208,23 @@ class SimEnv:
         return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed)
 
     # -- the oracle's view (privileged) ----------------------------------------------------
-    def privileged_grasp_feasible(self, action: Action, assume: dict | None = None) -> bool:
+    def privileged_grasp_feasible(self, action: Action, assume: dict | None = None, quick: bool = False) -> bool:
         """For the oracle: would this GRASP find a reachable, collision-free grasp (and what
         follows) in the scene as it is, or, with `assume` ({name: RigidTransform, or None for
-        gone}), in the scene as it would be? Plans only; nothing moves and nothing is logged."""
-        def plan():
+        gone}), in the scene as it would be? `quick`: its pre-grasp and grasp poses only.
+        Plans only; nothing moves and nothing is logged."""
+        return self.privileged_any_grasp_feasible([action], assume, quick)
+
+    def privileged_any_grasp_feasible(self, actions: list, assume: dict | None = None, quick: bool = False) -> bool:
+        """The same for several GRASPs: True if any is feasible (one assumed scene for all)."""
+        def plan(action):
             return self.robot.choose_grasp_yaw(action.x, action.y, max(action.z, MIN_GRASP_Z), action.theta,
-                                               action.then)[0]
+                                               action.then, quick=quick)[0]
 
         if not assume:
-            return plan() is not None
+            return any(plan(a) is not None for a in actions)
         with self.robot.assuming(assume):
-            return plan() is not None
+            return any(plan(a) is not None for a in actions)
 
     def privileged_state(self) -> dict:
         """Simulator truth for the oracle policy: spec (targets, goals), current poses, models,
