@@ -456,15 +456,20 @@ def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
     assert selector.protected and all(p is not None and np.array_equal(p, home.mask) for p in selector.protected)
 
 
-def test_an_object_with_no_path_to_the_bin_is_put_back_down_not_let_go_in_the_air(monkeypatch):
+def test_an_object_with_no_path_to_the_bin_is_set_down_in_free_space_or_put_back_not_let_go_in_the_air(monkeypatch):
     # 16-20 selective episode 2: a sugar box held near its end had no collision-free path to the
-    # bin; the jaw opened at the lift height, and the box fell over, wider than the jaw.
+    # bin; the jaw opened at the lift height, and the box fell over, wider than the jaw. Put back
+    # where it was picked up, the same box later met its neighbours on the way down.
     agent, scene = scripted_agent(monkeypatch, "BIN")
     grasp = Proposal("GRASP", 0.45, 0.1, 0.05, 0.3, "scripted")
     to_bin = PlaceDecision("BIN", 0.0, 0.0, 0.0, 0.2, 0.0, np.zeros(1), np.zeros(1))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: (0.3, -0.1))
     plan = agent._held_plan(to_bin, grasp, None, scene.target)
-    assert [kind for kind, _ in plan] == ["DISCARD", "RETURN"]
-    assert plan[1][1] == ("place", 0.45, 0.1, 0.3)  # where it was picked up, at the grasp's yaw
-    home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    assert [kind for kind, _ in plan] == ["DISCARD", "SET_DOWN", "RETURN"]
+    assert plan[1][1] == ("place", 0.3, -0.1, 0.3)  # free table space, at the grasp's yaw
+    assert plan[2][1] == ("place", 0.45, 0.1, 0.3)  # else where it was picked up
+    assert "set it down" in agent._concrete(*plan[1], grasp, 0.3)[1]
     monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)
+    assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "RETURN"]
+    home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
     assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-2:] == ["RETURN", "DISCARD"]

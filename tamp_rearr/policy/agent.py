@@ -434,9 +434,14 @@ class SelectiveRearrangementAgent:
             plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
         plan.append(("DISCARD", ("bin",)))
         if place.kind == "BIN":
-            # No path to the bin with it (a long box held near its end): put it back down where
-            # it was picked up rather than open the jaw in the air. Let go from the lift height,
-            # a sugar box fell over and lay wider than the jaw (16-20 selective episode 2).
+            # No path to the bin with it (a long box held near its end): set it down on free
+            # table space, or else where it was picked up, rather than open the jaw in the air.
+            # Let go from the lift height, a sugar box fell over and lay wider than the jaw (16-20
+            # selective episode 2); put back, the same box met its neighbours on the way down,
+            # and the free spot comes first.
+            spot = self._buffer_spot(net_hm, seg, grasp)
+            if spot is not None:
+                plan.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)))
             plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
         return plan
 
@@ -449,7 +454,8 @@ class SelectiveRearrangementAgent:
         why = {"PLACE": "goal spot free: place it",
                "PLACE_TURNED": "goal spot free, but not reachable at the goal's yaw: place it turned",
                "BUFFER": "goal spot occupied (or placing failed): buffer it",
-               "RETURN": "no placement reachable: put it back where it was"}[kind]
+               "RETURN": "no placement reachable: put it back where it was",
+               "SET_DOWN": "no path to the bin with it: set it down in free space, to pick it up again"}[kind]
         return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why, kind
 
     def _buffer_spot(self, net_hm, seg, grasp):
