@@ -104,9 +104,9 @@ def test_a_target_whose_goal_would_keep_the_hand_from_another_targets_goal_waits
     from tamp_rearr.assets.builtin_objects import builtin_library
     from tamp_rearr.config import MotionConfig, WorldConfig
     from tamp_rearr.motion.primitives import PandaPrimitives
-    from tamp_rearr.policy.oracle import OraclePolicy, _transform
+    from tamp_rearr.policy.oracle import OraclePolicy
     from tamp_rearr.sim.env import SimEnv
-    from tamp_rearr.sim.world import World
+    from tamp_rearr.sim.world import World, planar_transform
     from tamp_rearr.types import PlanarPose
 
     lib = builtin_library()
@@ -122,7 +122,7 @@ def test_a_target_whose_goal_would_keep_the_hand_from_another_targets_goal_waits
 
     def state(box_goal):
         return {"spec": SimpleNamespace(goal_poses={"foam_brick": brick_goal, "sugar_box": box_goal}),
-                "poses": poses, "models": models, "X": {n: _transform(p) for n, p in poses.items()}}
+                "poses": poses, "models": models, "X": {n: planar_transform(p) for n, p in poses.items()}}
 
     oracle = OraclePolicy()
     # Beside a corner of the brick's goal, turned 45 degrees: in the way of the 20 cm hand

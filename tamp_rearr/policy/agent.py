@@ -425,25 +425,24 @@ class SelectiveRearrangementAgent:
             # paper's completion is by position) and beats taking the object back.
             plan += [("PLACE_TURNED", ("place", place.x, place.y, grasp.theta + turn + np.radians(d)))
                      for d in PLACE_TURNS_DEG]
-        if place.kind in ("PLACE", "BUFFER"):
+        # Where it goes when that cannot be planned: free table space (a buffer spot), else
+        # back where it was picked up (that spot is free now), unturned.
+        aside = []
+        if place.kind in ("PLACE", "BUFFER", "BIN"):
             spot = self._buffer_spot(net_hm, seg, grasp)
             if spot is not None:
-                plan.append(("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
-            # A goal object must not end in the bin because a placement failed: put it back
-            # where it was picked up (that spot is free now), unturned.
-            plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
-        plan.append(("DISCARD", ("bin",)))
+                aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
+                             else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
+            aside.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
+        discard = [("DISCARD", ("bin",))]
         if place.kind == "BIN":
-            # No path to the bin with it (a long box held near its end): set it down on free
-            # table space, or else where it was picked up, rather than open the jaw in the air.
-            # Let go from the lift height, a sugar box fell over and lay wider than the jaw (16-20
-            # selective episode 2); put back, the same box met its neighbours on the way down,
-            # and the free spot comes first.
-            spot = self._buffer_spot(net_hm, seg, grasp)
-            if spot is not None:
-                plan.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)))
-            plan.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
-        return plan
+            # No path to the bin with it (a long box held near its end): set it down rather
+            # than open the jaw in the air. Let go from the lift height, a sugar box fell over
+            # and lay wider than the jaw (16-20 selective episode 2); put back, the same box met
+            # its neighbours on the way down, and the free spot comes first.
+            return plan + discard + aside
+        # A goal object must not end in the bin because a placement failed.
+        return plan + aside + discard
 
     @staticmethod
     def _concrete(kind, then, grasp, grasp_yaw):

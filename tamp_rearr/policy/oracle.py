@@ -25,6 +25,7 @@ import numpy as np
 from tamp_rearr.sim.env import Action, SimEnv
 from tamp_rearr.sim.footprint import inside, overlap, place
 from tamp_rearr.sim.metrics import POSITION_TOLERANCE, in_bin, yaw_error
+from tamp_rearr.sim.world import planar_transform
 
 HOME_POSITION_TOL = 0.015  # m: a target this close to its goal (and within the yaw tolerance) is done
 HOME_YAW_TOL = np.radians(10.0)
@@ -262,7 +263,7 @@ class OraclePolicy:
         kept the hand from it at every yaw (3-7 swap episode 17)."""
         spec, poses, models = state["spec"], state["poses"], state["models"]
         goal = spec.goal_poses[target] if at is None else at
-        there = _transform(goal)
+        there = planar_transform(goal)
         outline = self._fp(models, target, goal)
         for other in pending:
             # Only a neighbour standing taller than the object grasped reaches the hand's body
@@ -275,7 +276,7 @@ class OraclePolicy:
                 square = place(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * reach, pose.x, pose.y, 0.0)
                 if not overlap(outline, square):
                     continue  # beyond the hand's length at any yaw
-                without = {target: None} if X is not None else {target: None, other: _transform(pose)}
+                without = {target: None} if X is not None else {target: None, other: planar_transform(pose)}
                 grasps = [Action("GRASP", c.x, c.y, c.z, c.theta)
                           for c in grasp_candidates(models[other], pose, X)[:LOOKAHEAD_GRASPS]]
                 # The grasp's two poses only (a look-ahead runs every step; the descent between
@@ -411,7 +412,7 @@ class OraclePolicy:
                 failed = self.spot_failed
                 if failed is not None and np.hypot(spot.x - failed.x, spot.y - failed.y) < 0.01:
                     continue  # it has just failed to plan
-                x, y, yaw = _tcp_from_in_hand(type(spot)(spot.x, spot.y, 0.0, spot.yaw), state["X_TO"])
+                x, y, yaw = _tcp_from_in_hand(spot, state["X_TO"])
                 if env.execute(Action("PLACE", x, y, 0.0, yaw), {**tag, "why": "held target to a buffer"}).executed:
                     return
                 if env.budget_left <= 0:
@@ -461,13 +462,6 @@ def goal_yaws(goal_yaw: float, symmetry: int) -> list[tuple[float, bool]]:
         out += [(goal_yaw + np.radians(d), True) for d in PLACE_TURNS_DEG
                 if yaw_error(goal_yaw + np.radians(d), goal_yaw, symmetry) > 1e-6]
     return [(float(np.arctan2(np.sin(y), np.cos(y))), t) for y, t in out][:MAX_GOAL_YAWS]
-
-
-def _transform(pose):
-    """RigidTransform of an object standing at a planar pose (its resting orientation)."""
-    from pydrake.math import RigidTransform, RollPitchYaw
-
-    return RigidTransform(RollPitchYaw(0.0, 0.0, pose.yaw), [pose.x, pose.y, pose.z])
 
 
 def _tcp_releasing_at(dest, ox: float, oy: float, oyaw: float) -> tuple[float, float, float]:

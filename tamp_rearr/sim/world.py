@@ -131,6 +131,13 @@ def _soft_fingers(plant, scene_graph, robot, object_bodies, modulus: float) -> N
         assign(body, lambda props: AddRigidHydroelasticProperties(HYDRO_RESOLUTION, props))
 
 
+def planar_transform(pose: PlanarPose):
+    """RigidTransform of an object standing at a planar pose (its resting orientation)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    return RigidTransform(RollPitchYaw(0.0, 0.0, pose.yaw), [pose.x, pose.y, pose.z])
+
+
 def _identity():
     from pydrake.math import RigidTransform
 
@@ -302,11 +309,8 @@ class World:
         self._put(name, pose)
 
     def _put(self, name: str, pose: PlanarPose) -> None:
-        from pydrake.math import RigidTransform, RollPitchYaw
-
         h = self.objects[name]
-        X = RigidTransform(RollPitchYaw(0.0, 0.0, pose.yaw), [pose.x, pose.y, pose.z])
-        self.plant.SetFreeBodyPose(self.plant_context, h.body, X)
+        self.plant.SetFreeBodyPose(self.plant_context, h.body, planar_transform(pose))
         self.plant.SetFreeBodySpatialVelocity(self.plant_context, h.body, _zero_velocity())
 
     def park(self, names) -> None:
