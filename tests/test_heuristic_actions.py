@@ -95,6 +95,15 @@ def test_a_tall_thin_box_is_pushed_along_its_length_not_over_its_narrow_side():
     assert not any("may tip" in p.why for p in push_proposals(hm, seg))
 
 
+def test_an_object_standing_taller_than_a_mustard_bottle_is_not_pushed():
+    from tamp_rearr.policy.heuristic_actions import TOPPLE_HEIGHT, push_proposals
+
+    hm, seg = box_scene(0.06, 0.09, 0.19, yaw=0.0)  # a standing mustard bottle's size
+    assert TOPPLE_HEIGHT < 0.19 and push_proposals(hm, seg) == []
+    hm, seg = box_scene(0.06, 0.09, 0.06, yaw=0.0)  # the same footprint, lying down
+    assert len(push_proposals(hm, seg)) == 8
+
+
 def test_grasps_that_cannot_be_planned_go_through_every_proposal_before_a_push():
     from tamp_rearr.policy.action_selection import MAX_GRASP_FAILURES, HeuristicActions, ObjectHistory
 

@@ -421,12 +421,19 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
                    stroke: PushStroke = PushStroke(), protected=None) -> list[Proposal]:
     """Pushes through the segment's centroid, the direction with the most free space first;
     those whose start is blocked, that may tip the object, or whose hand would sweep a
-    neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest.
+    neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest. An object
+    standing taller than TOPPLE_HEIGHT gets none.
     `stroke`: the PUSH primitive's length and height, which the proposals are measured for.
     `protected`: heightmap cells of objects already at their goal; no push that would carry the
     object into one, or into a neighbour taller than TOPPLE_HEIGHT, is offered."""
     from scipy.ndimage import label
 
+    if segment.max_height > TOPPLE_HEIGHT:
+        # A standing object this tall topples when pushed as when pushed into: a push of a
+        # standing mustard bottle (its footprint wide enough for the tipping rule below) knocked
+        # it over, a target that top-down grasps cannot stand up again (16-20 selective
+        # episode 3). Not pushed at all.
+        return []
     occupied = hm.height > min_height
     occupied &= ~segment.mask
     grid = hm.grid
