@@ -32,6 +32,28 @@ def test_fft_cross_correlation_equals_convolution_with_centred_template():
     assert torch.allclose(cross_correlate(g, t), ref, atol=1e-3)
 
 
+def test_an_untrained_placer_already_finds_an_object_that_looks_the_same_in_the_goal():
+    # The similarity is a mean squared feature difference with the raw RGB-D channels among
+    # the features: before any training it is the raw match, and a template cut from the goal
+    # itself (a cuboid "object" on a textured table) peaks where it was cut, unturned.
+    from tamp_rearr.policy.placer import CROP_STORE, FEATURE_STRIDE, PlacerNet, crop_around
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    goal = rng.normal(0.0, 0.3, (4, 112, 150)).astype(np.float32)
+    goal[3] = 0.0
+    goal[:3, 60:76, 90:100] = rng.normal(1.0, 0.5, (3, 16, 10))
+    goal[3, 60:76, 90:100] = 0.5  # 5 cm tall
+    mask = np.zeros((1, 112, 150), np.float32)
+    mask[0, 60:76, 90:100] = 1.0
+    crop = crop_around(np.concatenate([goal, mask]), 68, 95, CROP_STORE)
+    net = PlacerNet().eval()
+    with torch.no_grad():
+        logits = net(torch.from_numpy(crop[None]), torch.from_numpy(goal[None]))[0]
+    r, row, col = np.unravel_index(int(logits.argmax()), logits.shape)
+    assert r == 0 and abs(row - 68 // FEATURE_STRIDE) <= 1 and abs(col - 95 // FEATURE_STRIDE) <= 1
+
+
 def test_labels_cover_every_rotation_a_symmetric_object_allows():
     from tamp_rearr.assets.builtin_objects import builtin_library
     from tamp_rearr.perception.heightmap import HeightmapGrid

@@ -25,7 +25,6 @@ and the weights file), the decision is BIN.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,34 +64,64 @@ def rotate_crops(crops: torch.Tensor, angles: torch.Tensor, out_size: int = CROP
 
 
 class PlacerNet(nn.Module):
-    """Template and goal encoders and their cross-correlation."""
+    """One feature extractor for the template and the goal, and a learned match metric.
+
+    Each 8 mm cell gets a feature vector: `features` learned channels (the encoder, shared by
+    the crop and the goal, so that an object looks the same to both wherever it lies) beside
+    the raw RGB-D channels pooled to 8 mm, each scaled by a learned weight. The template is the
+    crop's feature map, rotated, over the grasped object's mask. The similarity of a goal cell
+    and rotation is `bias - scale * msd`, msd the mean squared difference of template and goal
+    features over the mask. With the learned channels at zero this is the raw RGB-D match
+    (`benchmarks/bench_placer.py`'s baseline) up to a monotone map, so training starts from
+    the raw match and learns what to add to it. (A plain dot product of features, with
+    separate template and goal encoders, trained to 83 % validation match success against the
+    raw match's 93 %: it rewards strong features anywhere, not the same ones.)"""
 
     def __init__(self, widths=(16, 32), features: int = FEATURES):
         super().__init__()
-        self.template_encoder = Encoder(5, widths, blocks=2)
-        self.goal_encoder = Encoder(4, widths, blocks=2)
-        self.template_head = nn.Conv2d(widths[-1], features, 1)
-        self.goal_head = nn.Conv2d(widths[-1], features, 1)
-        self.scale = nn.Parameter(torch.tensor(1.0 / math.sqrt(features * (CROP // FEATURE_STRIDE) ** 2)))
-        self.bias = nn.Parameter(torch.tensor(-6.0))  # one positive among ~67 000 cells
+        self.encoder = Encoder(4, widths, blocks=2)
+        self.head = nn.Conv2d(widths[-1], features, 1)
+        with torch.no_grad():  # small, not zero: at zero no gradient reaches the encoder
+            self.head.weight.mul_(0.1)
+            self.head.bias.zero_()
+        self.raw_weight = nn.Parameter(torch.ones(4))
+        self.scale = nn.Parameter(torch.tensor(5.0))
+        self.bias = nn.Parameter(torch.tensor(0.0))
 
-    def templates(self, crops: torch.Tensor) -> torch.Tensor:
-        """(B, 5, CROP_STORE, CROP_STORE) -> (B, R, F, CROP/2, CROP/2) rotated template features.
-        The crop is encoded once and its feature map rotated (16 times cheaper than encoding
-        16 rotated crops, which two CPU cores cannot train in a session)."""
+    def cell_features(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 4, H, W) heightmap channels -> (B, F + 4, H/2, W/2) per-cell features."""
+        raw = F.avg_pool2d(x, FEATURE_STRIDE) * self.raw_weight[None, :, None, None]
+        return torch.cat([self.head(self.encoder(x)), raw], dim=1)
+
+    def templates(self, crops: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 5, CROP_STORE, CROP_STORE) crops (channels and the object's mask) -> rotated
+        template features (B, R, C, CROP/2, CROP/2), zero off the mask, and the rotated masks
+        (B, R, 1, CROP/2, CROP/2). The crop is encoded once and its feature map rotated (16
+        times cheaper than encoding 16 rotated crops)."""
         b = crops.shape[0]
-        f = self.template_head(self.template_encoder(crops))  # (B, F, 36, 36)
+        f = torch.cat([self.cell_features(crops[:, :4]), F.avg_pool2d(crops[:, 4:5], FEATURE_STRIDE)], dim=1)
         angles = torch.tensor(rotation_angles(), dtype=crops.dtype)
-        rep = f.repeat_interleave(NUM_ROTATIONS, dim=0)
-        rotated = rotate_crops(rep, angles.repeat(b), out_size=CROP // FEATURE_STRIDE)
-        return rotated.view(b, NUM_ROTATIONS, *rotated.shape[1:])
+        rotated = rotate_crops(f.repeat_interleave(NUM_ROTATIONS, dim=0), angles.repeat(b), out_size=CROP // FEATURE_STRIDE)
+        rotated = rotated.view(b, NUM_ROTATIONS, *rotated.shape[1:])
+        mask = (rotated[:, :, -1:] > 0.5).to(crops.dtype)
+        return rotated[:, :, :-1] * mask, mask
 
     def goal_features(self, goal: torch.Tensor) -> torch.Tensor:
-        return self.goal_head(self.goal_encoder(goal))
+        return self.cell_features(goal)
+
+    def logits(self, g: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
+        """Goal features g (B, C, H, W) (one per crop) against crops (B, 5, S, S): similarity
+        logits (B, R, H, W) over rotations and goal feature cells."""
+        t, mask = self.templates(crops)
+        area = mask.sum(dim=(2, 3, 4)).clamp(min=1.0)[..., None, None]
+        tt = (t * t).sum(dim=(2, 3, 4))[..., None, None]
+        gg = cross_correlate((g * g).sum(1, keepdim=True), mask)
+        msd = (tt - 2.0 * cross_correlate(g, t) + gg).clamp(min=0.0) / area
+        return self.bias - self.scale * msd
 
     def forward(self, crops: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """Similarity logits (B, R, H/2, W/2) over rotations and goal feature cells."""
-        return cross_correlate(self.goal_features(goal), self.templates(crops)) * self.scale + self.bias
+        """Similarity logits (B, R, H/2, W/2) of each crop against its goal."""
+        return self.logits(self.goal_features(goal), crops)
 
 
 def cross_correlate(g: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -241,6 +270,8 @@ def load_placer(path) -> Placer:
 
 def describe_architecture() -> str:
     n = parameter_count(PlacerNet())
-    return (f"template and goal encoders (ResNet-style, widths 16-32, two residual blocks per stage, stride 2), "
-            f"1x1 heads to {FEATURES} features; template {CROP} cells of 4 mm with the object mask as a fifth "
-            f"channel, {NUM_ROTATIONS} rotations over 2 pi; cross-correlation at 8 mm; {n} parameters")
+    return (f"one encoder for template and goal (ResNet-style, widths 16-32, two residual blocks per stage, "
+            f"stride 2), a 1x1 head to {FEATURES} learned features beside the 4 raw RGB-D channels (learned "
+            f"weights) per 8 mm cell; template {CROP} cells of 4 mm over the grasped object's mask, "
+            f"{NUM_ROTATIONS} rotations over 2 pi; similarity bias - scale * mean squared feature difference "
+            f"over the mask; {n} parameters")

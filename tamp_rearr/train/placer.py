@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from tamp_rearr.policy.placer import (FEATURE_STRIDE, NUM_ROTATIONS, PlacerNet, cross_correlate, describe_architecture,
+from tamp_rearr.policy.placer import (FEATURE_STRIDE, NUM_ROTATIONS, PlacerNet, describe_architecture,
                                       rotate_crops)
 from tamp_rearr.policy.nets import NET_RESOLUTION
 from tamp_rearr.train.placer_data import PlacerSamples
@@ -118,8 +118,7 @@ def make_batch(episodes, rng, cfg: PlacerTrainConfig, augment: bool = True):
 
 
 def forward(net: PlacerNet, crops, goals, per_goal: int):
-    g = net.goal_features(goals).repeat_interleave(per_goal, dim=0)
-    return cross_correlate(g, net.templates(crops)) * net.scale + net.bias
+    return net.logits(net.goal_features(goals).repeat_interleave(per_goal, dim=0), crops)
 
 
 def loss_fn(logits, labels, is_target, kind: str):
@@ -139,7 +138,7 @@ def episode_probabilities(net: PlacerNet, ep, chunk: int = 16) -> torch.Tensor:
         out = []
         for i0 in range(0, len(ep.crops), chunk):
             crops = torch.from_numpy(ep.crops[i0:i0 + chunk].astype(np.float32))
-            logits = cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias
+            logits = net.logits(g.expand(len(crops), -1, -1, -1), crops)
             out.append(torch.sigmoid(logits))
     return torch.cat(out) if out else torch.zeros(0)
 
