@@ -1,19 +1,22 @@
 """Where to put a grasped object, from the goal image alone (paper section 3.2).
 
-A template is cut from the pre-grasp heightmap around the grasp cell, rotated to 16
-orientations (evenly over [0, 2 pi)), and encoded; the goal heightmap is encoded by its own
-network; their cross-correlation is a similarity logit per rotation and goal cell: "the grasp
-point of this object lands here when the object turns by this much". So the PLACE that
-reproduces the goal puts the TCP on the best cell with the jaw turned by the best rotation,
-as Transporter Networks place (the in-hand offset is carried along for free).
+A template is cut from the pre-grasp heightmap around the grasp cell; one feature extractor
+(`PlacerNet`) encodes it and the goal heightmap alike, and the template's feature map over the
+grasped object's mask is rotated to 16 orientations (evenly over [0, 2 pi)). The similarity of
+a rotation and goal cell comes from the mean squared difference of the template's features
+and the goal's around that cell: "the grasp point of this object lands here when the object
+turns by this much". So the PLACE that reproduces the goal puts the TCP on the best cell with
+the jaw turned by the best rotation, as Transporter Networks place (the in-hand offset is
+carried along for free).
 
 Sizes: inputs on the 4 mm grid (`nets.NET_RESOLUTION`); the template is `CROP` = 48 cells
 (19.2 cm) square, cut from a `CROP_STORE` = 72-cell crop so that every rotation is filled;
-features (16 channels) at 8 mm, so the score maps are 75 x 56 cells of 8 mm.
+features (16 learned channels and the 4 raw ones) at 8 mm, so the score maps are 75 x 56 cells
+of 8 mm.
 
-The template has a fifth input channel, the mask of the object being grasped (from the
-segmentation the agent used to choose it), so that in clutter the template says which of the
-objects under the crop is meant.
+The crop has a fifth channel, the mask of the object being grasped (from the segmentation the
+agent used to choose it): the template's features count over that mask only, so that in
+clutter the match is of that object and not of the others under the crop.
 
 Occupancy (the paper's depth term): the rotated object mask correlated with the current
 occupancy (every other object on the table now) gives the fraction of the object's footprint
@@ -93,26 +96,31 @@ class PlacerNet(nn.Module):
         raw = F.avg_pool2d(x, FEATURE_STRIDE) * self.raw_weight[None, :, None, None]
         return torch.cat([self.head(self.encoder(x)), raw], dim=1)
 
-    def templates(self, crops: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def templates(self, crops: torch.Tensor, rotations: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, 5, CROP_STORE, CROP_STORE) crops (channels and the object's mask) -> rotated
         template features (B, R, C, CROP/2, CROP/2), zero off the mask, and the rotated masks
         (B, R, 1, CROP/2, CROP/2). The crop is encoded once and its feature map rotated (16
-        times cheaper than encoding 16 rotated crops)."""
+        times cheaper than encoding 16 rotated crops). `rotations`: (B, r) indices of the
+        rotations wanted per crop (training scores a few; None: all NUM_ROTATIONS)."""
         b = crops.shape[0]
         f = torch.cat([self.cell_features(crops[:, :4]), F.avg_pool2d(crops[:, 4:5], FEATURE_STRIDE)], dim=1)
         angles = torch.tensor(rotation_angles(), dtype=crops.dtype)
-        rotated = rotate_crops(f.repeat_interleave(NUM_ROTATIONS, dim=0), angles.repeat(b), out_size=CROP // FEATURE_STRIDE)
-        rotated = rotated.view(b, NUM_ROTATIONS, *rotated.shape[1:])
+        if rotations is None:
+            rotations = torch.arange(NUM_ROTATIONS).repeat(b, 1)
+        r = rotations.shape[1]
+        rotated = rotate_crops(f.repeat_interleave(r, dim=0), angles[rotations.reshape(-1)], out_size=CROP // FEATURE_STRIDE)
+        rotated = rotated.view(b, r, *rotated.shape[1:])
         mask = (rotated[:, :, -1:] > 0.5).to(crops.dtype)
         return rotated[:, :, :-1] * mask, mask
 
     def goal_features(self, goal: torch.Tensor) -> torch.Tensor:
         return self.cell_features(goal)
 
-    def logits(self, g: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
+    def logits(self, g: torch.Tensor, crops: torch.Tensor, rotations: torch.Tensor | None = None) -> torch.Tensor:
         """Goal features g (B, C, H, W) (one per crop) against crops (B, 5, S, S): similarity
-        logits (B, R, H, W) over rotations and goal feature cells."""
-        t, mask = self.templates(crops)
+        logits (B, R, H, W) over rotations (those of `rotations`, see `templates`) and goal
+        feature cells."""
+        t, mask = self.templates(crops, rotations)
         area = mask.sum(dim=(2, 3, 4)).clamp(min=1.0)[..., None, None]
         tt = (t * t).sum(dim=(2, 3, 4))[..., None, None]
         gg = cross_correlate((g * g).sum(1, keepdim=True), mask)

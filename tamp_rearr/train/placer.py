@@ -47,9 +47,10 @@ class PlacerTrainConfig:
     steps: int = 3000
     episodes_per_batch: int = 4
     samples_per_episode: int = 4
+    rotations_per_sample: int = 4  # rotations scored per training sample (sample_rotations)
     lr: float = 1e-3
     loss: str = "bce"
-    eval_every: int = 250
+    eval_every: int = 500
     seed: int = 0
     cache_dir: str = "runs/placer_data/train"
     checkpoint: str = "runs/placer_checkpoint.pt"
@@ -117,8 +118,24 @@ def make_batch(episodes, rng, cfg: PlacerTrainConfig, augment: bool = True):
     return torch.stack(crops), torch.stack(goals), torch.stack(labels), torch.tensor(targets)
 
 
-def forward(net: PlacerNet, crops, goals, per_goal: int):
-    return net.logits(net.goal_features(goals).repeat_interleave(per_goal, dim=0), crops)
+def forward(net: PlacerNet, crops, goals, per_goal: int, rotations=None):
+    return net.logits(net.goal_features(goals).repeat_interleave(per_goal, dim=0), crops, rotations)
+
+
+def sample_rotations(labels: torch.Tensor, count: int, rng: np.random.Generator) -> torch.Tensor | None:
+    """(B, count) rotation indices to score per sample: one where the sample's positive is
+    (for a target) and the rest at random. The correlation over all 16 rotations is most of a
+    training step's time; scoring 4 makes a step about three times faster, and every rotation
+    still gets its negatives over the steps. None: all of them."""
+    if count >= NUM_ROTATIONS:
+        return None
+    positive = (labels.amax(dim=(2, 3)) > 0).numpy()
+    out = np.empty((len(labels), count), np.int64)
+    for i, pos in enumerate(positive):
+        first = [int(rng.choice(np.nonzero(pos)[0]))] if pos.any() else []
+        rest = rng.permutation([r for r in range(NUM_ROTATIONS) if r not in first])[:count - len(first)]
+        out[i] = first + list(rest)
+    return torch.from_numpy(out)
 
 
 def loss_fn(logits, labels, is_target, kind: str):
@@ -244,7 +261,10 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
     running, t0 = [], time.perf_counter()
     while step < cfg.steps:
         crops, goals, labels, is_target = make_batch(train_eps, rng, cfg)
-        logits = forward(net, crops, goals, per_goal)
+        rotations = sample_rotations(labels, cfg.rotations_per_sample, rng)
+        if rotations is not None:
+            labels = torch.gather(labels, 1, rotations[:, :, None, None].expand(-1, -1, *labels.shape[2:]))
+        logits = forward(net, crops, goals, per_goal, rotations)
         loss = loss_fn(logits, labels, is_target, cfg.loss)
         optim.zero_grad()
         loss.backward()
