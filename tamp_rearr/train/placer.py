@@ -1,9 +1,10 @@
 """Training the placer (`tamp-rearr train placer`).
 
-Loss: binary cross-entropy over every rotation and goal cell, the grasp point's goal cell at
-the goal rotation(s) positive and all else negative (the paper's loss; summed over cells and
+Loss: binary cross-entropy over rotations and goal cells, the grasp point's goal cell at the
+goal rotation(s) positive and all else negative (the paper's loss; summed over cells and
 averaged over samples, so each cell's output is a probability, which the BIN threshold
-needs). `loss="softmax"` is the Transporter-style variant for comparison (cross-entropy of
+needs). Each step scores `rotations_per_sample` of the 16 rotations per sample (a positive
+one and the rest at random, `sample_rotations`); validation scores all 16. `loss="softmax"` is the Transporter-style variant for comparison (cross-entropy of
 a softmax over all cells and rotations; non-targets then only enter through calibration).
 
 Batches hold `episodes_per_batch` episodes times `samples_per_episode` crops, so a goal image
