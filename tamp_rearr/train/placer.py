@@ -250,12 +250,14 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
     net = PlacerNet()
     optim = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     history, step, best_state, best_match = [], 0, None, -1.0
+    earlier_seconds = 0.0  # spent by the runs this one resumes
     ckpt = Path(cfg.checkpoint)
     if ckpt.is_file():
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
         net.load_state_dict(state["model"])
         optim.load_state_dict(state["optim"])
         history, step, best_state, best_match = state["history"], state["step"], state["best_state"], state["best_match"]
+        earlier_seconds = float(state.get("seconds", 0.0))
         rng = np.random.default_rng([cfg.seed, step])
         log(f"resumed from {ckpt} at step {step}")
     per_goal = cfg.samples_per_episode
@@ -292,7 +294,8 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
                 best_state = {k: v.clone() for k, v in net.state_dict().items()}
             ckpt.parent.mkdir(parents=True, exist_ok=True)
             torch.save({"model": net.state_dict(), "optim": optim.state_dict(), "history": history, "step": step,
-                        "best_state": best_state, "best_match": best_match}, ckpt)
+                        "best_state": best_state, "best_match": best_match,
+                        "seconds": earlier_seconds + time.perf_counter() - start}, ckpt)
     net.load_state_dict(best_state)
     final = evaluate(net, val_eps)
     out = Path(cfg.out)
@@ -310,7 +313,7 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
         "config": asdict(cfg),
         "command": f"tamp-rearr train placer --episodes {cfg.train_episodes} --val-episodes {cfg.val_episodes} "
                    f"--steps {cfg.steps} --loss {cfg.loss}" + ("" if cfg.generate else " --cached-only"),
-        "metrics": final, "history": history, "train_seconds": time.perf_counter() - start,
+        "metrics": final, "history": history, "train_seconds": earlier_seconds + time.perf_counter() - start,
     }
     out.with_suffix(".json").write_text(json.dumps(card, indent=1))
     log(f"wrote {out} and {out.with_suffix('.json')}: validation match success {final['match_success']:.3f}")
