@@ -1,9 +1,10 @@
 """Training the placer (`tamp-rearr train placer`).
 
-Loss: binary cross-entropy over every rotation and goal cell, the grasp point's goal cell at
-the goal rotation(s) positive and all else negative (the paper's loss; summed over cells and
+Loss: binary cross-entropy over rotations and goal cells, the grasp point's goal cell at the
+goal rotation(s) positive and all else negative (the paper's loss; summed over cells and
 averaged over samples, so each cell's output is a probability, which the BIN threshold
-needs). `loss="softmax"` is the Transporter-style variant for comparison (cross-entropy of
+needs). Each step scores `rotations_per_sample` of the 16 rotations per sample (a positive
+one and the rest at random, `sample_rotations`); validation scores all 16. `loss="softmax"` is the Transporter-style variant for comparison (cross-entropy of
 a softmax over all cells and rotations; non-targets then only enter through calibration).
 
 Batches hold `episodes_per_batch` episodes times `samples_per_episode` crops, so a goal image
@@ -30,7 +31,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from tamp_rearr.policy.placer import (FEATURE_STRIDE, NUM_ROTATIONS, PlacerNet, cross_correlate, describe_architecture,
+from tamp_rearr.policy.placer import (FEATURE_STRIDE, NUM_ROTATIONS, PlacerNet, describe_architecture,
                                       rotate_crops)
 from tamp_rearr.policy.nets import NET_RESOLUTION
 from tamp_rearr.train.placer_data import PlacerSamples
@@ -47,9 +48,10 @@ class PlacerTrainConfig:
     steps: int = 3000
     episodes_per_batch: int = 4
     samples_per_episode: int = 4
+    rotations_per_sample: int = 4  # rotations scored per training sample (sample_rotations)
     lr: float = 1e-3
     loss: str = "bce"
-    eval_every: int = 250
+    eval_every: int = 500
     seed: int = 0
     cache_dir: str = "runs/placer_data/train"
     checkpoint: str = "runs/placer_checkpoint.pt"
@@ -117,9 +119,24 @@ def make_batch(episodes, rng, cfg: PlacerTrainConfig, augment: bool = True):
     return torch.stack(crops), torch.stack(goals), torch.stack(labels), torch.tensor(targets)
 
 
-def forward(net: PlacerNet, crops, goals, per_goal: int):
-    g = net.goal_features(goals).repeat_interleave(per_goal, dim=0)
-    return cross_correlate(g, net.templates(crops)) * net.scale + net.bias
+def forward(net: PlacerNet, crops, goals, per_goal: int, rotations=None):
+    return net.logits(net.goal_features(goals).repeat_interleave(per_goal, dim=0), crops, rotations)
+
+
+def sample_rotations(labels: torch.Tensor, count: int, rng: np.random.Generator) -> torch.Tensor | None:
+    """(B, count) rotation indices to score per sample: one where the sample's positive is
+    (for a target) and the rest at random. The correlation over all 16 rotations is most of a
+    training step's time; scoring 4 makes a step about three times faster, and every rotation
+    still gets its negatives over the steps. None: all of them."""
+    if count >= NUM_ROTATIONS:
+        return None
+    positive = (labels.amax(dim=(2, 3)) > 0).numpy()
+    out = np.empty((len(labels), count), np.int64)
+    for i, pos in enumerate(positive):
+        first = [int(rng.choice(np.nonzero(pos)[0]))] if pos.any() else []
+        rest = rng.permutation([r for r in range(NUM_ROTATIONS) if r not in first])[:count - len(first)]
+        out[i] = first + list(rest)
+    return torch.from_numpy(out)
 
 
 def loss_fn(logits, labels, is_target, kind: str):
@@ -139,7 +156,7 @@ def episode_probabilities(net: PlacerNet, ep, chunk: int = 16) -> torch.Tensor:
         out = []
         for i0 in range(0, len(ep.crops), chunk):
             crops = torch.from_numpy(ep.crops[i0:i0 + chunk].astype(np.float32))
-            logits = cross_correlate(g.expand(len(crops), -1, -1, -1), net.templates(crops)) * net.scale + net.bias
+            logits = net.logits(g.expand(len(crops), -1, -1, -1), crops)
             out.append(torch.sigmoid(logits))
     return torch.cat(out) if out else torch.zeros(0)
 
@@ -233,19 +250,24 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
     net = PlacerNet()
     optim = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     history, step, best_state, best_match = [], 0, None, -1.0
+    earlier_seconds = 0.0  # spent by the runs this one resumes
     ckpt = Path(cfg.checkpoint)
     if ckpt.is_file():
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
         net.load_state_dict(state["model"])
         optim.load_state_dict(state["optim"])
         history, step, best_state, best_match = state["history"], state["step"], state["best_state"], state["best_match"]
+        earlier_seconds = float(state.get("seconds", 0.0))
         rng = np.random.default_rng([cfg.seed, step])
         log(f"resumed from {ckpt} at step {step}")
     per_goal = cfg.samples_per_episode
     running, t0 = [], time.perf_counter()
     while step < cfg.steps:
         crops, goals, labels, is_target = make_batch(train_eps, rng, cfg)
-        logits = forward(net, crops, goals, per_goal)
+        rotations = sample_rotations(labels, cfg.rotations_per_sample, rng)
+        if rotations is not None:
+            labels = torch.gather(labels, 1, rotations[:, :, None, None].expand(-1, -1, *labels.shape[2:]))
+        logits = forward(net, crops, goals, per_goal, rotations)
         loss = loss_fn(logits, labels, is_target, cfg.loss)
         optim.zero_grad()
         loss.backward()
@@ -272,7 +294,8 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
                 best_state = {k: v.clone() for k, v in net.state_dict().items()}
             ckpt.parent.mkdir(parents=True, exist_ok=True)
             torch.save({"model": net.state_dict(), "optim": optim.state_dict(), "history": history, "step": step,
-                        "best_state": best_state, "best_match": best_match}, ckpt)
+                        "best_state": best_state, "best_match": best_match,
+                        "seconds": earlier_seconds + time.perf_counter() - start}, ckpt)
     net.load_state_dict(best_state)
     final = evaluate(net, val_eps)
     out = Path(cfg.out)
@@ -290,7 +313,7 @@ def train_placer(cfg: PlacerTrainConfig, log=print) -> dict:
         "config": asdict(cfg),
         "command": f"tamp-rearr train placer --episodes {cfg.train_episodes} --val-episodes {cfg.val_episodes} "
                    f"--steps {cfg.steps} --loss {cfg.loss}" + ("" if cfg.generate else " --cached-only"),
-        "metrics": final, "history": history, "train_seconds": time.perf_counter() - start,
+        "metrics": final, "history": history, "train_seconds": earlier_seconds + time.perf_counter() - start,
     }
     out.with_suffix(".json").write_text(json.dumps(card, indent=1))
     log(f"wrote {out} and {out.with_suffix('.json')}: validation match success {final['match_success']:.3f}")
