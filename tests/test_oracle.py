@@ -161,3 +161,34 @@ def test_a_neighbour_placed_at_its_own_goal_does_not_block_a_goal_the_generator_
     assert blockers(at_home, targets=("brick",)) == ["driver"]
     # ... and so is a home object that really stands on the goal.
     assert blockers({**at_home, "driver": PlanarPose(0.50, 0.055, 0.0, 0.0)}) == ["driver"]
+
+
+def test_a_target_near_its_goal_that_no_grasp_reaches_is_not_pushed_away_from_it():
+    # 16-20 episode 1 at c6bd22a: a pudding box placed a little off its goal, then boxed in,
+    # was pushed "to singulate" three times and ended 12 cm from its goal.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.policy.oracle import OraclePolicy
+    from tamp_rearr.types import PlanarPose
+
+    import numpy as np
+
+    square = SimpleNamespace(footprint=np.array([[-0.03, -0.03], [0.03, -0.03], [0.03, 0.03], [-0.03, 0.03]]))
+    goal = PlanarPose(0.40, -0.10, 0.0, 0.0)
+    oracle = OraclePolicy()
+    oracle.unreachable = set()  # as run() starts it
+    pushed = []
+    oracle._pick = lambda *args, **kwargs: False  # no grasp reaches anything
+    oracle._push_out = lambda env, state, name, failures: pushed.append(name) or True
+    oracle._goal_blockers = lambda t, state: []
+    oracle._would_block = lambda *args, **kwargs: None
+
+    def step(at):
+        state = {"spec": SimpleNamespace(goal_poses={"box": goal}, targets=["box"]),
+                 "poses": {"box": at}, "models": {"box": square}, "world_config": WorldConfig()}
+        pushed.clear()
+        return oracle._step(None, state, {"non_targets": [], "targets": ["box"]}, {})
+
+    assert step(PlanarPose(0.42, -0.09, 0.0, 0.0)) is False and pushed == []  # 2 cm off: left there
+    assert step(PlanarPose(0.48, -0.10, 0.0, 0.0)) is True and pushed == ["box"]  # 8 cm off: pushed free

@@ -9,7 +9,8 @@ package allowed to) and acts through the same primitives as the learned agent:
 3. when every remaining target's goal is occupied by another target (a swap cycle), one
    target goes to a buffer spot (free, clear of every goal footprint), which frees a goal,
    and it is brought home later;
-4. an object no grasp can reach is pushed away from its neighbours to singulate it.
+4. an object no grasp can reach is pushed away from its neighbours to singulate it (not a
+   target within the completion tolerance of its goal, which a push could only take farther).
 
 A failure (a grasp that closes on nothing, an unreachable placement) is recorded by the
 environment; the oracle re-reads the state and goes on until every target is home and
@@ -219,8 +220,12 @@ class OraclePolicy:
         for t in waiting:
             if self._pick(env, state, t, ("goal",), failures, "target to its goal"):
                 return True
-        # 4. Nothing graspable: push a stuck object away from its neighbours.
-        stuck = [n for n in todo["non_targets"] + todo["targets"] if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT]
+        # 4. Nothing graspable: push a stuck object away from its neighbours. Not a target within
+        # the completion tolerance of its goal: a push can only take it farther (16-20 episode 1
+        # at c6bd22a: a pudding box placed a little off its goal, then boxed in by a brick placed
+        # beside it, was pushed three times and ended 12 cm away).
+        stuck = [n for n in todo["non_targets"] + [t for t in todo["targets"] if not self._near_home(t, state)]
+                 if failures.get(n, 0) < MAX_FAILURES_PER_OBJECT]
         for name in stuck:
             if self._push_out(env, state, name, failures):
                 return True
@@ -229,6 +234,11 @@ class OraclePolicy:
                 failures[name] = failures.get(name, 0) + 1
             return True
         return False
+
+    @staticmethod
+    def _near_home(name, state) -> bool:
+        p, g = state["poses"][name], state["spec"].goal_poses[name]
+        return bool(np.hypot(p.x - g.x, p.y - g.y) <= POSITION_TOLERANCE)
 
     # -- geometry -----------------------------------------------------------------------------
     @staticmethod
