@@ -473,3 +473,30 @@ def test_an_object_with_no_path_to_the_bin_is_set_down_in_free_space_or_put_back
     assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "RETURN"]
     home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
     assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-2:] == ["RETURN", "DISCARD"]
+
+
+def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_the_spot(monkeypatch):
+    # 16-20 selective episode 4 at dc228ca: a gelatin box held 3-4 cm off its centre, placed
+    # turned by 45 degrees about the grasp point, landed 5.4 cm from its goal.
+    from tamp_rearr.policy.agent import PLACE_TURNS_DEG
+
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    seg = scene.target
+    cx, cy = seg.world_xy
+    grasp = Proposal("GRASP", cx + 0.04, cy, 0.05, 0.3, "scripted")  # 4 cm off the centre
+    home = PlaceDecision("PLACE", 0.5, 0.1, 0.6, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)
+    plan = agent._held_plan(home, grasp, None, seg)
+    turned = [then for kind, then in plan if kind == "PLACE_TURNED"]
+    assert len(turned) == len(PLACE_TURNS_DEG)
+
+    def centre(then):  # where the object's centre lands: the TCP plus the in-hand offset, turned
+        _, x, y, jaw = then
+        a = jaw - grasp.theta
+        off = (cx - grasp.x, cy - grasp.y)
+        return np.array([x + np.cos(a) * off[0] - np.sin(a) * off[1], y + np.sin(a) * off[0] + np.cos(a) * off[1]])
+
+    assert plan[0][0] == "PLACE" and plan[0][1][1:3] == (0.5, 0.1)
+    for then in turned:
+        assert np.linalg.norm(centre(then) - centre(plan[0][1])) < 1e-9
+    assert max(np.hypot(then[1] - 0.5, then[2] - 0.1) for then in turned) > 0.05  # the hand moves instead

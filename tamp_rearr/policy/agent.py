@@ -422,9 +422,16 @@ class SelectiveRearrangementAgent:
             plan.append(("PLACE", ("place", place.x, place.y, grasp.theta + turn)))
             # The hand may not fit down at that yaw (a tall neighbour in the way of its body,
             # a joint limit); the same spot turned a little is still "at the goal" (the
-            # paper's completion is by position) and beats taking the object back.
-            plan += [("PLACE_TURNED", ("place", place.x, place.y, grasp.theta + turn + np.radians(d)))
-                     for d in PLACE_TURNS_DEG]
+            # paper's completion is by position) and beats taking the object back. It turns
+            # about the object's centre, which stays where the placement puts it: turned about
+            # the grasp point, a gelatin box held 3-4 cm off its centre and turned by 45
+            # degrees landed 5.4 cm from its goal (16-20 selective episode 4 at dc228ca).
+            off = np.subtract(seg.world_xy, (grasp.x, grasp.y))  # grasp point -> centre, now
+            centre = np.array([place.x, place.y]) + _rotate(off, turn)
+            for d in PLACE_TURNS_DEG:
+                yaw = turn + np.radians(d)
+                x, y = centre - _rotate(off, yaw)
+                plan.append(("PLACE_TURNED", ("place", float(x), float(y), grasp.theta + yaw)))
         # Where it goes when that cannot be planned: free table space (a buffer spot), else
         # back where it was picked up (that spot is free now), unturned.
         aside = []
@@ -496,6 +503,11 @@ def _nothing_left(nxt) -> str:
         return (f"stopped: nothing left to move, but goal objects {unseen} of the goal image are not seen on the "
                 "table")
     return "done: every goal object matched at its goal, nothing else on the table"
+
+
+def _rotate(v, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
 def _home_cells(nxt) -> np.ndarray | None:
