@@ -4,8 +4,9 @@ Loss: binary cross-entropy over rotations and goal cells, the grasp point's goal
 goal rotation(s) positive and all else negative (the paper's loss; summed over cells and
 averaged over samples, so each cell's output is a probability, which the BIN threshold
 needs). Each step scores `rotations_per_sample` of the 16 rotations per sample (a positive
-one and the rest at random, `sample_rotations`); validation scores all 16. `loss="softmax"` is the Transporter-style variant for comparison (cross-entropy of
-a softmax over all cells and rotations; non-targets then only enter through calibration).
+one and the rest at random, `sample_rotations`); validation scores all 16. `loss="softmax"`
+is the Transporter-style variant for comparison (cross-entropy of a softmax over all cells
+and the rotations scored; non-targets then only enter through calibration).
 
 Batches hold `episodes_per_batch` episodes times `samples_per_episode` crops, so a goal image
 is encoded once per batch for several crops. Augmentation: the template crop is turned by a
