@@ -43,6 +43,7 @@ from tamp_rearr.policy.action_selection import ObjectHistory, make_action_select
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
+from tamp_rearr.sim.footprint import place as place_footprint
 
 MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
 # Pushes spent on an occupant that grasps could not move, to free a buffered object's goal spot.
@@ -426,11 +427,10 @@ class SelectiveRearrangementAgent:
             # about the object's centre, which stays where the placement puts it: turned about
             # the grasp point, a gelatin box held 3-4 cm off its centre and turned by 45
             # degrees landed 5.4 cm from its goal (16-20 selective episode 4 at dc228ca).
-            off = np.subtract(seg.world_xy, (grasp.x, grasp.y))  # grasp point -> centre, now
-            centre = np.array([place.x, place.y]) + _rotate(off, turn)
+            centre = np.array([place.x, place.y]) + _turned_offset(seg, grasp, turn)
             for d in PLACE_TURNS_DEG:
                 yaw = turn + np.radians(d)
-                x, y = centre - _rotate(off, yaw)
+                x, y = centre - _turned_offset(seg, grasp, yaw)
                 plan.append(("PLACE_TURNED", ("place", float(x), float(y), grasp.theta + yaw)))
         # Where it goes when that cannot be planned: free table space (a buffer spot), else
         # back where it was picked up (that spot is free now), unturned.
@@ -505,9 +505,10 @@ def _nothing_left(nxt) -> str:
     return "done: every goal object matched at its goal, nothing else on the table"
 
 
-def _rotate(v, angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+def _turned_offset(seg, grasp, turn: float) -> np.ndarray:
+    """Where the object's seen centre lies from the TCP once the object, held at the grasp
+    point, has turned by `turn`."""
+    return place_footprint(np.subtract(seg.world_xy, (grasp.x, grasp.y))[None], 0.0, 0.0, turn)[0]
 
 
 def _home_cells(nxt) -> np.ndarray | None:
@@ -543,9 +544,7 @@ def _agree_with_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDec
         changes["rotation"] = reg.best
         changes["turn_from_registration"] = (reg.overlap_at(place.rotation), reg.best_overlap)
     turn = changes.get("rotation", place.rotation)
-    c, s = np.cos(turn), np.sin(turn)
-    offset = np.subtract(seg.world_xy, (grasp.x, grasp.y))  # grasp point -> object centre
-    turned = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+    turned = _turned_offset(seg, grasp, turn)
     miss = float(np.hypot(*(np.array([place.x, place.y]) + turned - np.asarray(goal_segment.world_xy))))
     if miss > AT_GOAL_TOLERANCE or "rotation" in changes:  # the placer's place was for its own turn
         changes["x"], changes["y"] = (float(v) for v in np.asarray(goal_segment.world_xy) - turned)
