@@ -20,7 +20,7 @@ import torch
 from torch.nn import functional as F
 
 from tamp_rearr.assets.builtin_objects import builtin_library
-from tamp_rearr.policy.placer import FEATURE_STRIDE, NUM_ROTATIONS, cross_correlate, load_placer, rotate_crops, rotation_angles
+from tamp_rearr.policy.placer import FEATURE_STRIDE, NUM_ROTATIONS, load_placer, masked_msd, rotate_crops, rotation_angles
 from tamp_rearr.train.placer import (calibrate_threshold, episode_probabilities, load_episodes, match_metrics,
                                      score_samples)
 from tamp_rearr.train.placer_data import generate_dataset
@@ -37,14 +37,7 @@ def raw_scores(ep):
                        torch.tensor(rotation_angles(), dtype=torch.float32).repeat(len(crops)))
     rot = F.avg_pool2d(rot, FEATURE_STRIDE).view(len(crops), NUM_ROTATIONS, 5, 24, 24)
     m = (rot[:, :, 4:5] > 0.5).float()
-    t = rot[:, :, :4] * m
-    g = goal.expand(len(crops), -1, -1, -1)
-    area = m.sum(dim=(2, 3, 4)).clamp(min=1)[..., None, None]
-    tt = (t * t).sum(dim=(2, 3, 4))[..., None, None]
-    tg = cross_correlate(g, t)
-    gg = cross_correlate((g * g).sum(1, keepdim=True), m)
-    msd = (tt - 2 * tg + gg) / area
-    return torch.exp(-msd)
+    return torch.exp(-masked_msd(goal.expand(len(crops), -1, -1, -1), rot[:, :, :4] * m, m))
 
 
 def main():

@@ -121,11 +121,7 @@ class PlacerNet(nn.Module):
         logits (B, R, H, W) over rotations (those of `rotations`, see `templates`) and goal
         feature cells."""
         t, mask = self.templates(crops, rotations)
-        area = mask.sum(dim=(2, 3, 4)).clamp(min=1.0)[..., None, None]
-        tt = (t * t).sum(dim=(2, 3, 4))[..., None, None]
-        gg = cross_correlate((g * g).sum(1, keepdim=True), mask)
-        msd = (tt - 2.0 * cross_correlate(g, t) + gg).clamp(min=0.0) / area
-        return self.bias - self.scale * msd
+        return self.bias - self.scale * masked_msd(g, t, mask).clamp(min=0.0)
 
     def forward(self, crops: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """Similarity logits (B, R, H/2, W/2) of each crop against its goal."""
@@ -142,6 +138,16 @@ def cross_correlate(g: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     spectrum = (torch.fft.rfft2(g, s=size)[:, None] * torch.fft.rfft2(t, s=size).conj()).sum(2)
     c = torch.roll(torch.fft.irfft2(spectrum, s=size), shifts=(k // 2, k // 2), dims=(-2, -1))
     return c[..., :h, :w]
+
+
+def masked_msd(g: torch.Tensor, t: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean squared difference of templates t (B, R, C, k, k), zero off their masks (B, R, 1,
+    k, k), and goal features g (B, C, H, W) around every cell, over the mask: (B, R, H, W).
+    |t - g|^2 = |t|^2 - 2 t.g + |g|^2, each by correlation (may dip below 0 by rounding)."""
+    area = mask.sum(dim=(2, 3, 4)).clamp(min=1.0)[..., None, None]
+    tt = (t * t).sum(dim=(2, 3, 4))[..., None, None]
+    gg = cross_correlate((g * g).sum(1, keepdim=True), mask)
+    return (tt - 2.0 * cross_correlate(g, t) + gg) / area
 
 
 def correlate_masks(masks: torch.Tensor, occupancy: torch.Tensor) -> torch.Tensor:
