@@ -1,7 +1,7 @@
 """The simulated workcell: table, side bin, Panda, objects and an overhead RGB-D camera.
 
-One `World` is one Drake diagram (MultibodyPlant + SceneGraph + RgbdSensor, optionally
-Meshcat) with its simulator. It knows nothing about episodes or policies: callers pose
+One `World` is one Drake diagram (MultibodyPlant + SceneGraph, optionally Meshcat) with its
+simulator, and an RGB-D camera on an unsimulated copy of the workcell (`_CameraView`). It knows nothing about episodes or policies: callers pose
 objects, advance time and render.
 """
 
@@ -108,6 +108,52 @@ def _add_camera(builder, scene_graph, config: WorldConfig):
     return sensor
 
 
+def _add_workcell(plant, config: WorldConfig, robot: str, objects: list[ObjectModel]):
+    """Table, bin, robot and objects, always in this order: the simulated plant and the
+    camera's copy (`_CameraView`) must number their bodies, and so their labels, alike.
+    Returns the robot's model instance and the objects' handles by name."""
+    _add_table_and_bin(plant, config)
+    robot_instance = ROBOTS[robot][0](plant)
+    handles = {}
+    for model in objects:
+        if model.name in handles:
+            raise ValueError(f"object {model.name!r} listed twice")
+        (instance,) = make_parser(plant, model.packages).AddModels(str(model.sdf))
+        (body_index,) = plant.GetBodyIndices(instance)
+        handles[model.name] = ObjectHandle(model, instance, plant.get_body(body_index), -1)
+    return robot_instance, handles
+
+
+class _CameraView:
+    """The RGB-D camera, on a copy of the workcell that is never simulated, posed from the
+    simulation whenever an image is taken. A render engine in the simulated diagram would be
+    sent every geometry's pose at every 1 ms step, images or not: with 23 objects that cost
+    0.27 s of wall time per simulated second, more than the arm's own dynamics."""
+
+    def __init__(self, config: WorldConfig, robot: str, objects: list[ObjectModel]):
+        from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+        from pydrake.systems.framework import DiagramBuilder
+
+        builder = DiagramBuilder()
+        self.plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+        _add_workcell(self.plant, config, robot, objects)
+        self.plant.Finalize()
+        self.camera = _add_camera(builder, scene_graph, config)
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)
+        self.camera_context = self.camera.GetMyContextFromRoot(self.context)
+
+    def render(self, q: np.ndarray):
+        """(RGBA, depth, label) images of the workcell at the simulated plant's positions q."""
+        self.plant.SetPositions(self.plant_context, q)
+        cam = self.camera
+        rgba = cam.color_image_output_port().Eval(self.camera_context).data
+        depth = np.array(cam.depth_image_32F_output_port().Eval(self.camera_context).data[:, :, 0])
+        label = np.array(cam.label_image_output_port().Eval(self.camera_context).data[:, :, 0], dtype=np.int32)
+        return rgba, depth, label
+
+
 def _soft_fingers(plant, scene_graph, robot, object_bodies, modulus: float) -> None:
     """Hydroelastic properties for the grip: the robot's fingers compliant, every object rigid.
     A finger touching an object then makes a contact patch, whose friction resists the object
@@ -173,19 +219,11 @@ class World:
             discrete_contact_approximation=p.discrete_contact_approximation,
             penetration_allowance=p.penetration_allowance), builder)
         self.plant, self.scene_graph = plant, scene_graph
-        _add_table_and_bin(plant, config)
         if robot not in ROBOTS:
             raise ValueError(f"unknown robot {robot!r}; expected one of {sorted(ROBOTS)}")
         self.robot_kind = robot
-        add_robot, self.rest_pose = ROBOTS[robot]
-        self.panda = add_robot(plant)  # the robot's model instance (the name predates the hand)
-        handles = {}
-        for model in objects:
-            if model.name in handles:
-                raise ValueError(f"object {model.name!r} listed twice")
-            (instance,) = make_parser(plant, model.packages).AddModels(str(model.sdf))
-            (body_index,) = plant.GetBodyIndices(instance)
-            handles[model.name] = ObjectHandle(model, instance, plant.get_body(body_index), -1)
+        self.rest_pose = ROBOTS[robot][1]
+        self.panda, handles = _add_workcell(plant, config, robot, objects)  # (the name predates the hand)
         plant.Finalize()
         filter_self_collisions(plant, scene_graph, self.panda)
         if p.contact_model != "point":
@@ -201,7 +239,6 @@ class World:
         self._slot = {name: i for i, name in enumerate(sorted(handles))}
         builder.ExportInput(plant.get_desired_state_input_port(self.panda), "panda_desired_state")
         builder.ExportInput(plant.get_actuation_input_port(self.panda), "panda_feedforward_torque")
-        self.camera = _add_camera(builder, scene_graph, config)
         self.meshcat = meshcat
         self.visualizer = None
         if meshcat is not None:
@@ -217,6 +254,9 @@ class World:
         self._scratch_root = self.diagram.CreateDefaultContext()
         self.scratch_plant_context = plant.GetMyMutableContextFromRoot(self._scratch_root)
         self._filter_scene_pairs_in_scratch()
+        self._camera_view = _CameraView(config, robot, objects)
+        if self._camera_view.plant.num_positions() != plant.num_positions():
+            raise AssertionError("the camera's copy of the workcell does not match the simulated one")
         self.reset()  # nothing is in the scene until it is posed
 
     def reset(self) -> None:
@@ -365,10 +405,7 @@ class World:
 
     # -- camera --------------------------------------------------------------------------
     def render(self) -> Observation:
-        cam_context = self.camera.GetMyContextFromRoot(self.context)
-        rgba = self.camera.color_image_output_port().Eval(cam_context).data
-        depth = np.array(self.camera.depth_image_32F_output_port().Eval(cam_context).data[:, :, 0])
-        label = np.array(self.camera.label_image_output_port().Eval(cam_context).data[:, :, 0], dtype=np.int32)
+        rgba, depth, label = self._camera_view.render(self.plant.GetPositions(self.plant_context))
         # Drake writes +inf beyond the far clip and 0 nearer than the near clip: both "no data".
         depth[~np.isfinite(depth)] = 0.0
         return Observation(rgb=np.array(rgba[:, :, :3], dtype=np.uint8), depth=depth.astype(np.float32),
