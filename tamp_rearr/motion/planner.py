@@ -21,6 +21,10 @@ from tamp_rearr.motion.ik import IkResult, solve_top_down_ik
 V_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 A_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 SPEED_FRACTION = 0.5  # plan at half the limits: gentle on held objects
+# An empty hand's transfers (to a pre-grasp pose, back to the observation pose) carry nothing
+# that could slip: faster. They were a third of the simulated time of a grasp-and-discard, and
+# simulating the clutter beside them is what makes an episode slow.
+EMPTY_HAND_SPEED_FRACTION = 0.8
 COLLISION_SAMPLES = 24
 CHECK_SAMPLES = 60
 
@@ -103,7 +107,7 @@ def path_clearance(scene, trajectory, fingers: np.ndarray, samples: int = CHECK_
     return min(scene.min_distance(np.r_[trajectory.value(t)[:, 0], fingers]) for t in times)
 
 
-def _kto(scene, q0, q1, fingers, min_distance, seed=None, num_control_points=10):
+def _kto(scene, q0, q1, fingers, min_distance, seed=None, num_control_points=10, fraction=SPEED_FRACTION):
     from pydrake.multibody.inverse_kinematics import MinimumDistanceLowerBoundConstraint
     from pydrake.planning import KinematicTrajectoryOptimization
     from pydrake.solvers import Solve
@@ -118,9 +122,9 @@ def _kto(scene, q0, q1, fingers, min_distance, seed=None, num_control_points=10)
     lower, upper = plant.GetPositionLowerLimits().copy(), plant.GetPositionUpperLimits().copy()
     lower[7:], upper[7:] = fingers, fingers
     trajopt.AddPositionBounds(lower, upper)
-    vmax = np.r_[SPEED_FRACTION * V_MAX, 1e-3, 1e-3]
+    vmax = np.r_[fraction * V_MAX, 1e-3, 1e-3]
     trajopt.AddVelocityBounds(-vmax, vmax)
-    amax = np.r_[SPEED_FRACTION * A_MAX, 1e-3, 1e-3]
+    amax = np.r_[fraction * A_MAX, 1e-3, 1e-3]
     trajopt.AddAccelerationBounds(-amax, amax)
     trajopt.AddDurationConstraint(0.2, 10.0)
     trajopt.AddPathPositionConstraint(q0_full, q0_full, 0.0)
@@ -172,14 +176,16 @@ def _arm_only(traj):
 
 
 def plan_transfer(scene, q0, q1, fingers: float, min_distance: float = 0.01, safe_height: float = 0.30,
-                  yaw0: float | None = None, yaw1: float | None = None) -> Plan:
-    """A collision-free arm trajectory from q0 to q1 (7 joints each) with the fingers fixed."""
+                  yaw0: float | None = None, yaw1: float | None = None,
+                  fraction: float = SPEED_FRACTION) -> Plan:
+    """A collision-free arm trajectory from q0 to q1 (7 joints each) with the fingers fixed,
+    within `fraction` of the joints' velocity and acceleration limits."""
     start = time.perf_counter()
     f = np.array([fingers, fingers])
     close_call = {}
-    seed, status = _kto(scene, q0, q1, f, None)
+    seed, status = _kto(scene, q0, q1, f, None, fraction=fraction)
     if seed is not None:
-        traj, status = _kto(scene, q0, q1, f, min_distance, seed=seed)
+        traj, status = _kto(scene, q0, q1, f, min_distance, seed=seed, fraction=fraction)
         if traj is not None:
             arm = _arm_only(traj)
             # A transfer may start or end touching something (an object just released, the
@@ -192,7 +198,7 @@ def plan_transfer(scene, q0, q1, fingers: float, min_distance: float = 0.01, saf
             if clearance > 0.0:
                 close_call = {"close_call": arm, "close_call_clearance": clearance}
     # Retry through a safe height: up, across, down, each segment checked.
-    via = _via_safe_height(scene, q0, q1, f, safe_height, yaw0, yaw1)
+    via = _via_safe_height(scene, q0, q1, f, safe_height, yaw0, yaw1, fraction)
     if via is not None:
         return Plan(True, via, "ok", time.perf_counter() - start, "safe_height", {"kto_status": status})
     # A failed plan keeps the optimiser's path if it touches nothing, though closer than the
@@ -201,7 +207,7 @@ def plan_transfer(scene, q0, q1, fingers: float, min_distance: float = 0.01, saf
                              f"{safe_height} m: infeasible)", time.perf_counter() - start, "none", close_call)
 
 
-def _via_safe_height(scene, q0, q1, fingers, height, yaw0, yaw1):
+def _via_safe_height(scene, q0, q1, fingers, height, yaw0, yaw1, fraction=SPEED_FRACTION):
     p0 = scene.tcp_pose(np.r_[q0, fingers]).translation()
     p1 = scene.tcp_pose(np.r_[q1, fingers]).translation()
     up0 = _ik_in_scene(scene, (p0[0], p0[1], max(height, p0[2])), yaw0, q0, fingers)
@@ -209,7 +215,7 @@ def _via_safe_height(scene, q0, q1, fingers, height, yaw0, yaw1):
     if not (up0.success and up1.success):
         return None
     waypoints = [q0, up0.q_arm, up1.q_arm, q1]
-    segments = [timed_line(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])]
+    segments = [timed_line(a, b, fraction) for a, b in zip(waypoints[:-1], waypoints[1:])]
     traj = concatenate(segments)
     # The vertical legs start and end in contact-free but close poses (grasp, place); accept a
     # small clearance there, and demand a real one in the carry leg.

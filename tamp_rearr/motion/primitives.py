@@ -21,7 +21,8 @@ import numpy as np
 from tamp_rearr.assets.panda import FINGER_BODIES, FINGERS_OPEN, Q_OBSERVE, Q_READY
 from tamp_rearr.config import BIN_WALL, MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
-from tamp_rearr.motion.planner import Plan, plan_transfer, tcp_yaw, timed_line, timed_polyline
+from tamp_rearr.motion.planner import (EMPTY_HAND_SPEED_FRACTION, SPEED_FRACTION, Plan, plan_transfer, tcp_yaw,
+                                      timed_line, timed_polyline)
 from tamp_rearr.motion.planning_scene import build_planning_scene
 from tamp_rearr.sim.footprint import convex_hull
 
@@ -195,7 +196,9 @@ class PandaPrimitives:
 
     def _transfer(self, scene, q_goal, finger, outcome, yaw_goal=None) -> Plan:
         q0 = self.world.arm_positions()
-        plan = plan_transfer(scene, q0, q_goal, finger, self.cfg.min_distance, self.cfg.safe_height, yaw1=yaw_goal)
+        fraction = SPEED_FRACTION if self.held is not None else EMPTY_HAND_SPEED_FRACTION
+        plan = plan_transfer(scene, q0, q_goal, finger, self.cfg.min_distance, self.cfg.safe_height, yaw1=yaw_goal,
+                             fraction=fraction)
         outcome.plan_times.append(["trajopt", plan.solve_time])
         if plan.success:
             self._follow(plan.trajectory, finger, outcome)
