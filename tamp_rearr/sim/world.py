@@ -1,8 +1,8 @@
 """The simulated workcell: table, side bin, Panda, objects and an overhead RGB-D camera.
 
 One `World` is one Drake diagram (MultibodyPlant + SceneGraph, optionally Meshcat) with its
-simulator, and an RGB-D camera on an unsimulated copy of the workcell (`_CameraView`). It knows nothing about episodes or policies: callers pose
-objects, advance time and render.
+simulator, and an RGB-D camera on an unsimulated copy of the workcell (`_CameraView`). It
+knows nothing about episodes or policies: callers pose objects, advance time and render.
 """
 
 from __future__ import annotations
