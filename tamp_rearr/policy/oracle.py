@@ -183,7 +183,7 @@ class OraclePolicy:
             p, g = poses[t], spec.goal_poses[t]
             if p.z < -0.05 or in_bin(p, cfg):
                 continue  # lost: nothing the oracle can do about it
-            dist = np.hypot(p.x - g.x, p.y - g.y)
+            dist = _goal_distance(spec, t, p)
             turned = yaw_error(p.yaw, g.yaw, state["models"][t].symmetry) > HOME_YAW_TOL
             settled = self.placements.get(t, 0) >= MAX_PLACEMENTS and dist <= POSITION_TOLERANCE
             if (dist > HOME_POSITION_TOL or turned) and not settled:
@@ -237,8 +237,7 @@ class OraclePolicy:
 
     @staticmethod
     def _near_home(name, state) -> bool:
-        p, g = state["poses"][name], state["spec"].goal_poses[name]
-        return bool(np.hypot(p.x - g.x, p.y - g.y) <= POSITION_TOLERANCE)
+        return _goal_distance(state["spec"], name, state["poses"][name]) <= POSITION_TOLERANCE
 
     # -- geometry -----------------------------------------------------------------------------
     @staticmethod
@@ -259,8 +258,7 @@ class OraclePolicy:
         goal = self._fp(models, target, spec.goal_poses[target])
 
         def home(n, p):
-            g = spec.goal_poses.get(n)
-            return g is not None and np.hypot(p.x - g.x, p.y - g.y) <= HOME_POSITION_TOL
+            return _goal_distance(spec, n, p) <= HOME_POSITION_TOL
 
         return [n for n, p in poses.items() if n != target and p.z > -0.05 and not in_bin(p, cfg)
                 and overlap(goal, self._fp(models, n, p), gap=-HOME_OVERLAP if home(n, p) else 0.005)]
@@ -497,3 +495,9 @@ def _tcp_from_in_hand(dest, X_TO) -> tuple[float, float, float]:
     R = X_TO.rotation().matrix()
     p = X_TO.translation()
     return _tcp_releasing_at(dest, p[0], -p[1], -float(np.arctan2(R[1, 0], R[0, 0])))
+
+
+def _goal_distance(spec, name: str, pose) -> float:
+    """Planar distance (m) from an object's pose to its goal; infinite for a non-target."""
+    g = spec.goal_poses.get(name)
+    return float(np.hypot(pose.x - g.x, pose.y - g.y)) if g is not None else float("inf")
