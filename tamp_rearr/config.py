@@ -60,6 +60,11 @@ class PhysicsConfig:
 
 
 BIN_WALL = 0.01  # m: thickness of the bin's walls and floor
+# m: a neighbour standing taller than this (a mustard bottle, a sugar box on its end) topples
+# when a pushed object is shoved into it, or when the hand's body (8 cm up at push height)
+# sweeps past it, and lies wider than the jaw afterwards. Pushes keep clear of such objects:
+# the proposals (policy/heuristic_actions.py) and the hand's clearance check (motion/primitives.py).
+TOPPLE_HEIGHT = 0.12
 
 
 @dataclass(frozen=True)

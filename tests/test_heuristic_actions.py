@@ -96,7 +96,8 @@ def test_a_tall_thin_box_is_pushed_along_its_length_not_over_its_narrow_side():
 
 
 def test_an_object_standing_taller_than_a_mustard_bottle_is_not_pushed():
-    from tamp_rearr.policy.heuristic_actions import TOPPLE_HEIGHT, push_proposals
+    from tamp_rearr.config import TOPPLE_HEIGHT
+    from tamp_rearr.policy.heuristic_actions import push_proposals
 
     hm, seg = box_scene(0.06, 0.09, 0.19, yaw=0.0)  # a standing mustard bottle's size
     assert TOPPLE_HEIGHT < 0.19 and push_proposals(hm, seg) == []
@@ -380,7 +381,8 @@ def test_a_short_object_boxed_in_is_not_offered_end_grasps():
 def test_no_push_is_offered_that_would_shove_the_object_into_a_tall_neighbour():
     # 16-20 selective episode 2: a sugar box pushed with no room ahead knocked a standing mustard
     # bottle over, which then lay wider than the jaw and stayed on the table.
-    from tamp_rearr.policy.heuristic_actions import TOPPLE_HEIGHT, push_proposals
+    from tamp_rearr.config import TOPPLE_HEIGHT
+    from tamp_rearr.policy.heuristic_actions import push_proposals
 
     def directions(pushes):
         return {round(float(np.degrees(p.theta))) % 360 for p in pushes}

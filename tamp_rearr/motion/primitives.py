@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tamp_rearr.assets.panda import FINGER_BODIES, FINGERS_OPEN, Q_OBSERVE, Q_READY
-from tamp_rearr.config import BIN_WALL, MotionConfig, WorldConfig
+from tamp_rearr.config import BIN_WALL, TOPPLE_HEIGHT, MotionConfig, WorldConfig
 from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import (EMPTY_HAND_SPEED_FRACTION, SPEED_FRACTION, Plan, plan_transfer, tcp_yaw,
                                       timed_line, timed_polyline)
@@ -299,6 +299,16 @@ class PandaPrimitives:
             if any(_contains(outline, *p) for p in points):
                 met.append(name)
         return met
+
+    def _pushed_along(self, start, end) -> list[str]:
+        """What a push's hand-clearance check leaves out, as the fingers' to touch: the objects
+        on the stroke's line, and the low ones within PUSH_SWEEP_HALF_WIDTH of it. An object
+        taller than TOPPLE_HEIGHT that the stroke only grazes stays in the check: left out, a
+        standing mustard bottle 1.2 cm beside the line was swept over by the hand's body
+        (16-20 selective episode 3)."""
+        on_line = set(self._objects_along(start, end, 0.0))
+        return [n for n in self._objects_along(start, end, PUSH_SWEEP_HALF_WIDTH)
+                if n in on_line or self._outline(n)[1] <= TOPPLE_HEIGHT]
 
     def _outline(self, name: str) -> tuple[np.ndarray, float]:
         """The object's outline seen from above (its footprint prism in its full pose) and
@@ -612,7 +622,7 @@ class PandaPrimitives:
         z = c.push_height
         end = (x + c.push_length * np.cos(theta), y + c.push_length * np.sin(theta))
         scene = self._scene()
-        hand_scene = self._scene(exclude=self._objects_along((x, y), end, PUSH_SWEEP_HALF_WIDTH))
+        hand_scene = self._scene(exclude=self._pushed_along((x, y), end))
         above = (x, y, z + c.approach_height)
         # The closed jaw is the same pusher turned by pi: either hand yaw will do, and the
         # wrist's joint limit often leaves only one of them reachable.

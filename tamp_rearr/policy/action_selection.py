@@ -23,9 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tamp_rearr.config import MotionConfig
-from tamp_rearr.policy.heuristic_actions import (TOPPLE_HEIGHT, Proposal, PushStroke, dome_grasp_z,
-                                                 grasp_proposals, push_proposals)
+from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
+from tamp_rearr.policy.heuristic_actions import Proposal, PushStroke, dome_grasp_z, grasp_proposals, push_proposals
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -126,7 +125,7 @@ class QMapActions:
         if self._pushes_inside is None:
             self._pushes_inside = pushes_kept_inside(push_ok.shape, res, self.stroke.length + PUSH_EDGE_MARGIN, 0.0)
         push_ok = push_ok[None] & self._pushes_inside
-        # No push into an object at its goal or a tall neighbour (heuristic_actions.TOPPLE_HEIGHT).
+        # No push into an object at its goal or a tall neighbour (config.TOPPLE_HEIGHT).
         keep_out = (net_hm.height > TOPPLE_HEIGHT) & ~binary_dilation(mask, iterations=2)
         if protected is not None:
             keep_out |= downsample_mask(protected & ~seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)

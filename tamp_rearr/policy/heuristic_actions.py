@@ -14,7 +14,7 @@ from itertools import zip_longest
 
 import numpy as np
 
-from tamp_rearr.config import MotionConfig
+from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
 
 # m: the widest span measured in the heightmap that the open jaw (80 mm between the pads) is
 # sent around. Spans read from the heightmap run 2-4 mm over the true width (cell size, the
@@ -42,11 +42,9 @@ PUSH_TIP_HEIGHT = 0.012
 # pudding box shoved with no room ahead tipped a mustard bottle standing on its goal (3-7
 # objects, swap episode 2), and the episode was lost.
 HOME_MARGIN = 0.01
-# m: a neighbour standing taller than this (a mustard bottle, a sugar box on its end) topples
-# when the pushed object is shoved into it, and lies wider than the jaw afterwards: a sugar box
-# pushed with no room ahead knocked a standing mustard bottle over, which no grasp could then
-# take (16-20 selective episode 2). Pushes keep out of such neighbours as out of home objects.
-TOPPLE_HEIGHT = 0.12
+# A neighbour taller than config.TOPPLE_HEIGHT topples when pushed into: a sugar box pushed with
+# no room ahead knocked a standing mustard bottle over, which no grasp could then take (16-20
+# selective episode 2). Pushes keep out of such neighbours as out of home objects.
 PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 # The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
