@@ -1,6 +1,7 @@
 """The agent's decision logic on scripted scenes (no simulator): its own code runs, with
 perception, the placer and the arm stood in for. A blocked goal spot; unreachable grasps."""
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -321,7 +322,7 @@ def test_an_object_whose_goal_spot_holder_waits_for_its_own_spot_is_not_redirect
     # occupant, defer it, and redirect again, without ever logging a step: a 3-7-object swap
     # episode went round that until the benchmark was killed.
     agent, scene = scripted_agent(monkeypatch, "BUFFER")
-    monkeypatch.setattr(agent, "_held_plan", lambda place, grasp, net_hm, seg: [("RETURN", None)])
+    monkeypatch.setattr(agent, "_held_plan", lambda place, grasp, net_hm, seg, **kw: [("RETURN", None)])
     agent.run(scene)
     assert agent.stop_reason.startswith("gave up: every object left"), agent.stop_reason
     assert scene.log == []  # nothing could be done, and nothing was
@@ -500,3 +501,113 @@ def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_th
     for then in turned:
         assert np.linalg.norm(centre(then) - centre(plan[0][1])) < 1e-9
     assert max(np.hypot(then[1] - 0.5, then[2] - 0.1) for then in turned) > 0.05  # the hand moves instead
+
+
+def _bar(grid, index, x, y, color, half_length=0.10, half_width=0.012):
+    """A segment shaped like a flat tool lying along world x, centred at (x, y)."""
+    seg = _segment(grid, index, x, y, color)
+    mask = np.zeros(grid.shape, bool)
+    r, c = grid.to_cell(x, y)
+    hl, hw = int(half_length / grid.resolution), int(half_width / grid.resolution)
+    mask[r - hw:r + hw, c - hl:c + hl] = True
+    return replace(seg, mask=mask, area=int(mask.sum()), axes=(2 * half_length, 2 * half_width))
+
+
+class LongToolBesideAGoal:
+    """A long target whose goal cannot be placed at the goal's yaw (the joint limits), and a
+    second target whose goal spot lies beside the tool's goal, where the tool's far end swings
+    when it is turned by +20 or +45 degrees. Sequencing prefers the tool throughout."""
+
+    def __init__(self, grid):
+        self.tool = _bar(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
+        self.box = _segment(grid, 1, 0.62, -0.18, (40.0, 40.0, 200.0))
+        self.tool_goal = _bar(grid, 0, 0.50, 0.0, (200.0, 40.0, 40.0))
+        self.box_goal = _segment(grid, 1, 0.58, 0.05, (40.0, 40.0, 200.0))
+        self.log, self.holding, self.home = [], None, set()
+
+    @property
+    def budget_left(self):
+        return 60 - sum(1 for e in self.log if e[3])
+
+    def goal_observation(self):
+        return "goal image"
+
+    def observe(self):
+        return "current image"
+
+    def execute(self, action, decision):
+        executed = True
+        near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.05  # noqa: E731
+        if action.kind == "GRASP":
+            self.holding = "tool" if near(self.tool) else "box" if near(self.box) else None
+            what = self.holding
+        elif action.kind == "PLACE":
+            what = self.holding
+            turn = np.degrees(np.arctan2(np.sin(action.theta), np.cos(action.theta)))
+            at_goal = np.hypot(action.x - 0.5, action.y) < 0.06 if what == "tool" else near(self.box_goal)
+            if what == "tool" and at_goal and round(turn) not in (20, 45):
+                executed = False  # beyond the joint limits: only the turns toward +y reach it
+            if executed:
+                if at_goal:  # else it is set aside where it was
+                    self.home.add(what)
+                    setattr(self, what, self.tool_goal if what == "tool" else self.box_goal)
+                self.holding = None
+        else:
+            what = None
+        self.log.append((action.kind, what, decision.get("why"), executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        at_goal = {i for i, n in ((0, "tool"), (1, "box")) if n in self.home}
+        left = [i for i in (0, 1) if i not in at_goal]
+        return NextObject(chosen=left[0] if left else None, mask=self.tool.mask,
+                          current_segments=[self.tool, self.box], goal_segments=[self.tool_goal, self.box_goal],
+                          goal_of={0: 0, 1: 1}, at_goal=at_goal, scores={0: 0.9, 1: 0.5}, heightmap="heightmap")
+
+
+def test_a_turned_placement_that_would_take_another_goal_objects_spot_waits_until_that_one_is_home(monkeypatch):
+    # 16-20 selective episode 4 at d2bf89d: a banana that could not be placed at its goal's
+    # yaw was placed turned by 45 degrees across the gelatin box's goal beside it; the box
+    # then could not be placed at any yaw, and the episode was lost. Set aside instead, the
+    # tool waits for the box, and takes that turn only once the box is home.
+    agent, scene = agent_in(monkeypatch, LongToolBesideAGoal, GraspThenPush(), "PLACE", place_xy=(0.5, 0.0))
+    goals = {0: scene.tool_goal, 1: scene.box_goal}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE", *goals[seg.index].world_xy, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what, why) for kind, what, why, executed in scene.log if executed]
+    assert done[:2] == [("GRASP", "tool", None), ("PLACE", "tool", "goal spot occupied (or placing failed): buffer it")], \
+        scene.log
+    refused = [e for e in scene.log[:scene.log.index(("PLACE", "tool", done[1][2], True))] if not e[3]]
+    assert len(refused) == 1 + len(agent_module.PLACE_TURNS_DEG) - 2  # the goal's yaw and the turns that keep off the box's spot
+    assert done[2:4] == [("GRASP", "box", None), ("PLACE", "box", "goal spot free: place it")]
+    assert done[4][:2] == ("GRASP", "tool") and done[5][:2] == ("PLACE", "tool")
+    assert scene.home == {"tool", "box"} and agent.stop_reason.startswith("done")
+
+
+def test_turns_that_would_cover_another_goal_spot_come_after_setting_the_object_aside(monkeypatch):
+    agent, scene = agent_in(monkeypatch, LongToolBesideAGoal, GraspThenPush(), "PLACE", place_xy=(0.5, 0.0))
+    agent._goal_spots = {}
+    nxt = scene.next_object()
+    spots = agent._other_goal_spots(0, nxt)
+    assert list(spots) == [1]
+    grasp = Proposal("GRASP", 0.40, -0.15, 0.02, 0.0, "scripted")
+    home = PlaceDecision("PLACE", 0.50, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: (0.3, -0.25))
+    plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=False)
+    kinds = [kind for kind, _ in plan]
+    turns = [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"]
+    assert kinds == ["PLACE"] + ["PLACE_TURNED"] * 4 + ["BUFFER", "RETURN"] + ["PLACE_TURNED"] * 2 + ["DISCARD"]
+    assert turns == [-20, -45, -90, 90, 20, 45] and plan.yields_to == {1}
+    plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=True)
+    assert [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"] == [-20, 20, -45, 45, -90, 90]
+    assert not plan.yields_to
+    assert agent._other_goal_spots(None, nxt) is None  # an object for the bin takes no spot
+
+
+def test_the_spot_of_a_goal_object_already_home_is_left_to_the_planner(monkeypatch):
+    agent, scene = agent_in(monkeypatch, LongToolBesideAGoal, GraspThenPush(), "PLACE", place_xy=(0.5, 0.0))
+    agent._goal_spots = {}
+    scene.home.add("box")
+    scene.box = scene.box_goal
+    assert agent._other_goal_spots(0, scene.next_object()) == {}

@@ -52,6 +52,13 @@ MAX_OCCUPANT_PUSHES = 2
 # grasp pose): the scene is unchanged, so the next proposal needs no new image.
 MAX_PLANS_PER_DECISION = 8
 PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)  # fallback turns of a goal placement that fails to plan
+# A turned placement must not take another goal object's spot: a banana placed turned by 45
+# degrees about its centre lay across the gelatin box's goal beside it, and the box could not
+# be placed at any yaw (16-20 selective episode 4 at d2bf89d). Goal spots count this far out
+# (the fingers need room beside a neighbour), and a turn takes one when it puts at least
+# GOAL_SPOT_INTRUSION of the object's area there beyond what the goal's own yaw does.
+GOAL_SPOT_ROOM = 0.01  # m
+GOAL_SPOT_INTRUSION = 1e-4  # m^2 (1 cm^2)
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
@@ -78,6 +85,9 @@ class HeldPlan:
     decision: dict
     object_key: str
     place: PlaceDecision | None = None
+    # Goal indices whose spots the turned placements left out of `actions` would have taken:
+    # when the object is set aside instead, it waits for them (AgentMemory.yielded).
+    yields_to: frozenset = frozenset()
 
 
 @dataclass
@@ -110,6 +120,10 @@ class AgentMemory:
     # the goal matching keeps an identity there that appearance alone would lose (an object
     # placed turned is seen from another side).
     whereabouts: dict = field(default_factory=dict)
+    # Object key -> goal indices it stepped aside for: set down aside rather than placed turned
+    # onto their goal spots. It waits until those are home (or out of attempts), then may take
+    # the turns it left out.
+    yielded: dict = field(default_factory=dict)
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -146,6 +160,7 @@ class SelectiveRearrangementAgent:
         self._goal_input = heightmap_channels(goal_net.color, goal_net.height)
         self._goal_occupied = goal_net.height > MIN_HEIGHT
         memory = AgentMemory()
+        self._goal_spots: dict = {}  # goal index -> its spot in the goal image, widened by GOAL_SPOT_ROOM
         held: HeldPlan | None = None
         self._sites = []  # where executed actions changed the scene (x, y)
         self._moved: dict = {}  # object key -> its grasps and pushes that were executed
@@ -216,6 +231,9 @@ class SelectiveRearrangementAgent:
         segments = {s.index: s for s in nxt.current_segments}
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
         keys = {i: self._key(segments[i], nxt.goal_of.get(i)) for i in order}
+        # An object that stepped aside for other goal objects' spots waits until they are home.
+        waiting = {i for i in order if self._waits_for(keys[i], nxt, memory)}
+        order = [i for i in order if i not in waiting] + [i for i in order if i in waiting]
         for i in order:
             memory.history(keys[i]).last_xy = segments[i].world_xy
         eligible = [i for i in order
@@ -242,6 +260,8 @@ class SelectiveRearrangementAgent:
                 "segments": len(nxt.current_segments), "goal_segments": len(nxt.goal_segments),
                 "at_goal": sorted(int(i) for i in nxt.at_goal), "timings": nxt.timings,
                 "tracked": sorted(int(i) for i in nxt.tracked)}
+        if waiting:
+            base["waiting"] = sorted(int(i) for i in waiting)
         net_hm = make_heightmap(obs, self.net_grid)
         home = _home_cells(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
@@ -302,8 +322,10 @@ class SelectiveRearrangementAgent:
                 grasp, seg, key, seg_index = action, oseg, okey, occupant
                 place = place_for(occupant, seg, grasp)
         history = memory.history(key)
+        goal = _goal_index(key)
         for _ in range(MAX_PLANS_PER_DECISION):
-            plan = self._held_plan(place, grasp, net_hm, seg)
+            plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=self._other_goal_spots(goal, nxt),
+                                   may_intrude=key in memory.yielded)
             if plan[0][0] == "RETURN":
                 # Its goal spot is taken and no buffer spot is free: picking it up would only
                 # put it back. It waits until some action changes the scene.
@@ -341,7 +363,9 @@ class SelectiveRearrangementAgent:
         memory.whereabouts.pop(_goal_index(key), None)  # in the hand now, not where it was
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
-        return HeldPlan(actions, {**base, "place": place.summary()}, key, place)
+        yields_to = frozenset(int(g) for g in getattr(plan, "yields_to", ()))
+        decision = {**base, "place": place.summary(), **({"yields_to": sorted(yields_to)} if yields_to else {})}
+        return HeldPlan(actions, decision, key, place, yields_to)
 
     def _push(self, env, push, why, base, memory, key, seen, protected=None):
         """Push; a push whose plan fails before anything moves gives way to the selector's
@@ -372,6 +396,8 @@ class SelectiveRearrangementAgent:
         record = self._execute(env, action, {**held.decision, "action": action.kind, "why": why}, held.place)
         if record.success:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
+            if kind in ("BUFFER", "RETURN") and held.yields_to:
+                memory.yielded[held.object_key] = set(held.yields_to)
             goal = _goal_index(held.object_key)
             if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
                 memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
@@ -414,11 +440,15 @@ class SelectiveRearrangementAgent:
                 best, best_overlap = i, overlap
         return best
 
-    def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg) -> list:
+    def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg, goal_spots=None, may_intrude=True) -> list:
         """(kind, then) pairs for the held object, best first; `then` as GRASP's argument
-        (the hand yaw at release for the proposal's yaw)."""
+        (the hand yaw at release for the proposal's yaw). `goal_spots`: goal index -> the
+        other goal objects' spots (`_other_goal_spots`); a turned placement that would take
+        one comes after setting the object aside unless `may_intrude`, and the plan's
+        `yields_to` names the spots so left free."""
         turn = place.rotation
-        plan = []
+        plan = _Plan()
+        intruding = []
         if place.kind == "PLACE":
             plan.append(("PLACE", ("place", place.x, place.y, grasp.theta + turn)))
             # The hand may not fit down at that yaw (a tall neighbour in the way of its body,
@@ -428,10 +458,18 @@ class SelectiveRearrangementAgent:
             # the grasp point, a gelatin box held 3-4 cm off its centre and turned by 45
             # degrees landed 5.4 cm from its goal (16-20 selective episode 4 at dc228ca).
             centre = np.array([place.x, place.y]) + _turned_offset(seg, grasp, turn)
+            at_goal_yaw = self._spots_taken(seg, grasp, place.x, place.y, turn, goal_spots)
             for d in PLACE_TURNS_DEG:
                 yaw = turn + np.radians(d)
                 x, y = centre - _turned_offset(seg, grasp, yaw)
-                plan.append(("PLACE_TURNED", ("place", float(x), float(y), grasp.theta + yaw)))
+                option = ("PLACE_TURNED", ("place", float(x), float(y), grasp.theta + yaw))
+                taken = {g for g, area in self._spots_taken(seg, grasp, x, y, yaw, goal_spots).items()
+                         if area >= at_goal_yaw.get(g, 0.0) + GOAL_SPOT_INTRUSION}
+                if taken and not may_intrude:
+                    intruding.append(option)
+                    plan.yields_to |= taken
+                else:
+                    plan.append(option)
         # Where it goes when that cannot be planned: free table space (a buffer spot), else
         # back where it was picked up (that spot is free now), unturned.
         aside = []
@@ -448,8 +486,10 @@ class SelectiveRearrangementAgent:
             # and lay wider than the jaw (16-20 selective episode 2); put back, the same box met
             # its neighbours on the way down, and the free spot comes first.
             return plan + discard + aside
-        # A goal object must not end in the bin because a placement failed.
-        return plan + aside + discard
+        # A goal object must not end in the bin because a placement failed: rather on another's
+        # spot, when it cannot be set aside either.
+        plan.extend(aside + intruding + discard)
+        return plan
 
     @staticmethod
     def _concrete(kind, then, grasp, grasp_yaw):
@@ -463,6 +503,48 @@ class SelectiveRearrangementAgent:
                "RETURN": "no placement reachable: put it back where it was",
                "SET_DOWN": "no path to the bin with it: set it down in free space, to pick it up again"}[kind]
         return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why, kind
+
+    def _other_goal_spots(self, goal: int | None, nxt) -> dict | None:
+        """Goal index -> that goal object's mask in the goal image widened by GOAL_SPOT_ROOM,
+        for every goal object but `goal` that is not at its goal yet (one that is stands in the
+        planning scene itself). None for an object not in the goal: it goes to the bin."""
+        if goal is None:
+            return None
+        cells = int(np.ceil(GOAL_SPOT_ROOM / self.grid.resolution))
+        home = {nxt.goal_of.get(i) for i in nxt.at_goal}
+        spots = {}
+        for g in nxt.goal_segments:
+            if g.index == goal or g.index in home:
+                continue
+            if g.index not in self._goal_spots:
+                self._goal_spots[g.index] = _dilate(g.mask, cells)
+            spots[g.index] = self._goal_spots[g.index]
+        return spots
+
+    def _spots_taken(self, seg, grasp, x, y, turn, goal_spots) -> dict:
+        """Goal index -> the area (m^2) of each goal spot that the object's seen footprint
+        would cover placed with the TCP at (x, y), turned by `turn` about the grasp point."""
+        if not goal_spots:
+            return {}
+        rows, cols = np.nonzero(seg.mask)
+        px, py = self.grid.to_world(rows, cols)
+        c, s = np.cos(turn), np.sin(turn)
+        dx, dy = px - grasp.x, py - grasp.y
+        r, k = self.grid.to_cell(x + c * dx - s * dy, y + s * dx + c * dy)
+        inside = self.grid.inside(r, k)
+        r, k = r[inside], k[inside]
+        cell_area = self.grid.resolution ** 2
+        return {g: float(spot[r, k].sum()) * cell_area for g, spot in goal_spots.items() if spot[r, k].any()}
+
+    def _waits_for(self, key: str, nxt, memory: AgentMemory) -> bool:
+        """Whether an object that stepped aside for other goal objects still waits: one of
+        them is not at its goal yet and has attempts left."""
+        pending = memory.yielded.get(key)
+        if not pending:
+            return False
+        home = {nxt.goal_of.get(i) for i in nxt.at_goal}
+        return any(g not in home and memory.attempts.get(f"goal:{g}", 0) < MAX_ATTEMPTS_PER_OBJECT
+                   and f"goal:{g}" not in memory.deferred for g in pending)
 
     def _buffer_spot(self, net_hm, seg, grasp):
         """The free cell nearest the object where its footprint (a disc about the grasp
@@ -492,6 +574,12 @@ class SelectiveRearrangementAgent:
             return f"goal:{int(goal)}"
         r, g, b = (int(round(c / 40)) for c in seg.mean_color)
         return f"none:{r}{g}{b}:{int(round(seg.max_height / 0.02))}"
+
+
+class _Plan(list):
+    """The held object's (kind, then) options, with the goal spots its turns left free."""
+
+    yields_to: frozenset = frozenset()
 
 
 def _nothing_left(nxt) -> str:
