@@ -201,7 +201,7 @@ def test_the_step_budget_counts_executed_actions_and_caps_failed_plans():
 def test_an_object_with_its_goal_taken_and_no_free_buffer_spot_is_not_picked_up_only_to_be_put_back(monkeypatch):
     agent, scene = scripted_agent(monkeypatch, "BUFFER")
     scene.occupant = _segment(HeightmapGrid.for_world(agent.scenario.world), 1, 0.30, 0.25, (40.0, 40.0, 200.0))
-    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)  # the table is full
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: None)  # the table is full
     agent.run(scene)
     assert not [e for e in scene.log if e[:2] == ("GRASP", "target")], scene.log
     assert agent.stop_reason.startswith("gave up")
@@ -464,13 +464,13 @@ def test_an_object_with_no_path_to_the_bin_is_set_down_in_free_space_or_put_back
     agent, scene = scripted_agent(monkeypatch, "BIN")
     grasp = Proposal("GRASP", 0.45, 0.1, 0.05, 0.3, "scripted")
     to_bin = PlaceDecision("BIN", 0.0, 0.0, 0.0, 0.2, 0.0, np.zeros(1), np.zeros(1))
-    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: (0.3, -0.1))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: (0.3, -0.1))
     plan = agent._held_plan(to_bin, grasp, None, scene.target)
     assert [kind for kind, _ in plan] == ["DISCARD", "SET_DOWN", "RETURN"]
     assert plan[1][1] == ("place", 0.3, -0.1, 0.3)  # free table space, at the grasp's yaw
     assert plan[2][1] == ("place", 0.45, 0.1, 0.3)  # else where it was picked up
     assert "set it down" in agent._concrete(*plan[1], grasp, 0.3)[1]
-    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: None)
     assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "RETURN"]
     home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
     assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-2:] == ["RETURN", "DISCARD"]
@@ -486,7 +486,7 @@ def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_th
     cx, cy = seg.world_xy
     grasp = Proposal("GRASP", cx + 0.04, cy, 0.05, 0.3, "scripted")  # 4 cm off the centre
     home = PlaceDecision("PLACE", 0.5, 0.1, 0.6, 0.9, 0.0, np.zeros(1), np.zeros(1))
-    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: None)
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: None)
     plan = agent._held_plan(home, grasp, None, seg)
     turned = [then for kind, then in plan if kind == "PLACE_TURNED"]
     assert len(turned) == len(PLACE_TURNS_DEG)
@@ -593,7 +593,7 @@ def test_turns_that_would_cover_another_goal_spot_come_after_setting_the_object_
     assert list(spots) == [1]
     grasp = Proposal("GRASP", 0.40, -0.15, 0.02, 0.0, "scripted")
     home = PlaceDecision("PLACE", 0.50, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
-    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp: (0.3, -0.25))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: (0.3, -0.25))
     plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=False)
     kinds = [kind for kind, _ in plan]
     turns = [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"]
@@ -611,3 +611,73 @@ def test_the_spot_of_a_goal_object_already_home_is_left_to_the_planner(monkeypat
     scene.home.add("box")
     scene.box = scene.box_goal
     assert agent._other_goal_spots(0, scene.next_object()) == {}
+
+
+class BoxedInBesideAHomeBox:
+    """A non-target that no grasp can reach while a tall box stands at its goal 3.8 cm away
+    (the hand's body would meet the box); with the box elsewhere, it is grasped at once."""
+
+    def __init__(self, grid):
+        self.peach = replace(_segment(grid, 0, 0.60, -0.16, (200.0, 120.0, 40.0)), max_height=0.05)
+        self.box = replace(_segment(grid, 1, 0.60, -0.23, (40.0, 40.0, 200.0)), max_height=0.09)
+        self.box_goal = replace(self.box, index=0)
+        self.log, self.holding, self.gone, self.asides = [], None, False, []
+
+    @property
+    def budget_left(self):
+        return 40 - sum(1 for e in self.log if e[3])
+
+    def goal_observation(self):
+        return "goal image"
+
+    def observe(self):
+        return "current image"
+
+    def _box_home(self):
+        return np.hypot(*np.subtract(self.box.world_xy, self.box_goal.world_xy)) < 0.01
+
+    def execute(self, action, decision):
+        near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03  # noqa: E731
+        executed, what = True, self.holding
+        if action.kind == "GRASP":
+            what = "peach" if not self.gone and near(self.peach) else "box" if near(self.box) else None
+            executed = not (what == "peach" and self._box_home())
+            self.holding = what if executed else None
+        elif action.kind == "DISCARD":
+            self.gone, self.holding = True, None
+        elif action.kind == "PLACE" and self.holding == "box":
+            grid = HeightmapGrid.for_world(scenario_from_dict({"name": "scripted"}).world)
+            if not near(self.box_goal):
+                self.asides.append((action.x, action.y))
+            self.box = replace(self.box_goal, index=1) if near(self.box_goal) else replace(
+                _segment(grid, 1, action.x, action.y, (40.0, 40.0, 200.0)), max_height=0.09)
+            self.holding = None
+        self.log.append((action.kind, what, decision.get("why"), executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        segments = ([] if self.gone else [self.peach]) + [self.box]
+        at_goal = {1} if self._box_home() else set()
+        scores = {i: 0.9 - 0.4 * i for i in (0, 1) if (i == 0 and not self.gone) or (i == 1 and not at_goal)}
+        chosen = min(scores) if scores else None
+        return NextObject(chosen=chosen, mask=None, current_segments=segments, goal_segments=[self.box_goal],
+                          goal_of={0: None, 1: 0}, at_goal=at_goal, scores=scores, heightmap="heightmap")
+
+
+def test_a_tall_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_the_object_has_gone(monkeypatch):
+    # 16-20 selective with swaps, episode 5 at d2bf89d: a peach beside a sugar box placed at its
+    # goal could not be grasped at any jaw yaw, nor pushed, and was left on the table.
+    agent, scene = agent_in(monkeypatch, BoxedInBesideAHomeBox, GraspThenPush(), "PLACE", place_xy=(0.60, -0.23))
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    refused = [e for e in scene.log if not e[3]]
+    assert len(refused) == 2 * agent_module.MAX_PLANS_PER_DECISION  # two decisions' worth, then room is made
+    assert done == [("GRASP", "box"), ("PLACE", "box"), ("GRASP", "peach"), ("DISCARD", "peach"),
+                    ("GRASP", "box"), ("PLACE", "box")], scene.log
+    aside = next(e for e in scene.log if e[0] == "PLACE" and e[3])
+    assert aside[2] == "goal spot occupied (or placing failed): buffer it"
+    (x, y), = scene.asides  # out of the hand's way over the peach
+    assert np.hypot(x - 0.60, y + 0.16) >= agent_module.MAKE_ROOM_CLEAR - 0.01
+    assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")

@@ -15,7 +15,10 @@ every goal-image object) and comes home once its spot is clear, which the sequen
 "not at its goal yet". An object whose spot stays blocked by something no grasp moves (after
 two pushes of it), or whose spot is taken while no buffer spot is free, waits until the scene
 changes. A PLACE is checked against the matched goal object (its centre, and the turn by
-mask registration). A plan that fails before anything moves gives way to the selector's next
+mask registration); a PLACE turned to dodge a limit keeps off the spots of goal objects not yet
+home, or the object is set aside and waits for them. An object that no grasp could reach in two
+decisions in a row gets room: its nearest tall neighbour (even one at its goal) is moved to a
+buffer spot and comes back once the object has moved. A plan that fails before anything moves gives way to the selector's next
 proposal in the same decision. The agent remembers where it last matched or placed each goal
 object, and the goal matching keeps that identity where the object's look alone would lose it
 (an object placed turned shows another side to the camera). Done: the sequencing finds nothing
@@ -60,6 +63,17 @@ PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)  # fallback turns of a goal placem
 GOAL_SPOT_ROOM = 0.01  # m
 GOAL_SPOT_INTRUSION = 1e-4  # m^2 (1 cm^2)
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
+# Room for the hand: after this many decisions in a row in which no grasp of an object could be
+# planned, a neighbour standing tall enough to meet the hand's body (HAND_BODY_ABOVE_TCP above
+# the grasp, at half the object's height), its outline within MAKE_ROOM_REACH of the object's,
+# is moved to a buffer spot at least MAKE_ROOM_CLEAR from it, even a goal object at its goal;
+# it comes back once the object has moved. A peach 3 cm from a sugar box placed at its goal
+# could not be grasped at any yaw, nor pushed, and was left on the table (16-20 selective with
+# swaps, episode 5 at d2bf89d).
+MAKE_ROOM_AFTER_ROUNDS = 2
+HAND_BODY_ABOVE_TCP = 0.05  # m
+MAKE_ROOM_REACH = 0.07  # m
+MAKE_ROOM_CLEAR = 0.15  # m
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
 # at least this, and better than the overlap at the placer's turn by the margin.
@@ -88,6 +102,7 @@ class HeldPlan:
     # Goal indices whose spots the turned placements left out of `actions` would have taken:
     # when the object is set aside instead, it waits for them (AgentMemory.yielded).
     yields_to: frozenset = frozenset()
+    room_for: str | None = None  # the key of the object this one is moved aside for
 
 
 @dataclass
@@ -124,6 +139,14 @@ class AgentMemory:
     # onto their goal spots. It waits until those are home (or out of attempts), then may take
     # the turns it left out.
     yielded: dict = field(default_factory=dict)
+    # Object key -> (decisions in a row in which none of its grasps could be planned, its
+    # executed grasps and pushes then): when to make room for it.
+    blocked_rounds: dict = field(default_factory=dict)
+    # Neighbour key -> the key of the object it is to make room for (taken at the next decision).
+    make_room: dict = field(default_factory=dict)
+    # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
+    # then): it waits until that object has moved.
+    aside_for: dict = field(default_factory=dict)
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -230,7 +253,8 @@ class SelectiveRearrangementAgent:
     def _act(self, env, obs, nxt, memory):
         segments = {s.index: s for s in nxt.current_segments}
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
-        keys = {i: self._key(segments[i], nxt.goal_of.get(i)) for i in order}
+        # (Every segment's: a neighbour moved aside to make room may be a goal object at its goal.)
+        keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
         # An object that stepped aside for other goal objects' spots waits until they are home.
         waiting = {i for i in order if self._waits_for(keys[i], nxt, memory)}
         order = [i for i in order if i not in waiting] + [i for i in order if i in waiting]
@@ -244,6 +268,13 @@ class SelectiveRearrangementAgent:
         passing_over = bool(fresh) and len(memory.grasp_blocked) < MAX_GRASP_BLOCKED
         index = fresh[0] if passing_over else eligible[0]
         key = keys[index]
+        # A neighbour asked to make room for a boxed-in object goes first, to a buffer spot.
+        room_for = None
+        for i in segments:
+            if keys[i] in memory.make_room and memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT:
+                index, key, room_for = i, keys[i], memory.make_room[keys[i]]
+                break
+        memory.make_room.clear()  # a request for a neighbour not seen now lapses
 
         def give_way(k) -> bool:
             """Pass over an object whose grasps all failed to plan, if another can have its turn."""
@@ -262,11 +293,17 @@ class SelectiveRearrangementAgent:
                 "tracked": sorted(int(i) for i in nxt.tracked)}
         if waiting:
             base["waiting"] = sorted(int(i) for i in waiting)
+        if room_for is not None:
+            base = {**base, "room_for": room_for,
+                    "why": "move a tall neighbour aside: no grasp of the object it stands beside could be planned"}
         net_hm = make_heightmap(obs, self.net_grid)
         home = _home_cells(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
         action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key), protected=home)
         if action is None:
+            return None
+        if action.kind == "PUSH" and room_for is not None:
+            memory.attempts[key] -= 1  # a push could shove it into the object it makes room for
             return None
         if action.kind == "PUSH":
             # A push because its grasps failed to plan in an earlier look: the next object first.
@@ -278,15 +315,17 @@ class SelectiveRearrangementAgent:
         def place_for(i, s, g):
             goal = nxt.goal_of.get(i)
             place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
+            if room_for is not None and i == index and place.kind != "BIN":
+                return replace(place, kind="BUFFER")  # aside, even from its goal
             return _agree_with_goal(place, s, g, goal_segments.get(goal))
 
         grasp, seg_index = action, index
         place = place_for(index, seg, grasp)
-        occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" else None
+        occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" and room_for is None else None
         okey = None if occupant is None else self._key(segments[occupant], nxt.goal_of.get(occupant))
         if place.kind == "BUFFER":
             base = {**base, "occupant": None if occupant is None else int(occupant), "occupant_key": okey}
-        if place.kind == "BUFFER" and key in memory.buffered and (
+        if place.kind == "BUFFER" and room_for is None and key in memory.buffered and (
                 okey is None or memory.attempts.get(okey, 0) >= MAX_ATTEMPTS_PER_OBJECT or okey in memory.deferred):
             # Already in a buffer, and its goal spot is held by something grasps could not move
             # (or by nothing the segmentation sees): push the occupant off the spot, a couple
@@ -323,9 +362,12 @@ class SelectiveRearrangementAgent:
                 place = place_for(occupant, seg, grasp)
         history = memory.history(key)
         goal = _goal_index(key)
+        avoid = None
+        if room_for is not None and memory.history(room_for).last_xy is not None:
+            avoid = (*memory.history(room_for).last_xy, MAKE_ROOM_CLEAR)
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=self._other_goal_spots(goal, nxt),
-                                   may_intrude=key in memory.yielded)
+                                   may_intrude=key in memory.yielded, avoid=avoid)
             if plan[0][0] == "RETURN":
                 # Its goal spot is taken and no buffer spot is free: picking it up would only
                 # put it back. It waits until some action changes the scene.
@@ -357,6 +399,8 @@ class SelectiveRearrangementAgent:
             grasp = action
             place = place_for(seg_index, seg, grasp)
         else:
+            if room_for is None and self._ask_for_room(key, seg, segments, keys, memory):
+                return None
             give_way(key)
             return None
         history.grasp_failures = history.plan_failures = 0
@@ -365,7 +409,7 @@ class SelectiveRearrangementAgent:
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         yields_to = frozenset(int(g) for g in getattr(plan, "yields_to", ()))
         decision = {**base, "place": place.summary(), **({"yields_to": sorted(yields_to)} if yields_to else {})}
-        return HeldPlan(actions, decision, key, place, yields_to)
+        return HeldPlan(actions, decision, key, place, yields_to, room_for)
 
     def _push(self, env, push, why, base, memory, key, seen, protected=None):
         """Push; a push whose plan fails before anything moves gives way to the selector's
@@ -398,6 +442,8 @@ class SelectiveRearrangementAgent:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
             if kind in ("BUFFER", "RETURN") and held.yields_to:
                 memory.yielded[held.object_key] = set(held.yields_to)
+            if kind in ("BUFFER", "RETURN") and held.room_for is not None:
+                memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
             goal = _goal_index(held.object_key)
             if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
                 memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
@@ -440,12 +486,14 @@ class SelectiveRearrangementAgent:
                 best, best_overlap = i, overlap
         return best
 
-    def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg, goal_spots=None, may_intrude=True) -> list:
+    def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg, goal_spots=None, may_intrude=True,
+                   avoid=None) -> list:
         """(kind, then) pairs for the held object, best first; `then` as GRASP's argument
         (the hand yaw at release for the proposal's yaw). `goal_spots`: goal index -> the
         other goal objects' spots (`_other_goal_spots`); a turned placement that would take
         one comes after setting the object aside unless `may_intrude`, and the plan's
-        `yields_to` names the spots so left free."""
+        `yields_to` names the spots so left free. `avoid`: (x, y, radius) a buffer spot keeps
+        out of."""
         turn = place.rotation
         plan = _Plan()
         intruding = []
@@ -474,7 +522,7 @@ class SelectiveRearrangementAgent:
         # back where it was picked up (that spot is free now), unturned.
         aside = []
         if place.kind in ("PLACE", "BUFFER", "BIN"):
-            spot = self._buffer_spot(net_hm, seg, grasp)
+            spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid)
             if spot is not None:
                 aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
                              else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
@@ -536,9 +584,50 @@ class SelectiveRearrangementAgent:
         cell_area = self.grid.resolution ** 2
         return {g: float(spot[r, k].sum()) * cell_area for g, spot in goal_spots.items() if spot[r, k].any()}
 
+    def _ask_for_room(self, key, seg, segments, keys, memory) -> bool:
+        """After MAKE_ROOM_AFTER_ROUNDS decisions in a row in which no grasp of `seg` could be
+        planned, ask for its nearest tall neighbour to be moved aside (at the next decision)."""
+        rounds, moved = memory.blocked_rounds.get(key, (0, None))
+        rounds = rounds + 1 if moved == self._moved.get(key, 0) else 1
+        memory.blocked_rounds[key] = (rounds, self._moved.get(key, 0))
+        if rounds < MAKE_ROOM_AFTER_ROUNDS:
+            return False
+        neighbour = self._tall_neighbour(seg, segments, keys, memory)
+        if neighbour is None:
+            return False
+        memory.make_room[keys[neighbour]] = key
+        memory.blocked_rounds.pop(key)
+        memory.attempts[key] -= 1  # nothing was done to it
+        return True
+
+    def _tall_neighbour(self, seg, segments, keys, memory) -> int | None:
+        """The nearest segment whose outline comes within MAKE_ROOM_REACH of `seg`'s and that
+        stands tall enough to meet the hand's body over a grasp of `seg`, not one already
+        moved aside for something, nor one out of attempts."""
+        from scipy.ndimage import distance_transform_edt
+
+        reach = distance_transform_edt(~seg.mask) * self.grid.resolution
+        tall = seg.max_height / 2 + HAND_BODY_ABOVE_TCP
+        best, nearest = None, MAKE_ROOM_REACH
+        for i, s in segments.items():
+            if s is seg or s.max_height < tall or keys.get(i) in memory.aside_for or \
+                    memory.attempts.get(keys.get(i), 0) >= MAX_ATTEMPTS_PER_OBJECT or not s.mask.any():
+                continue
+            d = float(reach[s.mask].min())
+            if d <= nearest:
+                best, nearest = i, d
+        return best
+
     def _waits_for(self, key: str, nxt, memory: AgentMemory) -> bool:
-        """Whether an object that stepped aside for other goal objects still waits: one of
-        them is not at its goal yet and has attempts left."""
+        """Whether an object set aside for others still waits: for goal objects whose spots
+        its turns would have taken, until they are home or out of attempts; moved aside to make
+        room for an object, until that one has moved or is out of attempts."""
+        aside = memory.aside_for.get(key)
+        if aside is not None:
+            other, moved = aside
+            if self._moved.get(other, 0) == moved and memory.attempts.get(other, 0) < MAX_ATTEMPTS_PER_OBJECT:
+                return True
+            del memory.aside_for[key]
         pending = memory.yielded.get(key)
         if not pending:
             return False
@@ -546,9 +635,10 @@ class SelectiveRearrangementAgent:
         return any(g not in home and memory.attempts.get(f"goal:{g}", 0) < MAX_ATTEMPTS_PER_OBJECT
                    and f"goal:{g}" not in memory.deferred for g in pending)
 
-    def _buffer_spot(self, net_hm, seg, grasp):
+    def _buffer_spot(self, net_hm, seg, grasp, avoid=None):
         """The free cell nearest the object where its footprint (a disc about the grasp
-        point) clears everything on the table now and every object of the goal image."""
+        point) clears everything on the table now and every object of the goal image (and
+        keeps `avoid`'s radius from its (x, y), where given)."""
         from scipy.ndimage import distance_transform_edt
 
         mask = downsample_mask(seg.mask, 2, self.net_grid.shape)
@@ -561,6 +651,8 @@ class SelectiveRearrangementAgent:
         wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
         m = radius + WORKSPACE_MARGIN
         ok = (free >= radius + BUFFER_CLEARANCE) & (gx >= wx[0] + m) & (gx <= wx[1] - m) & (gy >= wy[0] + m) & (gy <= wy[1] - m)
+        if avoid is not None:
+            ok &= np.hypot(gx - avoid[0], gy - avoid[1]) >= avoid[2]
         if not ok.any():
             return None
         d = np.where(ok, np.hypot(gx - grasp.x, gy - grasp.y), np.inf)
