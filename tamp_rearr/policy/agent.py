@@ -18,8 +18,8 @@ changes. A PLACE is checked against the matched goal object (its centre, and the
 mask registration); a PLACE turned to dodge a limit keeps off the spots of goal objects not yet
 home, or the object is set aside and waits for them. An object that no grasp could reach in two
 decisions in a row gets room: its nearest tall neighbour (even one at its goal) is moved to a
-buffer spot and comes back once the object has moved. A plan that fails before anything moves gives way to the selector's next
-proposal in the same decision. The agent remembers where it last matched or placed each goal
+buffer spot and comes back once the object has moved. A plan that fails before anything moves
+gives way to the selector's next proposal in the same decision. The agent remembers where it last matched or placed each goal
 object, and the goal matching keeps that identity where the object's look alone would lose it
 (an object placed turned shows another side to the camera). Done: the sequencing finds nothing
 left to move (every goal object matched within tolerance and nothing else on the table), or
