@@ -681,3 +681,47 @@ def test_a_tall_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_th
     (x, y), = scene.asides  # out of the hand's way over the peach
     assert np.hypot(x - 0.60, y + 0.16) >= agent_module.MAKE_ROOM_CLEAR - 0.01
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
+
+
+class LandsOffItsGoal:
+    """A target that lands 3 cm off its goal's centre however it is placed (a mug set down by
+    its rim, its handle turned): more than the sequencing's at-goal tolerance, within the
+    paper's completion tolerance."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.mug = _segment(grid, 0, 0.40, -0.15, (200.0, 200.0, 200.0))
+        self.goal = _segment(grid, 0, 0.55, 0.10, (200.0, 200.0, 200.0))
+        self.log, self.holding = [], False
+
+    @property
+    def budget_left(self):
+        return 40 - sum(1 for e in self.log if e[1])
+
+    def goal_observation(self):
+        return "goal image"
+
+    def observe(self):
+        return "current image"
+
+    def execute(self, action, decision):
+        if action.kind == "GRASP":
+            self.holding = True
+        elif action.kind == "PLACE":
+            self.holding = False
+            self.mug = _segment(self.grid, 0, action.x - 0.03, action.y, (200.0, 200.0, 200.0))
+        self.log.append((action.kind, True))
+        return SimpleNamespace(executed=True, success=True, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        return NextObject(chosen=0, mask=self.mug.mask, current_segments=[self.mug], goal_segments=[self.goal],
+                          goal_of={0: 0}, scores={0: 0.9}, heightmap="heightmap")
+
+
+def test_a_goal_object_placed_twice_near_its_goal_is_left_there(monkeypatch):
+    # 16-20 selective episode 3 at 6ddbc8b: a mug placed by its rim was seen 2-3 cm off its
+    # goal's centre after every placement, and was picked up and put back six times.
+    agent, scene = agent_in(monkeypatch, LandsOffItsGoal, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    agent.run(scene)
+    assert [kind for kind, _ in scene.log] == ["GRASP", "PLACE"] * agent_module.MAX_GOAL_PLACEMENTS
+    assert agent.stop_reason.startswith("done")

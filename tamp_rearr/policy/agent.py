@@ -49,6 +49,14 @@ from tamp_rearr.sim.env import Action
 from tamp_rearr.sim.footprint import place as place_footprint
 
 MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
+# A goal object placed at its goal this many times and seen within SETTLE_TOLERANCE of it (the
+# paper's completion tolerance) is left there, as the oracle does: a mug placed by its rim was
+# seen 2-3 cm off its goal's centre (its handle turned) after every placement, and was picked
+# up and put back at the same spot six times (16-20 selective episode 3 at 6ddbc8b).
+MAX_GOAL_PLACEMENTS = 2
+SETTLE_TOLERANCE = 0.05  # m
+# `_act`'s answer when every object left is a settled goal object: the episode is done.
+ALL_SETTLED = "all settled"
 # Pushes spent on an occupant that grasps could not move, to free a buffered object's goal spot.
 MAX_OCCUPANT_PUSHES = 2
 # Proposals tried in one decision when planning fails before anything moves (an unreachable
@@ -147,6 +155,7 @@ class AgentMemory:
     # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
     # then): it waits until that object has moved.
     aside_for: dict = field(default_factory=dict)
+    goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -209,6 +218,11 @@ class SelectiveRearrangementAgent:
                     self.stop_reason = _nothing_left(nxt)
                     return
                 held = self._act(env, obs, nxt, memory)
+                if held == ALL_SETTLED:
+                    self.stop_reason = ("done: every goal object matched at or near its goal (those off it by more "
+                                        f"than {AT_GOAL_TOLERANCE * 100:.0f} cm placed there {MAX_GOAL_PLACEMENTS} "
+                                        "times already), nothing else on the table")
+                    return
                 if held is False:
                     self.stop_reason = ("gave up: every object left has had its share of attempts or waits for a "
                                         "goal spot that nothing can clear")
@@ -262,8 +276,10 @@ class SelectiveRearrangementAgent:
             memory.history(keys[i]).last_xy = segments[i].world_xy
         eligible = [i for i in order
                     if memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT and keys[i] not in memory.deferred]
+        settled = {i for i in order if self._settled(keys[i], segments[i], nxt, memory)}
+        eligible = [i for i in eligible if i not in settled]
         if not eligible:
-            return False
+            return ALL_SETTLED if settled and all(i in settled for i in order) else False
         fresh = [i for i in eligible if keys[i] not in memory.grasp_blocked]
         passing_over = bool(fresh) and len(memory.grasp_blocked) < MAX_GRASP_BLOCKED
         index = fresh[0] if passing_over else eligible[0]
@@ -442,6 +458,8 @@ class SelectiveRearrangementAgent:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
             if kind in ("BUFFER", "RETURN") and held.yields_to:
                 memory.yielded[held.object_key] = set(held.yields_to)
+            if kind in ("PLACE", "PLACE_TURNED"):
+                memory.goal_placements[held.object_key] = memory.goal_placements.get(held.object_key, 0) + 1
             if kind in ("BUFFER", "RETURN") and held.room_for is not None:
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
             goal = _goal_index(held.object_key)
@@ -583,6 +601,16 @@ class SelectiveRearrangementAgent:
         r, k = r[inside], k[inside]
         cell_area = self.grid.resolution ** 2
         return {g: float(spot[r, k].sum()) * cell_area for g, spot in goal_spots.items() if spot[r, k].any()}
+
+    @staticmethod
+    def _settled(key, seg, nxt, memory) -> bool:
+        """A goal object placed at its goal MAX_GOAL_PLACEMENTS times, seen within
+        SETTLE_TOLERANCE of its goal object's centre: left where it is."""
+        goal = nxt.goal_of.get(seg.index)
+        if goal is None or memory.goal_placements.get(key, 0) < MAX_GOAL_PLACEMENTS:
+            return False
+        centre = next((g.world_xy for g in nxt.goal_segments if g.index == goal), None)
+        return centre is not None and float(np.hypot(*np.subtract(seg.world_xy, centre))) <= SETTLE_TOLERANCE
 
     def _ask_for_room(self, key, seg, segments, keys, memory) -> bool:
         """After MAKE_ROOM_AFTER_ROUNDS decisions in a row in which no grasp of `seg` could be
