@@ -19,9 +19,9 @@ mask registration); a PLACE turned to dodge a limit keeps off the spots of goal 
 home, or the object is set aside and waits for them. An object that no grasp could reach in two
 decisions in a row gets room: its nearest tall neighbour (even one at its goal) is moved to a
 buffer spot and comes back once the object has moved. A plan that fails before anything moves
-gives way to the selector's next proposal in the same decision. The agent remembers where it last matched or placed each goal
-object, and the goal matching keeps that identity where the object's look alone would lose it
-(an object placed turned shows another side to the camera). Done: the sequencing finds nothing
+gives way to the selector's next proposal in the same decision. The agent remembers where it
+last matched or placed each goal object, and the goal matching keeps that identity where the
+object's look alone would lose it (an object placed turned shows another side to the camera). Done: the sequencing finds nothing
 left to move (every goal object matched within tolerance and nothing else on the table), or
 the step budget (executed actions) is spent, or every object left has had its attempts or
 waits. With nothing left to move but a goal object nowhere in view, it stops and says so.
@@ -378,11 +378,12 @@ class SelectiveRearrangementAgent:
                 place = place_for(occupant, seg, grasp)
         history = memory.history(key)
         goal = _goal_index(key)
+        goal_spots = self._other_goal_spots(goal, nxt)
         avoid = None
         if room_for is not None and memory.history(room_for).last_xy is not None:
             avoid = (*memory.history(room_for).last_xy, MAKE_ROOM_CLEAR)
         for _ in range(MAX_PLANS_PER_DECISION):
-            plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=self._other_goal_spots(goal, nxt),
+            plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
                                    may_intrude=key in memory.yielded, avoid=avoid)
             if plan[0][0] == "RETURN":
                 # Its goal spot is taken and no buffer spot is free: picking it up would only
@@ -420,7 +421,7 @@ class SelectiveRearrangementAgent:
             give_way(key)
             return None
         history.grasp_failures = history.plan_failures = 0
-        memory.whereabouts.pop(_goal_index(key), None)  # in the hand now, not where it was
+        memory.whereabouts.pop(goal, None)  # in the hand now, not where it was
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
         yields_to = frozenset(int(g) for g in getattr(plan, "yields_to", ()))
@@ -577,7 +578,7 @@ class SelectiveRearrangementAgent:
         if goal is None:
             return None
         cells = int(np.ceil(GOAL_SPOT_ROOM / self.grid.resolution))
-        home = {nxt.goal_of.get(i) for i in nxt.at_goal}
+        home = _home_goals(nxt)
         spots = {}
         for g in nxt.goal_segments:
             if g.index == goal or g.index in home:
@@ -659,7 +660,7 @@ class SelectiveRearrangementAgent:
         pending = memory.yielded.get(key)
         if not pending:
             return False
-        home = {nxt.goal_of.get(i) for i in nxt.at_goal}
+        home = _home_goals(nxt)
         return any(g not in home and memory.attempts.get(f"goal:{g}", 0) < MAX_ATTEMPTS_PER_OBJECT
                    and f"goal:{g}" not in memory.deferred for g in pending)
 
@@ -717,6 +718,11 @@ def _turned_offset(seg, grasp, turn: float) -> np.ndarray:
     """Where the object's seen centre lies from the TCP once the object, held at the grasp
     point, has turned by `turn`."""
     return place_footprint(np.subtract(seg.world_xy, (grasp.x, grasp.y))[None], 0.0, 0.0, turn)[0]
+
+
+def _home_goals(nxt) -> set:
+    """Goal indices of the goal objects matched at their goal."""
+    return {nxt.goal_of.get(i) for i in nxt.at_goal}
 
 
 def _home_cells(nxt) -> np.ndarray | None:
