@@ -219,7 +219,17 @@ def test_a_goal_placement_that_cannot_be_planned_is_tried_turned_before_the_obje
     assert scene.done and len([e for e in scene.log if e[0] == "GRASP"]) == 1
 
 
-class BlockedThenFree:
+class StillImages:
+    """The env's images for a scripted scene, which perception does not look at."""
+
+    def goal_observation(self):
+        return "goal image"
+
+    def observe(self):
+        return "current image"
+
+
+class BlockedThenFree(StillImages):
     """Two non-targets: the sequenced one has no grasp the arm can plan (neighbours in the way),
     the next in the sequencer's order has."""
 
@@ -231,12 +241,6 @@ class BlockedThenFree:
     @property
     def budget_left(self):
         return 30 - sum(1 for e in self.log if e[2])
-
-    def goal_observation(self):
-        return "goal image"
-
-    def observe(self):
-        return "current image"
 
     def execute(self, action, decision):
         on_blocked = np.hypot(action.x - self.blocked.world_xy[0], action.y - self.blocked.world_xy[1]) < 0.05
@@ -513,7 +517,7 @@ def _bar(grid, index, x, y, color, half_length=0.10, half_width=0.012):
     return replace(seg, mask=mask, area=int(mask.sum()), axes=(2 * half_length, 2 * half_width))
 
 
-class LongToolBesideAGoal:
+class LongToolBesideAGoal(StillImages):
     """A long target whose goal cannot be placed at the goal's yaw (the joint limits), and a
     second target whose goal spot lies beside the tool's goal, where the tool's far end swings
     when it is turned by +20 or +45 degrees. Sequencing prefers the tool throughout."""
@@ -528,12 +532,6 @@ class LongToolBesideAGoal:
     @property
     def budget_left(self):
         return 60 - sum(1 for e in self.log if e[3])
-
-    def goal_observation(self):
-        return "goal image"
-
-    def observe(self):
-        return "current image"
 
     def execute(self, action, decision):
         executed = True
@@ -613,7 +611,7 @@ def test_the_spot_of_a_goal_object_already_home_is_left_to_the_planner(monkeypat
     assert agent._other_goal_spots(0, scene.next_object()) == {}
 
 
-class BoxedInBesideAHomeBox:
+class BoxedInBesideAHomeBox(StillImages):
     """A non-target that no grasp can reach while a tall box stands at its goal 3.8 cm away
     (the hand's body would meet the box); with the box elsewhere, it is grasped at once."""
 
@@ -626,12 +624,6 @@ class BoxedInBesideAHomeBox:
     @property
     def budget_left(self):
         return 40 - sum(1 for e in self.log if e[3])
-
-    def goal_observation(self):
-        return "goal image"
-
-    def observe(self):
-        return "current image"
 
     def _box_home(self):
         return np.hypot(*np.subtract(self.box.world_xy, self.box_goal.world_xy)) < 0.01
@@ -683,7 +675,7 @@ def test_a_tall_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_th
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
 
 
-class LandsOffItsGoal:
+class LandsOffItsGoal(StillImages):
     """A target that lands 3 cm off its goal's centre however it is placed (a mug set down by
     its rim, its handle turned): more than the sequencing's at-goal tolerance, within the
     paper's completion tolerance."""
@@ -697,12 +689,6 @@ class LandsOffItsGoal:
     @property
     def budget_left(self):
         return 40 - sum(1 for e in self.log if e[1])
-
-    def goal_observation(self):
-        return "goal image"
-
-    def observe(self):
-        return "current image"
 
     def execute(self, action, decision):
         if action.kind == "GRASP":

@@ -247,33 +247,24 @@ def test_push_moves_the_object_it_hits(cell):
     assert world.planar_pose("tomato_soup_can").x > 0.52
 
 
-def test_a_push_is_refused_where_the_hand_would_sweep_a_tall_neighbour_over(cell):
+@pytest.mark.parametrize("neighbour, pose", [
     # The hand's body, 20 cm wide across the push and 8 cm up at push height, passes over a
     # low object's neighbours but not a standing sugar box (17.5 cm) beside the stroke.
-    world, models, robot = cell
-    reset(world, robot, {"tomato_soup_can": PlanarPose(0.50, 0.0, 0.0, 0.0),
-                         "sugar_box": PlanarPose(0.52, 0.085, 0.0, 0.0)})
-    before = world.planar_pose("sugar_box")
-    out = robot.push(0.40, 0.0, 0.0)
-    assert not out.executed and "the hand (not the fingers) would hit" in out.reason, out.reason
-    world.advance(0.2)
-    after = world.planar_pose("sugar_box")
-    assert np.hypot(after.x - before.x, after.y - before.y) < 0.002 and world.tilt("sugar_box") < 0.05
-
-
-def test_a_tall_neighbour_the_stroke_only_grazes_still_counts_against_the_hand(cell):
+    ("sugar_box", PlanarPose(0.52, 0.085, 0.0, 0.0)),
     # A standing mustard bottle (17.5 cm) just ahead of the push's start and beside it, its
     # outline 1.2 cm from the stroke's line: the fingers would at most brush it, but the hand's
     # body sweeps it over. (16-20 selective episode 3: such a bottle, counted as pushed, fell.)
+    ("mustard_bottle", PlanarPose(0.438, 0.012 + 0.0425, 0.0, np.pi / 2)),
+], ids=["beside the stroke", "grazed by the stroke"])
+def test_a_push_is_refused_where_the_hand_would_sweep_a_tall_neighbour_over(cell, neighbour, pose):
     world, models, robot = cell
-    reset(world, robot, {"tomato_soup_can": PlanarPose(0.50, 0.0, 0.0, 0.0),
-                         "mustard_bottle": PlanarPose(0.438, 0.012 + 0.0425, 0.0, np.pi / 2)})
-    before = world.planar_pose("mustard_bottle")
+    reset(world, robot, {"tomato_soup_can": PlanarPose(0.50, 0.0, 0.0, 0.0), neighbour: pose})
+    before = world.planar_pose(neighbour)
     out = robot.push(0.40, 0.0, 0.0)
     assert not out.executed and "the hand (not the fingers) would hit" in out.reason, out.reason
     world.advance(0.2)
-    after = world.planar_pose("mustard_bottle")
-    assert np.hypot(after.x - before.x, after.y - before.y) < 0.002 and world.tilt("mustard_bottle") < 0.05
+    after = world.planar_pose(neighbour)
+    assert np.hypot(after.x - before.x, after.y - before.y) < 0.002 and world.tilt(neighbour) < 0.05
 
 
 def test_unreachable_targets_are_failed_outcomes_not_exceptions(cell):
