@@ -711,3 +711,67 @@ def test_a_goal_object_placed_twice_near_its_goal_is_left_there(monkeypatch):
     agent.run(scene)
     assert [kind for kind, _ in scene.log] == ["GRASP", "PLACE"] * agent_module.MAX_GOAL_PLACEMENTS
     assert agent.stop_reason.startswith("done")
+
+
+class OffItsGoalAndBoxedIn(StillImages):
+    """A target seen `offset` from its goal whose grasps the arm cannot plan; a push of it would
+    execute (and carry it off in whatever direction had free space)."""
+
+    def __init__(self, grid, offset):
+        self.target = _segment(grid, 0, 0.55 + offset, 0.10, (200.0, 40.0, 40.0))
+        self.goal = _segment(grid, 0, 0.55, 0.10, (200.0, 40.0, 40.0))
+        self.log, self.holding = [], False
+
+    @property
+    def budget_left(self):
+        return 20 - sum(1 for e in self.log if e[1])
+
+    def execute(self, action, decision):
+        executed = action.kind != "GRASP"
+        self.log.append((action.kind, executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        return NextObject(chosen=0, mask=self.target.mask, current_segments=[self.target], goal_segments=[self.goal],
+                          goal_of={0: 0}, scores={0: 0.9}, heightmap="heightmap")
+
+
+class GraspsThenPushesUnlessGraspOnly(GraspsThenPushes):
+    """GraspsThenPushes that keeps to grasps when told to (force="GRASP"), as both selectors do."""
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        if force == "GRASP":
+            return Proposal("GRASP", seg.world_xy[0], seg.world_xy[1], 0.03, 0.3 * history.plan_failures,
+                            "scripted"), {"proposal": "GRASP"}
+        return super().decide(hm, net_hm, seg, history, force, protected)
+
+
+@pytest.mark.parametrize("offset, pushed", [(0.03, False), (0.08, True)])
+def test_a_goal_object_near_its_goal_is_grasped_never_pushed(monkeypatch, offset, pushed):
+    # 16-20 swaps episode 3 at 6ddbc8b: a flat screwdriver nudged a few cm off its goal had a
+    # push chosen for it, which carried it 7.7 cm from its goal; the episode was lost. Within
+    # the completion tolerance it is only grasped; farther off, a push may free it as before.
+    agent, scene = agent_in(monkeypatch, OffItsGoalAndBoxedIn, GraspsThenPushesUnlessGraspOnly(), "PLACE",
+                            place_xy=(0.55, 0.10), offset=offset)
+    agent.run(scene)
+    assert any(kind == "PUSH" for kind, _ in scene.log) == pushed, scene.log
+    assert any(kind == "GRASP" for kind, _ in scene.log)
+
+
+def test_pushes_keep_out_of_goal_objects_near_their_goal_as_out_of_those_at_it(monkeypatch):
+    selector = RecordingPushes()
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    agent.actions = selector
+    grid = HeightmapGrid.for_world(agent.scenario.world)
+    near = _segment(grid, 2, 0.43, 0.15, (40.0, 200.0, 40.0))  # 3 cm off its goal
+    far = _segment(grid, 3, 0.30, -0.20, (200.0, 200.0, 40.0))  # 12 cm off its goal
+    goals = [scene.goal, _segment(grid, 1, 0.40, 0.15, (40.0, 200.0, 40.0)),
+             _segment(grid, 2, 0.30, -0.08, (200.0, 200.0, 40.0))]
+    nxt = NextObject(chosen=0, mask=scene.target.mask, current_segments=[scene.target, scene.occupant, near, far],
+                     goal_segments=goals, goal_of={0: 0, 1: None, 2: 1, 3: 2}, scores={0: 0.9, 1: 0.5},
+                     heightmap="heightmap")
+    agent.trace, agent._moved, agent._sites = [], {}, []
+    from tamp_rearr.policy.agent import AgentMemory
+
+    agent._act(scene, "current image", nxt, AgentMemory())
+    assert selector.protected and all(np.array_equal(p, near.mask) for p in selector.protected)

@@ -18,7 +18,8 @@ changes. A PLACE is checked against the matched goal object (its centre, and the
 mask registration); a PLACE turned to dodge a limit keeps off the spots of goal objects not yet
 home, or the object is set aside and waits for them. An object that no grasp could reach in two
 decisions in a row gets room: its nearest tall neighbour (even one at its goal) is moved to a
-buffer spot and comes back once the object has moved. A plan that fails before anything moves
+buffer spot and comes back once the object has moved. A goal object seen within 5 cm of its
+goal is grasped, never pushed, and pushes of other objects keep out of it. A plan that fails before anything moves
 gives way to the selector's next proposal in the same decision. The agent remembers where it
 last matched or placed each goal object, and the goal matching keeps that identity where the
 object's look alone would lose it (an object placed turned shows another side to the camera). Done: the sequencing finds nothing
@@ -55,6 +56,10 @@ MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left
 # up and put back at the same spot six times (16-20 selective episode 3 at 6ddbc8b).
 MAX_GOAL_PLACEMENTS = 2
 SETTLE_TOLERANCE = 0.05  # m
+# A goal object seen within SETTLE_TOLERANCE of its goal is grasped, never pushed (a push carries
+# it 7 cm in a direction chosen for free space, not for its goal), and pushes of other objects
+# keep out of it as out of those at their goal: a flat screwdriver nudged 2-3 cm off its goal
+# was pushed 7.7 cm from it, and the episode was lost (16-20 swaps episode 3 at 6ddbc8b).
 # `_act`'s answer when every object left is a settled goal object: the episode is done.
 ALL_SETTLED = "all settled"
 # Pushes spent on an occupant that grasps could not move, to free a buffered object's goal spot.
@@ -315,7 +320,9 @@ class SelectiveRearrangementAgent:
         net_hm = make_heightmap(obs, self.net_grid)
         home = _home_cells(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
-        action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key), protected=home)
+        force = _grasp_only(seg, nxt)
+        action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key), force=force,
+                                          protected=home)
         if action is None:
             return None
         if action.kind == "PUSH" and room_for is not None:
@@ -369,7 +376,9 @@ class SelectiveRearrangementAgent:
                 oseg = segments[occupant]
                 base = {**base, "chosen_segment": int(occupant), "object_key": okey,
                         "redirected_from": int(index), "why": "clear the goal spot of the sequenced object first"}
-                action, why = self.actions.decide(nxt.heightmap, net_hm, oseg, memory.history(okey), protected=home)
+                force = _grasp_only(oseg, nxt)
+                action, why = self.actions.decide(nxt.heightmap, net_hm, oseg, memory.history(okey), force=force,
+                                                  protected=home)
                 if action is None:
                     return None
                 if action.kind == "PUSH":
@@ -405,7 +414,7 @@ class SelectiveRearrangementAgent:
             if record.executed or env.budget_left <= 0:
                 return None  # the hand went down and came back empty: look again
             # Planning failed before anything moved: the selector's next proposal, same image.
-            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history, protected=home)
+            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history, force=force, protected=home)
             if action is None:
                 give_way(key)
                 return None
@@ -607,11 +616,7 @@ class SelectiveRearrangementAgent:
     def _settled(key, seg, nxt, memory) -> bool:
         """A goal object placed at its goal MAX_GOAL_PLACEMENTS times, seen within
         SETTLE_TOLERANCE of its goal object's centre: left where it is."""
-        goal = nxt.goal_of.get(seg.index)
-        if goal is None or memory.goal_placements.get(key, 0) < MAX_GOAL_PLACEMENTS:
-            return False
-        centre = next((g.world_xy for g in nxt.goal_segments if g.index == goal), None)
-        return centre is not None and float(np.hypot(*np.subtract(seg.world_xy, centre))) <= SETTLE_TOLERANCE
+        return memory.goal_placements.get(key, 0) >= MAX_GOAL_PLACEMENTS and _near_goal(seg, nxt)
 
     def _ask_for_room(self, key, seg, segments, keys, memory) -> bool:
         """After MAKE_ROOM_AFTER_ROUNDS decisions in a row in which no grasp of `seg` could be
@@ -725,11 +730,30 @@ def _home_goals(nxt) -> set:
     return {nxt.goal_of.get(i) for i in nxt.at_goal}
 
 
+def _goal_offset(seg, nxt) -> float | None:
+    """How far (m) the segment's centre lies from its matched goal object's centre (None: no match)."""
+    goal = nxt.goal_of.get(seg.index)
+    centre = next((g.world_xy for g in nxt.goal_segments if g.index == goal), None) if goal is not None else None
+    return None if centre is None else float(np.hypot(*np.subtract(seg.world_xy, centre)))
+
+
+def _near_goal(seg, nxt) -> bool:
+    """Whether a goal object is seen within SETTLE_TOLERANCE of its goal."""
+    offset = _goal_offset(seg, nxt)
+    return offset is not None and offset <= SETTLE_TOLERANCE
+
+
+def _grasp_only(seg, nxt) -> str | None:
+    """The selector's `force` for an object: "GRASP" for a goal object near its goal, else None."""
+    return "GRASP" if _near_goal(seg, nxt) else None
+
+
 def _home_cells(nxt) -> np.ndarray | None:
-    """Heightmap cells of the objects matched at their goal, which pushes keep out of (None: none)."""
+    """Heightmap cells of the objects at or near their goal (matched within SETTLE_TOLERANCE),
+    which pushes keep out of (None: none)."""
     home = None
     for s in nxt.current_segments:
-        if s.index in nxt.at_goal:
+        if s.index in nxt.at_goal or _near_goal(s, nxt):
             home = s.mask.copy() if home is None else home | s.mask
     return home
 
