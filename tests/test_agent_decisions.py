@@ -775,3 +775,85 @@ def test_pushes_keep_out_of_goal_objects_near_their_goal_as_out_of_those_at_it(m
 
     agent._act(scene, "current image", nxt, AgentMemory())
     assert selector.protected and all(np.array_equal(p, near.mask) for p in selector.protected)
+
+
+class CrowdedGoalSpot(StillImages):
+    """A target whose goal spot lies 3.8 cm from a tall box standing at its own goal: no
+    placement at the target's goal can be planned while the box is there (the hand meets it),
+    anywhere else can."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.target_goal = _segment(grid, 0, 0.55, 0.10, (200.0, 40.0, 40.0))
+        self.box_goal = replace(_segment(grid, 1, 0.55, 0.17, (40.0, 40.0, 200.0)), max_height=0.09)
+        self.where = {"target": (0.40, -0.15), "box": self.box_goal.world_xy}
+        self.log, self.holding, self.asides = [], None, []
+
+    @property
+    def budget_left(self):
+        return 40 - sum(1 for e in self.log if e[3])
+
+    def _at(self, what, goal):
+        return np.hypot(*np.subtract(self.where[what], goal.world_xy)) < 0.01
+
+    def execute(self, action, decision):
+        near = lambda xy: np.hypot(action.x - xy[0], action.y - xy[1]) < 0.03  # noqa: E731
+        executed, what = True, self.holding
+        if action.kind == "GRASP":
+            what = next((w for w, xy in self.where.items() if near(xy)), None)
+            self.holding = what
+        elif action.kind == "PLACE":
+            executed = not (what == "target" and near(self.target_goal.world_xy) and self._at("box", self.box_goal))
+            if executed:
+                self.where[what], self.holding = (action.x, action.y), None
+                if what == "box" and not self._at("box", self.box_goal):
+                    self.asides.append((action.x, action.y))
+        reason = "placed" if executed else "a neighbour is in the way of the place (the hand or the held object would hit it)"
+        self.log.append((action.kind, what, decision.get("why"), executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision, reason=reason)
+
+    def next_object(self, *args, **kwargs):
+        target = _segment(self.grid, 0, *self.where["target"], (200.0, 40.0, 40.0))
+        box = replace(_segment(self.grid, 1, *self.where["box"], (40.0, 40.0, 200.0)), max_height=0.09)
+        at_goal = {i for i, (w, g) in enumerate((("target", self.target_goal), ("box", self.box_goal))) if self._at(w, g)}
+        left = [i for i in (0, 1) if i not in at_goal]
+        return NextObject(chosen=left[0] if left else None, mask=target.mask, current_segments=[target, box],
+                          goal_segments=[self.target_goal, self.box_goal], goal_of={0: 0, 1: 1}, at_goal=at_goal,
+                          scores={i: 0.9 - 0.4 * i for i in left}, heightmap="heightmap")
+
+
+def test_a_neighbour_in_the_way_of_a_goal_placement_is_moved_aside_and_comes_back(monkeypatch):
+    # 16-20 selective episode 4 at 6ddbc8b: a banana was refused at its goal's yaw and all six
+    # turns between neighbours placed before it, and set aside three times.
+    agent, scene = agent_in(monkeypatch, CrowdedGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    refused = [e for e in scene.log if not e[3]]
+    assert len(refused) == 1 + len(agent_module.PLACE_TURNS_DEG)  # the goal's yaw and every turn, once
+    assert done == [("GRASP", "target"), ("PLACE", "target"),  # set aside
+                    ("GRASP", "box"), ("PLACE", "box"),  # out of the way
+                    ("GRASP", "target"), ("PLACE", "target"),  # home
+                    ("GRASP", "box"), ("PLACE", "box")], scene.log  # home again
+    (x, y), = scene.asides
+    assert np.hypot(x - 0.55, y - 0.10) >= agent_module.MAKE_ROOM_CLEAR - 0.01
+    assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
+    assert agent.stop_reason.startswith("done")
+
+
+def test_room_is_not_asked_back_of_an_object_that_made_room_nor_twice_of_one_neighbour(monkeypatch):
+    # Two goal spots too close for the hand to fill both would otherwise send their objects
+    # aside for each other in turn until the step budget was gone.
+    from tamp_rearr.policy.agent import AgentMemory
+
+    agent, scene = agent_in(monkeypatch, CrowdedGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    nxt = scene.next_object()
+    segments = {s.index: s for s in nxt.current_segments}
+    keys = {0: "goal:0", 1: "goal:1"}
+    ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0, segments,  # noqa: E731
+                                                     keys, memory, near=agent_module.PLACE_ROOM_REACH)
+    assert ask(AgentMemory()) == 1
+    assert ask(AgentMemory(room_asked={"goal:0": {"goal:1"}})) is None  # asked once already
+    assert ask(AgentMemory(room_asked={"goal:1": {"goal:0"}})) is None  # the box made room for the target

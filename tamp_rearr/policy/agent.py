@@ -8,24 +8,26 @@ from the pre-grasp image and the grasp cell, before grasping, so that the grasp'
 grasp, PLACE (the goal spot is free), BUFFER (matched, but another object sits on the goal
 spot) or DISCARD (no match: not in the goal). Then replan from a fresh image.
 
-Swaps: when the placer finds the chosen object's goal spot occupied, the agent first turns
-to the occupant (the segment under the matched footprint), once; if that one is itself
-blocked (a cycle), the object goes to a buffer spot (free in the current image and clear of
-every goal-image object) and comes home once its spot is clear, which the sequencing sees as
-"not at its goal yet". An object whose spot stays blocked by something no grasp moves (after
-two pushes of it), or whose spot is taken while no buffer spot is free, waits until the scene
-changes. A PLACE is checked against the matched goal object (its centre, and the turn by
-mask registration); a PLACE turned to dodge a limit keeps off the spots of goal objects not yet
+Swaps: when the placer finds the chosen object's goal spot occupied, the agent first turns to
+the occupant (the segment under the matched footprint), once; if that one is itself blocked (a
+cycle), the object goes to a buffer spot (free in the current image and clear of every
+goal-image object) and comes home once its spot is clear, which the sequencing sees as "not at
+its goal yet". An object whose spot stays blocked by something no grasp moves (after two pushes
+of it), or whose spot is taken while no buffer spot is free, waits until the scene changes. A
+PLACE is checked against the matched goal object (its centre, and the turn by mask
+registration); a PLACE turned to dodge a limit keeps off the spots of goal objects not yet
 home, or the object is set aside and waits for them. An object that no grasp could reach in two
 decisions in a row gets room: its nearest tall neighbour (even one at its goal) is moved to a
-buffer spot and comes back once the object has moved. A goal object seen within 5 cm of its
-goal is grasped, never pushed, and pushes of other objects keep out of it. A plan that fails before anything moves
+buffer spot and comes back once the object has moved; so does a neighbour in the way of every
+placement at an object's goal. A goal object seen within 5 cm of its goal is grasped, never
+pushed, and pushes of other objects keep out of it. A plan that fails before anything moves
 gives way to the selector's next proposal in the same decision. The agent remembers where it
 last matched or placed each goal object, and the goal matching keeps that identity where the
-object's look alone would lose it (an object placed turned shows another side to the camera). Done: the sequencing finds nothing
-left to move (every goal object matched within tolerance and nothing else on the table), or
-the step budget (executed actions) is spent, or every object left has had its attempts or
-waits. With nothing left to move but a goal object nowhere in view, it stops and says so.
+object's look alone would lose it (an object placed turned shows another side to the camera).
+Done: the sequencing finds nothing left to move (every goal object matched within tolerance and
+nothing else on the table), or the step budget (executed actions) is spent, or every object
+left has had its attempts or waits. With nothing left to move but a goal object nowhere in
+view, it stops and says so.
 
 The agent sees the world only through the `Env` interface (observe, goal_observation,
 execute, holding, budget_left); every decision goes into its step's `StepRecord.decision`.
@@ -87,6 +89,14 @@ MAKE_ROOM_AFTER_ROUNDS = 2
 HAND_BODY_ABOVE_TCP = 0.05  # m
 MAKE_ROOM_REACH = 0.07  # m
 MAKE_ROOM_CLEAR = 0.15  # m
+# Room at the goal: a goal object set aside because every placement at its goal met a neighbour
+# gets room the same way; the neighbour is the nearest one tall enough for the hand's body within
+# MAKE_ROOM_REACH of the goal spot, or any within PLACE_ROOM_REACH of it (the held object itself
+# would meet it going down). A banana was refused at its goal's yaw and all six turns between
+# neighbours placed before it, and set aside three times (16-20 selective episode 4 at 6ddbc8b).
+# Room is asked of one neighbour once per object, and never of one that this object made room
+# for: two goal spots too close for the hand to fill both would otherwise trade places for ever.
+PLACE_ROOM_REACH = 0.02  # m
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
 # at least this, and better than the overlap at the placer's turn by the margin.
@@ -116,6 +126,7 @@ class HeldPlan:
     # when the object is set aside instead, it waits for them (AgentMemory.yielded).
     yields_to: frozenset = frozenset()
     room_for: str | None = None  # the key of the object this one is moved aside for
+    crowded: bool = False  # a placement at the goal was refused: a neighbour in the way
 
 
 @dataclass
@@ -155,8 +166,10 @@ class AgentMemory:
     # Object key -> (decisions in a row in which none of its grasps could be planned, its
     # executed grasps and pushes then): when to make room for it.
     blocked_rounds: dict = field(default_factory=dict)
-    # Neighbour key -> the key of the object it is to make room for (taken at the next decision).
+    # Neighbour key -> (the key of the object it is to make room for, the (x, y) to keep clear of:
+    # the object's, or its goal spot's) (taken at the next decision).
     make_room: dict = field(default_factory=dict)
+    room_asked: dict = field(default_factory=dict)  # object key -> neighbour keys asked to make room
     # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
     # then): it waits until that object has moved.
     aside_for: dict = field(default_factory=dict)
@@ -290,10 +303,10 @@ class SelectiveRearrangementAgent:
         index = fresh[0] if passing_over else eligible[0]
         key = keys[index]
         # A neighbour asked to make room for a boxed-in object goes first, to a buffer spot.
-        room_for = None
+        room_for = room_xy = None
         for i in segments:
             if keys[i] in memory.make_room and memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT:
-                index, key, room_for = i, keys[i], memory.make_room[keys[i]]
+                index, key, (room_for, room_xy) = i, keys[i], memory.make_room[keys[i]]
                 break
         memory.make_room.clear()  # a request for a neighbour not seen now lapses
 
@@ -388,9 +401,7 @@ class SelectiveRearrangementAgent:
         history = memory.history(key)
         goal = _goal_index(key)
         goal_spots = self._other_goal_spots(goal, nxt)
-        avoid = None
-        if room_for is not None and memory.history(room_for).last_xy is not None:
-            avoid = (*memory.history(room_for).last_xy, MAKE_ROOM_CLEAR)
+        avoid = None if room_xy is None else (*room_xy, MAKE_ROOM_CLEAR)
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
                                    may_intrude=key in memory.yielded, avoid=avoid)
@@ -464,6 +475,9 @@ class SelectiveRearrangementAgent:
             return None
         action, why, kind = held.actions.pop(0)
         record = self._execute(env, action, {**held.decision, "action": action.kind, "why": why}, held.place)
+        if kind in ("PLACE", "PLACE_TURNED") and not record.executed and \
+                "neighbour is in the way" in getattr(record, "reason", ""):
+            held.crowded = True
         if record.success:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
             if kind in ("BUFFER", "RETURN") and held.yields_to:
@@ -472,6 +486,8 @@ class SelectiveRearrangementAgent:
                 memory.goal_placements[held.object_key] = memory.goal_placements.get(held.object_key, 0) + 1
             if kind in ("BUFFER", "RETURN") and held.room_for is not None:
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
+            if kind in ("BUFFER", "RETURN") and held.crowded and held.room_for is None:
+                self._ask_for_room_at_goal(held, memory)
             goal = _goal_index(held.object_key)
             if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
                 memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
@@ -626,29 +642,55 @@ class SelectiveRearrangementAgent:
         memory.blocked_rounds[key] = (rounds, self._moved.get(key, 0))
         if rounds < MAKE_ROOM_AFTER_ROUNDS:
             return False
-        neighbour = self._tall_neighbour(seg, segments, keys, memory)
+        neighbour = self._neighbour_in_the_way(key, seg.mask, seg.max_height, seg.index, segments, keys, memory)
         if neighbour is None:
             return False
-        memory.make_room[keys[neighbour]] = key
+        self._make_room(keys[neighbour], key, seg.world_xy, memory)
         memory.blocked_rounds.pop(key)
         memory.attempts[key] -= 1  # nothing was done to it
         return True
 
-    def _tall_neighbour(self, seg, segments, keys, memory) -> int | None:
-        """The nearest segment whose outline comes within MAKE_ROOM_REACH of `seg`'s and that
-        stands tall enough to meet the hand's body over a grasp of `seg`, not one already
-        moved aside for something, nor one out of attempts."""
+    def _ask_for_room_at_goal(self, held: HeldPlan, memory) -> None:
+        """The held goal object was set aside after every placement at its goal met a
+        neighbour: ask for the neighbour in the way of its goal spot (in the image it was
+        picked up from, where the neighbours stand as they do now) to be moved aside."""
+        nxt = getattr(self, "_nxt", None)
+        goal = _goal_index(held.object_key)
+        spot = None if nxt is None else next((g for g in nxt.goal_segments if g.index == goal), None)
+        own = held.decision.get("chosen_segment")
+        segments = {} if nxt is None else {s.index: s for s in nxt.current_segments}
+        if spot is None or own not in segments:
+            return
+        keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
+        neighbour = self._neighbour_in_the_way(held.object_key, spot.mask, segments[own].max_height, own, segments,
+                                               keys, memory, near=PLACE_ROOM_REACH)
+        if neighbour is not None:
+            self._make_room(keys[neighbour], held.object_key, spot.world_xy, memory)
+
+    @staticmethod
+    def _make_room(neighbour: str, key: str, xy, memory) -> None:
+        memory.make_room[neighbour] = (key, tuple(float(v) for v in xy))
+        memory.room_asked.setdefault(key, set()).add(neighbour)
+
+    def _neighbour_in_the_way(self, key, mask, height, own, segments, keys, memory, near=0.0) -> int | None:
+        """The nearest segment (other than `own`, the object's) whose outline comes within
+        MAKE_ROOM_REACH of `mask` and that stands tall enough to meet the hand's body over an
+        object `height` tall held or grasped there, or comes within `near` of it at any height;
+        not one already moved aside for something, out of attempts, asked to make room for this
+        object before, or one this object made room for."""
         from scipy.ndimage import distance_transform_edt
 
-        reach = distance_transform_edt(~seg.mask) * self.grid.resolution
-        tall = seg.max_height / 2 + HAND_BODY_ABOVE_TCP
-        best, nearest = None, MAKE_ROOM_REACH
+        reach = distance_transform_edt(~mask) * self.grid.resolution
+        tall = height / 2 + HAND_BODY_ABOVE_TCP
+        best, nearest = None, np.inf
         for i, s in segments.items():
-            if s is seg or s.max_height < tall or keys.get(i) in memory.aside_for or \
-                    memory.attempts.get(keys.get(i), 0) >= MAX_ATTEMPTS_PER_OBJECT or not s.mask.any():
+            k = keys.get(i)
+            if i == own or not s.mask.any() or k in memory.aside_for or \
+                    memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or \
+                    k in memory.room_asked.get(key, ()) or key in memory.room_asked.get(k, ()):
                 continue
             d = float(reach[s.mask].min())
-            if d <= nearest:
+            if d < nearest and ((s.max_height >= tall and d <= MAKE_ROOM_REACH) or d <= near):
                 best, nearest = i, d
         return best
 
