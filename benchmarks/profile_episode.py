@@ -1,14 +1,15 @@
 """Where an episode's time goes: the agent on one benchmark episode, under cProfile.
 
     python benchmarks/profile_episode.py scenarios/table2_16to20_clutter_selective.yaml \
-        [--episode 1] [--budget 12] [--top 20]
+        [--episode 1] [--budget 12] [--top 20] [--no-sleeping]
 
 Runs the learned agent on episode `--episode` of the scenario with the step budget set to
 `--budget` executed actions (failed plans are capped at three per budgeted action, as in the
 benchmark), then prints the wall and simulated time, one line per logged step (kind,
 executed, simulated seconds, wall seconds, the reason) and the `--top` functions by time
 spent in themselves. The decisions are deterministic, so two commits run on the same episode
-make the same choices until their code makes them differ.
+make the same choices until their code makes them differ. `--no-sleeping` simulates every
+object at every step (`world.physics.sleeping: false`), for comparing what sleeping saves.
 """
 
 from __future__ import annotations
@@ -32,9 +33,14 @@ def main(argv=None) -> int:
     ap.add_argument("--episode", type=int, default=0)
     ap.add_argument("--budget", type=int, default=12, help="executed actions (the episode's step budget)")
     ap.add_argument("--top", type=int, default=20)
+    ap.add_argument("--no-sleeping", action="store_true", help="simulate every object at every step")
     args = ap.parse_args(argv)
 
     scenario = dataclasses.replace(load_scenario(args.scenario), step_budget=args.budget)
+    if args.no_sleeping:
+        world = scenario.world
+        scenario = dataclasses.replace(scenario, world=dataclasses.replace(
+            world, physics=dataclasses.replace(world.physics, sleeping=False)))
     agent = SelectiveRearrangementAgent(scenario)
     env = SimEnv(scenario)
     env.reset(args.episode)

@@ -57,6 +57,10 @@ class PhysicsConfig:
     # Coulomb friction of the table and bin (objects carry their own, 0.8, in their SDF).
     table_friction: float = 0.6
     settle_time: float = 0.6
+    # Objects at rest and away from anything that moves are locked out of the contact solver
+    # until something comes near (sim/world.py): a resting 17-object scene costs 4-5x less wall
+    # time per simulated second. False simulates every object at every step.
+    sleeping: bool = True
 
 
 BIN_WALL = 0.01  # m: thickness of the bin's walls and floor

@@ -31,6 +31,21 @@ PARK_Z = -1.0
 ROBOTS = {"panda": (add_panda, Q_OBSERVE), "gantry_hand": (add_gantry_hand, HAND_REST)}
 # Below this an object has fallen off the table.
 FLOOR_Z = -0.3
+# Sleeping objects. Nearly all of a cluttered episode's wall time is the contact solver working
+# on objects at rest (93 % in SAP for 16 resting objects). An object in the scene that has come
+# to rest, with nothing that moves (the robot, a moving object) within SLEEP_DISTANCE of it, is
+# locked: it keeps its pose and leaves the solver. It wakes (is unlocked, at rest) as soon as
+# anything that moves comes within WAKE_DISTANCE, checked before every advance and at least every
+# WAKE_CHECK of simulated time: more than the hand or a falling object travels in that time.
+# At rest is by displacement between two looks SLEEP_CHECK apart, not by velocity: resting
+# objects' velocities jitter (up to 5 mm/s and 0.5 rad/s) while they move by hundredths of a mm.
+REST_SHIFT = 0.0003  # m, and REST_TURN rad, between two looks: at rest
+REST_TURN = np.radians(0.3)
+MOVING_SPEED = 0.02  # m/s: an awake object faster than this (beyond the jitter) wakes its neighbours
+SLEEP_DISTANCE = 0.06  # m
+WAKE_DISTANCE = 0.03  # m
+WAKE_CHECK = 0.005  # s
+SLEEP_CHECK = 0.05  # s of simulated time between looks for objects to put to sleep
 
 
 def camera_pose(config: WorldConfig):
@@ -48,24 +63,28 @@ def intrinsics_matrix(config: WorldConfig) -> np.ndarray:
     return np.array([[c.fx, 0.0, c.cx], [0.0, c.fy, c.cy], [0.0, 0.0, 1.0]])
 
 
-def _add_box(plant, name, size, xyz, rgba, friction=None, collide=True):
+def _add_box(plant, name, size, xyz, rgba, friction=None, collide=True, collision_body=None):
     from pydrake.geometry import Box
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import CoulombFriction
 
     X = RigidTransform(np.asarray(xyz, dtype=float))
-    body = plant.world_body()
-    plant.RegisterVisualGeometry(body, X, Box(*size), f"{name}_visual", np.asarray(rgba))
+    plant.RegisterVisualGeometry(plant.world_body(), X, Box(*size), f"{name}_visual", np.asarray(rgba))
     if collide:
+        body = collision_body or plant.world_body()
         plant.RegisterCollisionGeometry(body, X, Box(*size), f"{name}_collision",
                                         CoulombFriction(friction, friction))
 
 
-def _add_table_and_bin(plant, config: WorldConfig):
+def _add_table_and_bin(plant, config: WorldConfig, collision_body=None):
+    """Table, workspace tape and bin. Their visual geometry hangs on the world body (render
+    label 0: not an object); their collision geometry on `collision_body` (default: the world
+    body)."""
     mu = config.physics.table_friction
     tx, ty = TABLE_X, TABLE_Y
     _add_box(plant, "table", (tx[1] - tx[0], ty[1] - ty[0], TABLE_THICKNESS),
-             ((tx[0] + tx[1]) / 2, (ty[0] + ty[1]) / 2, -TABLE_THICKNESS / 2), (0.78, 0.66, 0.50, 1), mu)
+             ((tx[0] + tx[1]) / 2, (ty[0] + ty[1]) / 2, -TABLE_THICKNESS / 2), (0.78, 0.66, 0.50, 1), mu,
+             collision_body=collision_body)
     # Workspace border: visual-only tape lines 6 mm wide on the table top.
     (x0, x1), (y0, y1) = config.workspace_x, config.workspace_y
     tape, z = 0.006, 0.0003
@@ -78,7 +97,7 @@ def _add_table_and_bin(plant, config: WorldConfig):
         _add_box(plant, name, size, xyz, (0.15, 0.15, 0.15, 1), collide=False)
     # The bin: a floor and four walls standing on the table.
     for name, size, xyz in config.bin_boxes():
-        _add_box(plant, name, size, xyz, (0.25, 0.45, 0.30, 1), mu)
+        _add_box(plant, name, size, xyz, (0.25, 0.45, 0.30, 1), mu, collision_body=collision_body)
 
 
 def _add_camera(builder, scene_graph, config: WorldConfig):
@@ -111,8 +130,16 @@ def _add_camera(builder, scene_graph, config: WorldConfig):
 def _add_workcell(plant, config: WorldConfig, robot: str, objects: list[ObjectModel]):
     """Table, bin, robot and objects, always in this order: the simulated plant and the
     camera's copy (`_CameraView`) must number their bodies, and so their labels, alike.
-    Returns the robot's model instance and the objects' handles by name."""
-    _add_table_and_bin(plant, config)
+    Returns the robot's model instance and the objects' handles by name.
+
+    The table's and bin's collision geometry hangs on a body welded to the world, not on the
+    world body itself: Drake 1.51 crashes stepping a plant with a locked body (`World`'s
+    sleeping objects) in contact with world-body geometry (drake issue #24773)."""
+    from pydrake.multibody.tree import SpatialInertia
+
+    fixed = plant.AddRigidBody("workcell", SpatialInertia.SolidBoxWithMass(1.0, 0.1, 0.1, 0.1))
+    plant.WeldFrames(plant.world_frame(), fixed.body_frame())
+    _add_table_and_bin(plant, config, collision_body=fixed)
     robot_instance = ROBOTS[robot][0](plant)
     handles = {}
     for model in objects:
@@ -233,6 +260,19 @@ class World:
             h.label = int(h.body.index())  # MultibodyPlant labels each body's geometry by index
         self.objects = handles
         self._parked: set[str] = set()
+        self.asleep: set[str] = set()  # objects locked at rest (see REST_SHIFT)
+        self.sleeping_enabled = p.sleeping  # (PhysicsConfig.sleeping)
+        self._next_sleep_check = 0.0
+        self._last_look: dict = {}  # object -> its pose at the last look for resting objects
+        # Each body's collision geometry as spheres (centre in the body frame, radius) about
+        # their bounding boxes: what is near what, for sleeping, at the cost of a few poses.
+        self._robot_spheres = [(plant.get_body(b), *_bounding_spheres(plant, scene_graph, plant.get_body(b)))
+                               for b in plant.GetBodyIndices(self.panda)]
+        self._object_spheres = {name: _bounding_spheres(plant, scene_graph, h.body) for name, h in handles.items()}
+        # Contact among sleeping objects, the table and the bin is filtered out of the geometry
+        # queries too (a transient filter, redeclared as objects sleep and wake).
+        self._fixed_geometries = plant.GetCollisionGeometriesForBody(plant.GetBodyByName("workcell"))
+        self._sleep_filter = None
         # Velocity indices of the robot's joints, in actuator order.
         self._panda_dofs = np.array([plant.get_joint_actuator(a).joint().velocity_start()
                                      for a in plant.GetJointActuatorIndices(self.panda)])
@@ -262,6 +302,9 @@ class World:
     def reset(self) -> None:
         """Time 0, every object parked, the arm at the observation pose, open, at rest."""
         self.context.SetTime(0.0)
+        self.wake(list(self.asleep))
+        self._next_sleep_check = 0.0
+        self._last_look.clear()
         self.park(self.objects)
         self.hold_arm(self.rest_pose, FINGERS_OPEN)
         self.simulator.Initialize()
@@ -346,6 +389,8 @@ class World:
     # -- objects -------------------------------------------------------------------------
     def set_pose(self, name: str, pose: PlanarPose) -> None:
         self._parked.discard(name)
+        self.wake([name])
+        self._last_look.pop(name, None)
         self._put(name, pose)
 
     def _put(self, name: str, pose: PlanarPose) -> None:
@@ -355,6 +400,8 @@ class World:
 
     def park(self, names) -> None:
         """Move objects out of the scene: below the table, apart, out of the camera's view."""
+        names = list(names)
+        self.wake(names)
         self._parked.update(names)
         self._repark()
 
@@ -383,12 +430,99 @@ class World:
     # -- time ----------------------------------------------------------------------------
     def advance(self, duration: float) -> None:
         self._repark()
-        self.simulator.AdvanceTo(self.context.get_time() + duration)
+        end = self.context.get_time() + duration
+        while True:
+            now = self.context.get_time()
+            if self.sleeping_enabled:
+                if now >= self._next_sleep_check:
+                    self._sleep_resting()
+                    self._next_sleep_check = now + SLEEP_CHECK
+                self._wake_near_movers()
+            if now >= end - 1e-9:
+                break
+            # While something sleeps, look for movers near it every WAKE_CHECK.
+            self.simulator.AdvanceTo(min(end, now + WAKE_CHECK) if self.asleep else end)
         # An object that fell off the table lies on the floor: take it out of the scene (it
         # would otherwise fall for ever and, in the end, overflow the simulation).
         fallen = [n for n in self.objects if n not in self._parked and self.pose(n).translation()[2] < FLOOR_Z]
         if fallen:
             self.park(fallen)
+
+    # -- sleeping ------------------------------------------------------------------------
+    def wake(self, names) -> None:
+        woken = [n for n in names if n in self.asleep]
+        for name in woken:
+            self.objects[name].body.Unlock(self.plant_context)
+            self.asleep.discard(name)
+        if woken:
+            self._filter_sleepers()
+
+    def _filter_sleepers(self) -> None:
+        from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
+        manager = self.scene_graph.collision_filter_manager(self.scene_graph.GetMyMutableContextFromRoot(self.context))
+        if self._sleep_filter is not None:
+            manager.RemoveDeclaration(self._sleep_filter)
+            self._sleep_filter = None
+        if self.asleep:
+            ids = list(self._fixed_geometries) + [g for n in self.asleep
+                                                  for g in self.plant.GetCollisionGeometriesForBody(self.objects[n].body)]
+            self._sleep_filter = manager.ApplyTransient(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
+
+    def _speeds(self, name: str) -> tuple[float, float]:
+        v = self.plant.EvalBodySpatialVelocityInWorld(self.plant_context, self.objects[name].body)
+        return float(np.linalg.norm(v.translational())), float(np.linalg.norm(v.rotational()))
+
+    def _spheres_in_world(self, entries):
+        """[(body, centres in its frame, radii)] -> (centres in the world (N x 3), radii (N),
+        the index into `entries` of each sphere's body)."""
+        R, p = [], []
+        for body, _, _ in entries:
+            X = self.plant.EvalBodyPoseInWorld(self.plant_context, body)
+            R.append(X.rotation().matrix())
+            p.append(X.translation())
+        owner = np.repeat(np.arange(len(entries)), [len(r) for _, _, r in entries])
+        centres = np.concatenate([c for _, c, _ in entries])
+        return (np.einsum("nij,nj->ni", np.array(R)[owner], centres) + np.array(p)[owner],
+                np.concatenate([r for _, _, r in entries]), owner)
+
+    def _near(self, names, distance: float) -> set:
+        """Those of `names` whose bounding spheres come within `distance` of a mover's: the
+        robot's, or an awake object's that moves faster than MOVING_SPEED."""
+        movers = self._robot_spheres + [
+            (self.objects[n].body, *self._object_spheres[n]) for n in self.objects
+            if n not in self._parked and n not in self.asleep and self._speeds(n)[0] > MOVING_SPEED]
+        mc, mr, _ = self._spheres_in_world(movers)
+        names = list(names)
+        if not names:
+            return set()
+        tc, tr, owner = self._spheres_in_world([(self.objects[n].body, *self._object_spheres[n]) for n in names])
+        gap = (np.linalg.norm(tc[:, None, :] - mc[None], axis=2) - mr[None]).min(axis=1) - tr
+        return {names[i] for i in np.unique(owner[gap < distance])}
+
+    def _wake_near_movers(self) -> None:
+        if self.asleep:
+            self.wake(self._near(sorted(self.asleep), WAKE_DISTANCE))
+
+    def _sleep_resting(self) -> None:
+        awake = [n for n in self.objects if n not in self._parked and n not in self.asleep]
+        poses = {n: self.pose(n) for n in awake}
+        resting = []
+        for n, X in poses.items():
+            last = self._last_look.get(n)
+            if last is not None and np.linalg.norm(X.translation() - last.translation()) < REST_SHIFT and \
+                    last.rotation().InvertAndCompose(X.rotation()).ToAngleAxis().angle() < REST_TURN:
+                resting.append(n)
+        self._last_look = poses
+        if not resting:
+            return
+        near = self._near(resting, SLEEP_DISTANCE)
+        sleepers = [n for n in resting if n not in near]
+        for name in sleepers:
+            self.objects[name].body.Lock(self.plant_context)
+            self.asleep.add(name)
+        if sleepers:
+            self._filter_sleepers()
 
     def max_speed(self, names) -> float:
         speeds = [np.linalg.norm(self.plant.EvalBodySpatialVelocityInWorld(
@@ -397,7 +531,8 @@ class World:
 
     # -- contact -------------------------------------------------------------------------
     def deepest_penetration(self) -> float:
-        """Depth (m) of the deepest contact between any two geometries."""
+        """Depth (m) of the deepest contact between any two geometries (but two sleeping
+        objects, or a sleeping object and the table or bin: those pairs are filtered)."""
         query = self.scene_graph.get_query_output_port().Eval(
             self.scene_graph.GetMyContextFromRoot(self.context))
         pairs = query.ComputePointPairPenetration()
@@ -411,6 +546,19 @@ class World:
         return Observation(rgb=np.array(rgba[:, :, :3], dtype=np.uint8), depth=depth.astype(np.float32),
                            label=label, K=intrinsics_matrix(self.config),
                            X_WC=camera_pose(self.config).GetAsMatrix4(), time=self.context.get_time())
+
+
+def _bounding_spheres(plant, scene_graph, body):
+    """(centres in the body frame (N x 3), radii (N)): a sphere about each collision geometry's
+    oriented bounding box."""
+    inspector = scene_graph.model_inspector()
+    centres, radii = [], []
+    for g in plant.GetCollisionGeometriesForBody(body):
+        obb = inspector.GetObbInGeometryFrame(g)
+        X_BG = inspector.GetPoseInFrame(g)
+        centres.append(X_BG.multiply(obb.pose().translation()))
+        radii.append(float(np.linalg.norm(obb.half_width())))
+    return np.array(centres).reshape(-1, 3), np.array(radii)
 
 
 def _body_index(i: int):
