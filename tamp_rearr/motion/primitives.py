@@ -477,7 +477,7 @@ class PandaPrimitives:
         if not self._still_holding(out):
             out.reason = out.reason or "nothing held"
             return self._finish(out)
-        (bx, by), (_, _, h) = self.wcfg.bin_center, self.wcfg.bin_size
+        h = self.wcfg.bin_size[2]
         scene = self._scene()
         target = None
         spots = self._bin_spots()
