@@ -58,8 +58,8 @@ class PhysicsConfig:
     table_friction: float = 0.6
     settle_time: float = 0.6
     # Objects at rest and away from anything that moves are locked out of the contact solver
-    # until something comes near (sim/world.py): a resting 17-object scene costs 4-5x less wall
-    # time per simulated second. False simulates every object at every step.
+    # until something comes near (sim/world.py): physics 2.4x cheaper in a 17-object episode
+    # (docs/results.md). False simulates every object at every step.
     sleeping: bool = True
 
 
