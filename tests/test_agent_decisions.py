@@ -612,12 +612,14 @@ def test_the_spot_of_a_goal_object_already_home_is_left_to_the_planner(monkeypat
 
 
 class BoxedInBesideAHomeBox(StillImages):
-    """A non-target that no grasp can reach while a tall box stands at its goal 3.8 cm away
-    (the hand's body would meet the box); with the box elsewhere, it is grasped at once."""
+    """A non-target that no grasp can reach while a box stands at its goal beside it (by
+    default a tall one 3.8 cm away: the hand's body would meet it); with the box elsewhere, it
+    is grasped at once."""
 
-    def __init__(self, grid):
+    def __init__(self, grid, box_height=0.09, box_y=-0.23):
         self.peach = replace(_segment(grid, 0, 0.60, -0.16, (200.0, 120.0, 40.0)), max_height=0.05)
-        self.box = replace(_segment(grid, 1, 0.60, -0.23, (40.0, 40.0, 200.0)), max_height=0.09)
+        self.box = replace(_segment(grid, 1, 0.60, box_y, (40.0, 40.0, 200.0)), max_height=box_height)
+        self.box_height = box_height
         self.box_goal = replace(self.box, index=0)
         self.log, self.holding, self.gone, self.asides = [], None, False, []
 
@@ -642,7 +644,7 @@ class BoxedInBesideAHomeBox(StillImages):
             if not near(self.box_goal):
                 self.asides.append((action.x, action.y))
             self.box = replace(self.box_goal, index=1) if near(self.box_goal) else replace(
-                _segment(grid, 1, action.x, action.y, (40.0, 40.0, 200.0)), max_height=0.09)
+                _segment(grid, 1, action.x, action.y, (40.0, 40.0, 200.0)), max_height=self.box_height)
             self.holding = None
         self.log.append((action.kind, what, decision.get("why"), executed))
         return SimpleNamespace(executed=executed, success=executed, decision=decision)
@@ -656,12 +658,17 @@ class BoxedInBesideAHomeBox(StillImages):
                           goal_of={0: None, 1: 0}, at_goal=at_goal, scores=scores, heightmap="heightmap")
 
 
-def test_a_tall_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_the_object_has_gone(monkeypatch):
+@pytest.mark.parametrize("box_height, box_y", [(0.09, -0.23), (0.04, -0.20)], ids=["tall, 3.8 cm off", "low, 0.8 cm off"])
+def test_a_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_the_object_has_gone(
+        monkeypatch, box_height, box_y):
     # 16-20 selective with swaps, episode 5 at d2bf89d: a peach beside a sugar box placed at its
-    # goal could not be grasped at any jaw yaw, nor pushed, and was left on the table.
-    agent, scene = agent_in(monkeypatch, BoxedInBesideAHomeBox, GraspThenPush(), "PLACE", place_xy=(0.60, -0.23))
+    # goal could not be grasped at any jaw yaw, nor pushed, and was left on the table. 16-20
+    # selective episode 0 at 7520f07: a lemon beside a sugar box placed at its goal, not counted
+    # tall, likewise, and was left 11 cm off its own goal (the fingers need room on its sides).
+    agent, scene = agent_in(monkeypatch, BoxedInBesideAHomeBox, GraspThenPush(), "PLACE", place_xy=(0.60, box_y),
+                            box_height=box_height, box_y=box_y)
     monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+        "BIN" if seg.index == 0 else "PLACE", 0.60, box_y, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
     agent.run(scene)
     done = [(kind, what) for kind, what, why, executed in scene.log if executed]
     refused = [e for e in scene.log if not e[3]]
@@ -853,7 +860,7 @@ def test_room_is_not_asked_back_of_an_object_that_made_room_nor_twice_of_one_nei
     segments = {s.index: s for s in nxt.current_segments}
     keys = {0: "goal:0", 1: "goal:1"}
     ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0, segments,  # noqa: E731
-                                                     keys, memory, near=agent_module.PLACE_ROOM_REACH)
+                                                     keys, memory, near=agent_module.ROOM_REACH)
     assert ask(AgentMemory()) == 1
     assert ask(AgentMemory(room_asked={"goal:0": {"goal:1"}})) is None  # asked once already
     assert ask(AgentMemory(room_asked={"goal:1": {"goal:0"}})) is None  # the box made room for the target

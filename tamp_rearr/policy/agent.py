@@ -79,24 +79,27 @@ GOAL_SPOT_ROOM = 0.01  # m
 GOAL_SPOT_INTRUSION = 1e-4  # m^2 (1 cm^2)
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 # Room for the hand: after this many decisions in a row in which no grasp of an object could be
-# planned, a neighbour standing tall enough to meet the hand's body (HAND_BODY_ABOVE_TCP above
-# the grasp, at half the object's height), its outline within MAKE_ROOM_REACH of the object's,
-# is moved to a buffer spot at least MAKE_ROOM_CLEAR from it, even a goal object at its goal;
-# it comes back once the object has moved. A peach 3 cm from a sugar box placed at its goal
-# could not be grasped at any yaw, nor pushed, and was left on the table (16-20 selective with
-# swaps, episode 5 at d2bf89d).
+# planned, its nearest neighbour in the way is moved to a buffer spot at least MAKE_ROOM_CLEAR
+# from it, even a goal object at its goal; it comes back once the object has moved. In the way:
+# standing tall enough to meet the hand's body (HAND_BODY_ABOVE_TCP above the grasp, at half the
+# object's height) with its outline within MAKE_ROOM_REACH of the object's, or, at any height,
+# within ROOM_REACH (the fingers need room on the object's sides). A peach 3 cm from a sugar box
+# placed at its goal could not be grasped at any yaw, nor pushed, and was left on the table (16-20
+# selective with swaps, episode 5 at d2bf89d); a lemon beside a sugar box placed at its goal, not
+# counted tall, likewise, and was left 11 cm off its own goal (16-20 selective episode 0 at
+# 7520f07; read from the step log, not replayed).
 MAKE_ROOM_AFTER_ROUNDS = 2
 HAND_BODY_ABOVE_TCP = 0.05  # m
 MAKE_ROOM_REACH = 0.07  # m
+ROOM_REACH = 0.02  # m
 MAKE_ROOM_CLEAR = 0.15  # m
 # Room at the goal: a goal object set aside because every placement at its goal met a neighbour
-# gets room the same way; the neighbour is the nearest one tall enough for the hand's body within
-# MAKE_ROOM_REACH of the goal spot, or any within PLACE_ROOM_REACH of it (the held object itself
-# would meet it going down). A banana was refused at its goal's yaw and all six turns between
-# neighbours placed before it, and set aside three times (16-20 selective episode 4 at 6ddbc8b).
-# Room is asked of one neighbour once per object, and never of one that this object made room
-# for: two goal spots too close for the hand to fill both would otherwise trade places for ever.
-PLACE_ROOM_REACH = 0.02  # m
+# gets room the same way, the neighbour in the way being judged against the goal spot (within
+# ROOM_REACH, the held object itself would meet it going down). A banana was refused at its
+# goal's yaw and all six turns between neighbours placed before it, and set aside three times
+# (16-20 selective episode 4 at 6ddbc8b). Room is asked of one neighbour once per object, and
+# never of one that this object made room for: two goal spots too close for the hand to fill
+# both would otherwise trade places for ever.
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
 # at least this, and better than the overlap at the placer's turn by the margin.
@@ -636,13 +639,15 @@ class SelectiveRearrangementAgent:
 
     def _ask_for_room(self, key, seg, segments, keys, memory) -> bool:
         """After MAKE_ROOM_AFTER_ROUNDS decisions in a row in which no grasp of `seg` could be
-        planned, ask for its nearest tall neighbour to be moved aside (at the next decision)."""
+        planned, ask for its nearest neighbour in the way (tall enough for the hand's body, or
+        within ROOM_REACH) to be moved aside (at the next decision)."""
         rounds, moved = memory.blocked_rounds.get(key, (0, None))
         rounds = rounds + 1 if moved == self._moved.get(key, 0) else 1
         memory.blocked_rounds[key] = (rounds, self._moved.get(key, 0))
         if rounds < MAKE_ROOM_AFTER_ROUNDS:
             return False
-        neighbour = self._neighbour_in_the_way(key, seg.mask, seg.max_height, seg.index, segments, keys, memory)
+        neighbour = self._neighbour_in_the_way(key, seg.mask, seg.max_height, seg.index, segments, keys, memory,
+                                               near=ROOM_REACH)
         if neighbour is None:
             return False
         self._make_room(keys[neighbour], key, seg.world_xy, memory)
@@ -663,7 +668,7 @@ class SelectiveRearrangementAgent:
             return
         keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
         neighbour = self._neighbour_in_the_way(held.object_key, spot.mask, segments[own].max_height, own, segments,
-                                               keys, memory, near=PLACE_ROOM_REACH)
+                                               keys, memory, near=ROOM_REACH)
         if neighbour is not None:
             self._make_room(keys[neighbour], held.object_key, spot.world_xy, memory)
 
