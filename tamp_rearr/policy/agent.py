@@ -332,7 +332,8 @@ class SelectiveRearrangementAgent:
             base["waiting"] = sorted(int(i) for i in waiting)
         if room_for is not None:
             base = {**base, "room_for": room_for,
-                    "why": "move a tall neighbour aside: no grasp of the object it stands beside could be planned"}
+                    "why": "move a neighbour in the hand's way aside: no grasp of the object beside it "
+                           "could be planned"}
         net_hm = make_heightmap(obs, self.net_grid)
         home = _home_cells(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
