@@ -469,9 +469,10 @@ class World:
                                                   for g in self.plant.GetCollisionGeometriesForBody(self.objects[n].body)]
             self._sleep_filter = manager.ApplyTransient(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
 
-    def _speeds(self, name: str) -> tuple[float, float]:
-        v = self.plant.EvalBodySpatialVelocityInWorld(self.plant_context, self.objects[name].body)
-        return float(np.linalg.norm(v.translational())), float(np.linalg.norm(v.rotational()))
+    def _speed(self, name: str) -> float:
+        """Translational speed (m/s) of an object's body."""
+        return float(np.linalg.norm(self.plant.EvalBodySpatialVelocityInWorld(
+            self.plant_context, self.objects[name].body).translational()))
 
     def _spheres_in_world(self, entries):
         """[(body, centres in its frame, radii)] -> (centres in the world (N x 3), radii (N),
@@ -489,13 +490,13 @@ class World:
     def _near(self, names, distance: float) -> set:
         """Those of `names` whose bounding spheres come within `distance` of a mover's: the
         robot's, or an awake object's that moves faster than MOVING_SPEED."""
-        movers = self._robot_spheres + [
-            (self.objects[n].body, *self._object_spheres[n]) for n in self.objects
-            if n not in self._parked and n not in self.asleep and self._speeds(n)[0] > MOVING_SPEED]
-        mc, mr, _ = self._spheres_in_world(movers)
         names = list(names)
         if not names:
             return set()
+        movers = self._robot_spheres + [
+            (self.objects[n].body, *self._object_spheres[n]) for n in self.objects
+            if n not in self._parked and n not in self.asleep and self._speed(n) > MOVING_SPEED]
+        mc, mr, _ = self._spheres_in_world(movers)
         tc, tr, owner = self._spheres_in_world([(self.objects[n].body, *self._object_spheres[n]) for n in names])
         gap = (np.linalg.norm(tc[:, None, :] - mc[None], axis=2) - mr[None]).min(axis=1) - tr
         return {names[i] for i in np.unique(owner[gap < distance])}
@@ -525,9 +526,7 @@ class World:
             self._filter_sleepers()
 
     def max_speed(self, names) -> float:
-        speeds = [np.linalg.norm(self.plant.EvalBodySpatialVelocityInWorld(
-            self.plant_context, self.objects[n].body).translational()) for n in names]
-        return float(max(speeds, default=0.0))
+        return max((self._speed(n) for n in names), default=0.0)
 
     # -- contact -------------------------------------------------------------------------
     def deepest_penetration(self) -> float:
