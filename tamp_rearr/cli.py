@@ -93,7 +93,8 @@ def _train(args) -> int:
         from tamp_rearr.train.simgnn import TrainConfig, train
 
         cfg = TrainConfig(train_episodes=args.episodes or 240, val_episodes=args.val_episodes or 40,
-                          epochs=args.epochs, out=args.out or "models/simgnn.pt")
+                          epochs=args.epochs, out=args.out or "models/simgnn.pt",
+                          **({"lr": args.lr} if args.lr is not None else {}))
         train(cfg, log=log)
         return 0
     if args.model == "placer":
@@ -159,6 +160,7 @@ def main(argv=None) -> int:
     tr.add_argument("--val-episodes", type=int, default=None, help="held-out validation episodes (default 40 / 80)")
     tr.add_argument("--epochs", type=int, default=25, help="simgnn: passes over the data")
     tr.add_argument("--steps", type=int, default=3000, help="placer: optimisation steps")
+    tr.add_argument("--lr", type=float, default=None, help="simgnn: peak learning rate (default 3e-3, falling along a cosine)")
     tr.add_argument("--loss", choices=["bce", "softmax"], default="bce", help="placer: loss")
     tr.add_argument("--cached-only", action="store_true",
                     help="placer: train on the episodes already generated (another process makes the rest) and "

@@ -16,3 +16,7 @@ class AssetError(TampRearrError):
 
 class EpisodeError(TampRearrError):
     """An episode could not be generated within its sampling budget."""
+
+
+class TrainingError(TampRearrError):
+    """A training run cannot go on as asked (a checkpoint of another run in its way)."""

@@ -96,3 +96,18 @@ def test_shipped_weights_score_identical_graphs_above_different_ones():
     cluttered = scene(4, 5, chain(["robot", "n0", "n1", "t0", "n2", "t1", "n3", "t2", "n4", "t3"]))
     assert sim(goal, goal.copy()) > sim(cluttered, goal) + 0.1
     assert 0.0 < sim(cluttered, goal) < 1.0
+
+
+def test_a_checkpoint_of_another_run_is_not_resumed(tmp_path):
+    from tamp_rearr.errors import TrainingError
+    from tamp_rearr.train.simgnn import TrainConfig, train
+
+    ckpt = tmp_path / "simgnn_checkpoint.pt"
+    torch.save({"config": {"lr": 1e-2, "epochs": 30}}, ckpt)
+    cfg = TrainConfig(lr=3e-3, epochs=30, checkpoint=str(ckpt), cache_dir=str(tmp_path / "cache"),
+                      out=str(tmp_path / "simgnn.pt"))
+    with pytest.raises(TrainingError) as info:
+        train(cfg, log=lambda line: None)
+    assert str(ckpt) in str(info.value) and "lr: 0.01 there, 0.003 here" in str(info.value)
+    assert not (tmp_path / "cache").exists()  # refused before any data was made
+    assert TrainConfig(out="runs/x.pt").checkpoint_path() != TrainConfig(out="runs/y.pt").checkpoint_path()

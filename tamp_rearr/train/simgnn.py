@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tamp_rearr.errors import TrainingError
 from tamp_rearr.graphs.simgnn import SimGNN, batch_arrays
-from tamp_rearr.train.simgnn_data import DATA_VERSION
+from tamp_rearr.train.simgnn_data import DATA_VERSION, SIZES, STATES
 
 
 @dataclass
@@ -26,7 +27,10 @@ class TrainConfig:
     val_episodes: int = 40
     epochs: int = 25
     batch_size: int = 128
-    lr: float = 1e-3
+    # At 1e-3 the model underfitted even the small scenes' pairs alone (training MSE 1.2e-2 after 60
+    # epochs; 3e-3: 4.3e-3; 1e-2: 1.7e-3). On all sizes 1e-2 lost the large graphs (held-out MSE
+    # at 20 objects 1.44e-3, against 9.1e-4 at 3e-3; session 19).
+    lr: float = 3e-3
     patience: int = 6
     seed: int = 0
     # The learning rate falls along a cosine from lr to lr_floor * lr over the epochs: at a
@@ -37,14 +41,20 @@ class TrainConfig:
     # and their error was twice the 14-20 one.
     balance_sizes: bool = True
     cache_dir: str = f"runs/simgnn_data_v{DATA_VERSION}"
-    checkpoint: str = f"runs/simgnn_v{DATA_VERSION}_degree_checkpoint.pt"  # the model with the degree feature
     out: str = "models/simgnn.pt"
+    checkpoint: str = ""  # default: runs/<out's stem>_v<DATA_VERSION>_checkpoint.pt, so each --out resumes its own
+
+    def checkpoint_path(self) -> Path:
+        return Path(self.checkpoint or f"runs/{Path(self.out).stem}_v{DATA_VERSION}_checkpoint.pt")
+
+
+# What a resumed run must share with the run that wrote its checkpoint (the learning-rate
+# schedule follows lr and epochs; the data and the weights follow the rest).
+RUN_FIELDS = ("train_episodes", "val_episodes", "epochs", "batch_size", "lr", "seed", "lr_floor", "balance_sizes")
 
 
 def size_weights(pairs) -> np.ndarray:
     """Per-pair loss weights (mean 1) that give each size class of SIZES the same total."""
-    from tamp_rearr.train.simgnn_data import SIZES
-
     cls = np.array([next(i for i, (lo, hi) in enumerate(SIZES) if p[5] <= hi) for p in pairs])
     counts = np.bincount(cls, minlength=len(SIZES)).astype(float)
     present = counts > 0
@@ -78,6 +88,16 @@ def evaluate(model, pairs, batch_size=256) -> dict:
 def train(cfg: TrainConfig, log=print) -> dict:
     from tamp_rearr.train.simgnn_data import generate_dataset
 
+    ckpt = cfg.checkpoint_path()
+    state = None
+    if ckpt.is_file():  # a resume: first make sure it is this run's (before minutes of data)
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        before = state.get("config") or {}  # (older checkpoints did not keep it)
+        differ = [f"{k}: {before[k]!r} there, {getattr(cfg, k)!r} here" for k in RUN_FIELDS
+                  if k in before and before[k] != getattr(cfg, k)]
+        if differ:
+            raise TrainingError(f"{ckpt}: a checkpoint of another training run ({'; '.join(differ)}); delete it "
+                                "to start afresh, or train with another --out")
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
@@ -91,10 +111,8 @@ def train(cfg: TrainConfig, log=print) -> dict:
     model = SimGNN()
     optim = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     history, best, best_state, stale, first_epoch = [], float("inf"), None, 0, 0
-    ckpt = Path(cfg.checkpoint)
     spent = 0.0  # seconds of earlier runs of this training, when it resumes
-    if ckpt.is_file():  # resume
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    if state is not None:  # resume
         model.load_state_dict(state["model"])
         optim.load_state_dict(state["optim"])
         history, best, stale, first_epoch = state["history"], state["best"], state["stale"], state["epoch"] + 1
@@ -130,7 +148,7 @@ def train(cfg: TrainConfig, log=print) -> dict:
         ckpt.parent.mkdir(parents=True, exist_ok=True)
         torch.save({"model": model.state_dict(), "optim": optim.state_dict(), "history": history, "best": best,
                     "stale": stale, "epoch": epoch, "best_state": best_state, "initial": initial,
-                    "seconds": spent + time.perf_counter() - start}, ckpt)
+                    "seconds": spent + time.perf_counter() - start, "config": asdict(cfg)}, ckpt)
         if stale >= cfg.patience:
             log(f"early stop: no validation improvement for {cfg.patience} epochs")
             break
@@ -150,11 +168,12 @@ def train(cfg: TrainConfig, log=print) -> dict:
                           "val_episodes": cfg.val_episodes,
                           "source": "tamp_rearr/train/simgnn_data.py: Algorithm 2 pairs from sampled episode "
                                     "layouts of 3-20 objects (goals clear of the starting places, with a swap, or "
-                                    "drawn over them), labels exp(-GED/mean size), exact GED",
+                                    f"drawn over them; {STATES} states an episode of {SIZES} objects), labels "
+                                    "exp(-GED/mean size), exact GED",
                           "data_version": DATA_VERSION},
-        "config": asdict(cfg),
+        "config": {**asdict(cfg), "checkpoint": str(ckpt)},
         "command": f"tamp-rearr train simgnn --episodes {cfg.train_episodes} --val-episodes {cfg.val_episodes} "
-                   f"--epochs {cfg.epochs}",
+                   f"--epochs {cfg.epochs} --lr {cfg.lr:g}",
         "metrics": {"val_bce": final["bce"], "val_mse": final["mse"], "untrained_val_bce": initial["bce"],
                     "untrained_val_mse": initial["mse"]},
         "history": history, "train_seconds": spent + time.perf_counter() - start,

@@ -1,7 +1,8 @@
 """Training pairs for SimGNN: exactly the pairs Algorithm 2 scores, from generated episodes.
 
 For an episode layout (sampled by the scenario's rules, geometry only) we replay a few states
-of its life: some non-targets already in the bin, some targets already at their goals.
+of its life (more for smaller scenes, `STATES`): some non-targets already in the bin, some
+targets already at their goals.
 Each object's footprint is drawn into a heightmap grid as its mask (no rendering: masks are
 what the oracle segmenter would give for unoccluded objects), the accessibility graphs of
 the state and of the goal are built exactly as at run time, and every candidate vertex v
@@ -13,6 +14,7 @@ the swap rules (`SWAPS`). Generation is cached per episode seed: a rerun reuses 
 
 from __future__ import annotations
 
+import os
 import pickle
 from pathlib import Path
 
@@ -32,9 +34,14 @@ SIZES = ((3, 7), (8, 13), (14, 20))  # initial object counts, mixed in training
 # and the model trained without it was 22x the paper's error there: its largest scenes had at
 # most two covered goals, the benchmark's have many.
 SWAPS = (False, True, "any")
+# States replayed per episode, by size class of SIZES. A state of a small scene gives few pairs
+# (one per candidate vertex), and with four states each the 3-7-object class was 14 % of the
+# pairs: trained on its pairs alone, SimGNN overfitted them (training MSE 1.7e-3, validation
+# 3.4e-3); with sixteen states (4x the pairs) both fell to 2.2e-3 (session 19).
+STATES = (16, 8, 4)
 # In the names of the pair cache and the checkpoint (train/simgnn.py): pairs made by other rules
 # are not mixed in.
-DATA_VERSION = 2
+DATA_VERSION = 3
 
 
 def swap_mode(seed: int, sizes=SIZES):
@@ -108,7 +115,7 @@ def sampler_for(lo: int, hi: int, swap):
                     "selective": True, "clutter": lo >= 8, "swap": swap, "max_attempts": 400}}))
 
 
-def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, progress=None) -> list:
+def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, states=STATES, progress=None) -> list:
     """All pairs for the given episode seeds, reading or writing `cache_dir/seed_NNNNN.pkl`."""
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -124,8 +131,9 @@ def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, progress=None) -> list
             if key not in samplers:
                 samplers[key] = sampler_for(*key)
             key_sampler = samplers[key]
-            chunk = episode_pairs(key_sampler, seed, np.random.default_rng([7, seed]))
-            tmp = path.with_suffix(".tmp")
+            chunk = episode_pairs(key_sampler, seed, np.random.default_rng([7, seed]),
+                                  states=states[seed % len(sizes)])
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")  # processes may share a cache
             tmp.write_bytes(pickle.dumps(chunk))
             tmp.replace(path)
         pairs.extend((*p, seed) for p in chunk)
