@@ -36,8 +36,8 @@ SIZES = ((3, 7), (8, 13), (14, 20))  # initial object counts, mixed in training
 SWAPS = (False, True, "any")
 # States replayed per episode, by size class of SIZES. A state of a small scene gives few pairs
 # (one per candidate vertex), and with four states each the 3-7-object class was 14 % of the
-# pairs: trained on its pairs alone, SimGNN overfitted them (training MSE 1.7e-3, validation
-# 3.4e-3); with sixteen states (4x the pairs) both fell to 2.2e-3 (session 19).
+# pairs: trained on its pairs alone at a learning rate of 1e-2, SimGNN overfitted them (training
+# MSE 1.7e-3, validation 3.4e-3); with sixteen states (4x the pairs) both fell to 2.2e-3 (session 19).
 STATES = (16, 8, 4)
 # In the names of the pair cache and the checkpoint (train/simgnn.py): pairs made by other rules
 # are not mixed in.
