@@ -393,3 +393,27 @@ def test_no_push_is_offered_that_would_shove_the_object_into_a_tall_neighbour():
     _add_box(hm, 0.56, 0.0, 0.05, 0.06, TOPPLE_HEIGHT + 0.05)  # a standing bottle there instead
     kept = directions(push_proposals(hm, seg))
     assert 0 not in kept and {135, 180, 225} <= kept
+
+
+def test_a_grasp_whose_jaw_would_close_on_a_neighbour_lying_beside_the_object_is_not_offered():
+    # 16-20 selective episode 7: a grasp across the middle of a lying phillips screwdriver, the
+    # flat screwdriver (a target) lying beside it inside the open jaw, lifted the flat one, and
+    # it went to the bin as the phillips. A 22 cm tool, and another's 1.2 cm shaft lying along
+    # it 3 cm off, centre to centre: inside the open jaw, clear of where the fingers come down.
+    from tamp_rearr.policy.action_selection import HeuristicActions, ObjectHistory
+    from tamp_rearr.policy.heuristic_actions import _others, closes_on_another, neighbour_in_the_way
+
+    hm, seg = box_scene(0.03, 0.22, 0.027, x=0.5, y=0.0, yaw=0.0)  # along world x
+    alone = grasp_proposals(hm, seg)
+    assert alone[0].why == "minor axis" and not closes_on_another(hm, _others(hm, seg.mask), alone[0])
+    _add_box(hm, 0.5, 0.03, 0.22, 0.012, 0.015)
+    assert not neighbour_in_the_way(hm, seg.mask, alone[0])  # the fingers would clear the shaft
+    others = _others(hm, seg.mask)
+    assert closes_on_another(hm, others, alone[0])
+    assert not any(closes_on_another(hm, others, p) for p in grasp_proposals(hm, seg))
+    action, _ = HeuristicActions().decide(hm, hm, seg, ObjectHistory())
+    assert action is not None and action.kind == "PUSH"  # parted first
+    # A neighbour beyond the open fingers is not caught: the straight grasp is offered first.
+    hm, seg = box_scene(0.03, 0.22, 0.027, x=0.5, y=0.0, yaw=0.0)
+    _add_box(hm, 0.5, 0.085, 0.22, 0.012, 0.015)
+    assert grasp_proposals(hm, seg)[0].why == "minor axis"

@@ -94,6 +94,17 @@ HAND_HALF_LENGTH, HAND_HALF_WIDTH, HAND_ABOVE_TCP = 0.104, 0.032, 0.037
 NEIGHBOUR_MARGIN = 0.003  # m around the fingers and the hand
 OWN_EDGE_CELLS = 2
 MIN_NEIGHBOUR_HEIGHT = 0.004  # m: lower is the table
+# A grasp whose pads would close on another object too (seen between them, within the pads'
+# width, above the fingertips) is not proposed: the jaw squeezes both and carries whichever it
+# holds. A grasp across the middle of a lying phillips screwdriver, with the flat screwdriver (a
+# target) lying beside it inside the open jaw, lifted the flat one, which went to the bin as the
+# phillips (16-20 selective and selective with swaps, episode 7 at db84833; replayed). A push
+# parts them instead. Between the pads means within CAUGHT_HALF_SPAN of the jaw's centre: the
+# open fingers' inner faces are 4.2 cm out, and a neighbour reaching the last centimetre before
+# them is one a finger comes down on (the finger check's, offered last, as the heightmap may be
+# wrong there). Fewer cells than MIN_CAUGHT_CELLS are the mixed cells at an outline.
+CAUGHT_HALF_SPAN = 0.03
+MIN_CAUGHT_CELLS = 6
 # Where every proposal has a neighbour in the way: the jaw turned in steps of pi / 16 about the
 # centre (all 16 of the paper's rotations, a parallel jaw's theta and theta + pi being one),
 # the clear ones nearest the minor axis first, this many at most.
@@ -206,8 +217,9 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
     seen = _observed(hm, mask)  # not closed: a closing would erode the cells on the border
-    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta)]
     others = _others(hm, mask)  # once per segment: a dilation of the whole grid
+    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta)
+           and not closes_on_another(hm, others, p)]
     clear = [p for p in out if not _grasp_meets(hm, others, p, fixtures)]
     extra = []
     if not clear and span_minor <= JAW_LIMIT:
@@ -219,13 +231,15 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
                    for q in out):
                 continue  # already proposed (and blocked)
             if span_across(p.theta) <= JAW_LIMIT - 0.01 and not fingers_land_on(hm, mask, p) \
-                    and _closes_along_the_edges(seen, p.theta) and not _grasp_meets(hm, others, p, fixtures):
+                    and _closes_along_the_edges(seen, p.theta) and not _grasp_meets(hm, others, p, fixtures) \
+                    and not closes_on_another(hm, others, p):
                 extra.append(p)
                 if len(extra) == MAX_EXTRA_YAWS:
                     break
     ends = []
     if not clear and not extra and span_minor <= JAW_LIMIT and span_major >= ELONGATED * span_minor:
-        ends = _end_grasps(hm, mask, pts, (cx, cy), z, angle, span_major, seen)
+        ends = [p for p in _end_grasps(hm, mask, pts, (cx, cy), z, angle, span_major, seen)
+                if not closes_on_another(hm, others, p)]
         extra = [p for p in ends if not _grasp_meets(hm, others, p, fixtures)]
     # Clear of neighbours first; the blocked ones stay, last (the heightmap can be wrong: a tall
     # neighbour's shadow is filled from its top).
@@ -279,6 +293,19 @@ def _grasp_meets(hm, other, p: Proposal, fixtures) -> bool:
     parts.append((close, (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), HAND_HALF_WIDTH + m, p.z + HAND_ABOVE_TCP))
     return any(_higher_than(hm, other, fixtures, p.x, p.y, u, across, (-half, half), bottom)
                for u, across, half, bottom in parts)
+
+
+def closes_on_another(hm, other, p: Proposal) -> bool:
+    """Whether grasp `p`'s pads would close on something besides the object: at least
+    MIN_CAUGHT_CELLS seen cells of `other` (`_others`) between the open fingers (within
+    CAUGHT_HALF_SPAN of the centre), within the pads' width, higher than the fingertips."""
+    close = np.array([np.sin(p.theta), -np.cos(p.theta)])
+    rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, close, (-CAUGHT_HALF_SPAN, CAUGHT_HALF_SPAN),
+                                        (-FINGER_HALF_ALONG, FINGER_HALF_ALONG))
+    rows, cols = rows[keep], cols[keep]
+    near = other[rows, cols]
+    high = hm.height[rows[near], cols[near]] > max(p.z - FINGERTIP_BELOW_TCP, MIN_NEIGHBOUR_HEIGHT)
+    return int(np.count_nonzero(high)) >= MIN_CAUGHT_CELLS
 
 
 def _push_hand_sweeps(hm, others, blobs, p: Proposal, fixtures, stroke: PushStroke = PushStroke()) -> bool:
