@@ -5,7 +5,8 @@
 
 Runs the learned agent on episode `--episode` of the scenario with the step budget set to
 `--budget` executed actions (failed plans are capped at three per budgeted action, as in the
-benchmark), then prints the wall and simulated time, one line per logged step (kind,
+benchmark; the scenario's own `step_budget` replays the benchmark's episode), then prints the
+wall and simulated time, the episode's outcome, one line per logged step (kind,
 executed, simulated seconds, wall seconds, the reason) and the `--top` functions by time
 spent in themselves. The decisions are deterministic, so two commits run on the same episode
 make the same choices until their code makes them differ. `--no-sleeping` simulates every
@@ -54,6 +55,9 @@ def main(argv=None) -> int:
     executed = sum(1 for s in env.log if s.executed)
     print(f"{scenario.name} episode {args.episode}: wall {wall:.1f} s, simulated {sim:.1f} s, "
           f"{len(env.log)} steps logged, {executed} executed; agent: {agent.stop_reason}")
+    result = env.result()
+    error = "-" if result.position_error is None else f"{result.position_error * 100:.2f} cm"
+    print(f"completed {result.completed}, position error {error}, planning steps {result.planning_steps}")
     print("| step | action | executed | sim s | wall s | reason |\n|---|---|---|---|---|---|")
     for s in env.log:
         print(f"| {s.step} | {s.action['kind']} | {s.executed} | {s.sim_time:.1f} | {s.wall_time:.1f} | "
