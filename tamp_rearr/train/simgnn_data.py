@@ -126,13 +126,14 @@ def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, states=STATES, progres
         if path.is_file():
             chunk = pickle.loads(path.read_bytes())
         else:
-            lo, hi = sizes[seed % len(sizes)]
+            size_class = seed % len(sizes)  # indexes `states` too
+            lo, hi = sizes[size_class]
             key = (lo, hi, swap_mode(seed, sizes))
             if key not in samplers:
                 samplers[key] = sampler_for(*key)
             key_sampler = samplers[key]
             chunk = episode_pairs(key_sampler, seed, np.random.default_rng([7, seed]),
-                                  states=states[seed % len(sizes)])
+                                  states=states[size_class])
             tmp = path.with_suffix(f".{os.getpid()}.tmp")  # processes may share a cache
             tmp.write_bytes(pickle.dumps(chunk))
             tmp.replace(path)
