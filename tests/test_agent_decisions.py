@@ -682,6 +682,31 @@ def test_a_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_the_obj
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
 
 
+class BoxedInAndUnpushable(BoxedInBesideAHomeBox):
+    """As BoxedInBesideAHomeBox, and no push of the object can be planned while the box is home
+    (every push would start on top of a neighbour)."""
+
+    def execute(self, action, decision):
+        if action.kind == "PUSH" and self._box_home():
+            self.log.append((action.kind, "peach", decision.get("why"), False))
+            return SimpleNamespace(executed=False, success=False, decision=decision)
+        return super().execute(action, decision)
+
+
+def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room(monkeypatch):
+    # 16-20 selective episode 13 at db84833: a Rubik's cube among goal objects at their goals.
+    # The selector offered a few grasps, all refused, then pushes, all refused; room was only
+    # asked after eight refused grasps in one decision, so none was, and the cube stayed.
+    agent, scene = agent_in(monkeypatch, BoxedInAndUnpushable, GraspsThenPushes(), "PLACE", place_xy=(0.60, -0.23))
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "box"), ("PLACE", "box"), ("GRASP", "peach"), ("DISCARD", "peach"),
+                    ("GRASP", "box"), ("PLACE", "box")], scene.log
+    assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
+
+
 class LandsOffItsGoal(StillImages):
     """A target that lands 3 cm off its goal's centre however it is placed (a mug set down by
     its rim, its handle turned): more than the sequencing's at-goal tolerance, within the

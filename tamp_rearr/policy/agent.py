@@ -321,6 +321,18 @@ class SelectiveRearrangementAgent:
             memory.attempts[k] -= 1  # nothing was done to it
             return True
 
+        def no_grasp_left() -> bool:
+            """The selector has no grasp of the object left to offer in this image, every one it
+            offered having failed to plan: another object has its turn if one can, else the
+            neighbour in the way is asked to make room (after MAKE_ROOM_AFTER_ROUNDS such
+            decisions). True: this decision ends here. Without the second, a Rubik's cube
+            boxed in by goal objects at their goals, its grasps all refused and every push
+            starting on a neighbour, was left on the table (16-20 selective episode 13 at
+            db84833)."""
+            if give_way(key):
+                return True
+            return room_for is None and self._ask_for_room(key, seg, segments, keys, memory)
+
         seg = segments[index]
         base = {"policy": "agent", "chosen_segment": int(index), "sequenced": int(nxt.chosen),
                 "object_key": key, "goal_of": None if nxt.goal_of.get(index) is None else int(nxt.goal_of[index]),
@@ -347,7 +359,7 @@ class SelectiveRearrangementAgent:
             return None
         if action.kind == "PUSH":
             # A push because its grasps failed to plan in an earlier look: the next object first.
-            if memory.history(key).plan_failures and give_way(key):
+            if memory.history(key).plan_failures and no_grasp_left():
                 return None
             return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
         goal_segments = {g.index: g for g in nxt.goal_segments}
@@ -431,10 +443,10 @@ class SelectiveRearrangementAgent:
             # Planning failed before anything moved: the selector's next proposal, same image.
             action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history, force=force, protected=home)
             if action is None:
-                give_way(key)
+                no_grasp_left()
                 return None
             if action.kind == "PUSH":
-                if give_way(key):
+                if no_grasp_left():
                     return None
                 return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
             grasp = action
