@@ -41,3 +41,16 @@ def test_completion_needs_targets_home_and_the_rest_in_the_bin():
 def test_in_bin():
     assert in_bin(BIN, WORLD)
     assert not in_bin(PlanarPose(0.45, 0.0, 0.0, 0.0), WORLD)
+
+
+def test_the_in_bin_test_reads_where_an_object_is_centred_not_where_its_frame_is():
+    # A non-target on its side against the bin's wall: its frame's origin (on its underside)
+    # past the wall, its centre inside. Scored from the centre, it is in the bin.
+    sym = {"a": 1, "b": 2, "c": 1}
+    wall = WORLD.bin_center[1] - WORLD.bin_size[1] / 2
+    final = {"a": PlanarPose(0.4, 0.0, 0.0, 0.0), "b": PlanarPose(0.5, 0.1, 0.0, 1.0),
+             "c": PlanarPose(0.45, wall - 0.001, 0.025, 0.0)}
+    assert not evaluate(spec(), final, sym, WORLD, 7).completed
+    centres = {**final, "c": PlanarPose(0.45, wall + 0.015, 0.025, 0.0)}
+    r = evaluate(spec(), final, sym, WORLD, 7, centres)
+    assert r.completed and r.objects[2].in_bin

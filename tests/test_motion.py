@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 
 from tamp_rearr.assets.builtin_objects import builtin_library
 from tamp_rearr.assets.panda import Q_READY
@@ -52,7 +52,7 @@ def test_grasp_lifts_the_box_and_discard_drops_it_in_the_bin(cell):
     out = robot.discard()
     assert out.executed, out.reason
     world.advance(0.5)
-    assert in_bin(world.planar_pose("foam_brick"), WORLD)
+    assert in_bin(world.centre_pose("foam_brick"), WORLD)
     assert robot.held is None
 
 
@@ -79,7 +79,26 @@ def test_a_long_object_is_let_go_lengthwise_over_the_bin(cell):
     assert out.executed, out.reason
     assert abs(np.sin(at_release["axis"])) < np.sin(np.radians(10))  # along the bin's x side
     world.advance(0.5)
-    assert in_bin(world.planar_pose("phillips_screwdriver"), WORLD), world.planar_pose("phillips_screwdriver")
+    assert in_bin(world.centre_pose("phillips_screwdriver"), WORLD), world.centre_pose("phillips_screwdriver")
+
+
+def test_a_screwdriver_lying_on_its_side_against_the_bins_wall_is_in_the_bin(cell):
+    # 16-20 selective episode 6 at db84833: a phillips screwdriver dropped into the bin came to
+    # rest on its side against the long wall. Its frame's origin, on the handle's underside, lay
+    # 1 mm past the wall, and the episode was scored as a non-target left out of the bin.
+    world, models, robot = cell
+    reset(world, robot, {})
+    name = "phillips_screwdriver"
+    (bx, by), (_, ly, _) = WORLD.bin_center, WORLD.bin_size
+    world.set_pose(name, PlanarPose(bx, by, 0.05, 0.0))
+    # Rolled a quarter turn about its long (x) axis, its underside towards the wall at y = by - ly/2.
+    rolled = RigidTransform(RollPitchYaw(-np.pi / 2, 0.0, 0.0), [bx, by - ly / 2 + 0.0005, 0.027])
+    world.plant.SetFreeBodyPose(world.plant_context, world.objects[name].body, rolled)
+    world.advance(0.5)
+    origin, centre = world.planar_pose(name), world.centre_pose(name)
+    assert world.tilt(name) > np.radians(60) and centre.z < 0.05, (world.tilt(name), centre)  # lying in the bin
+    assert abs(origin.y - (by - ly / 2)) < 0.004, origin  # its origin at the wall
+    assert in_bin(centre, WORLD) and centre.y > by - ly / 2 + 0.01, centre
 
 
 def discard_one_after_another(robot, models, world, names, at_release):
@@ -101,7 +120,7 @@ def discard_one_after_another(robot, models, world, names, at_release):
     finally:
         del robot._release
     world.advance(0.5)
-    poses = [world.planar_pose(n) for n in names]
+    poses = [world.centre_pose(n) for n in names]
     assert all(in_bin(p, WORLD) for p in poses), poses
     return seen
 

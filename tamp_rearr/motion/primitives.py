@@ -571,7 +571,7 @@ class PandaPrimitives:
         from tamp_rearr.sim.metrics import in_bin
 
         return [self._outline(name) for name in self.world.in_scene()
-                if name != self.held and in_bin(self.world.planar_pose(name), self.wcfg)]
+                if name != self.held and in_bin(self.world.centre_pose(name), self.wcfg)]
 
     def _bin_yaws(self) -> list[float]:
         """Hand yaws to try over the bin, best first: those that lay the held object's long

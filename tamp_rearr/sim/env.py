@@ -129,7 +129,7 @@ class SimEnv:
     def execute(self, action: Action, decision: dict | None = None) -> StepRecord:
         start = time.perf_counter()
         before_depth = self.world.render().depth if action.kind == "PUSH" else None
-        before = self._poses()
+        before, centres = self._poses(), self._centres()
         tilts = self._tilts()
         held_before = self.robot.held
         r = self.robot
@@ -155,7 +155,7 @@ class SimEnv:
         record = StepRecord(
             step=len(self.log), action=asdict(action), executed=out.executed, success=success, reason=out.reason,
             finger_width=out.finger_width, depth_changed_pixels=changed, plan_times=list(out.plan_times),
-            sim_time=out.sim_time, wall_time=time.perf_counter() - start, events=self._events(before, out, held_before, tilts),
+            sim_time=out.sim_time, wall_time=time.perf_counter() - start, events=self._events(before, centres, out, held_before, tilts),
             decision=dict(decision or {}))
         if out.grasp_yaw is not None:
             record.decision.setdefault("grasp_yaw", out.grasp_yaw)
@@ -169,20 +169,25 @@ class SimEnv:
     def _poses(self) -> dict:
         return {n: self.world.planar_pose(n) for n in self.episode.spec.objects}
 
+    def _centres(self) -> dict:
+        return {n: self.world.centre_pose(n) for n in self.episode.spec.objects}
+
     def _tilts(self) -> dict:
         return {n: self.world.tilt(n) for n in self.episode.spec.objects}
 
-    def _events(self, before: dict, out, held_before, tilts_before: dict | None = None) -> list:
-        """Things that happened to objects during the step, from simulator truth."""
+    def _events(self, before: dict, centres_before: dict, out, held_before, tilts_before: dict | None = None) -> list:
+        """Things that happened to objects during the step, from simulator truth (`before`: the
+        objects' poses before it; `centres_before`: their centres, for the in-bin test)."""
         events = []
-        now = self._poses()
+        now, centres = self._poses(), self._centres()
+        world = self.scenario.world
         if tilts_before is not None:
             # An object the step knocked over (or stood up), in the hand or on the table (not in
             # the bin): one knocked over may lie wider than the jaw afterwards, and the step log
             # says where that happened.
             for name, tilt in self._tilts().items():
                 if abs(tilt - tilts_before[name]) > TOPPLE_TILT and before[name].z > -0.05 \
-                        and not in_bin(now[name], self.scenario.world):
+                        and not in_bin(centres[name], world):
                     events.append(f"{name} toppled over" if tilt > tilts_before[name] else f"{name} stood up")
         wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
 
@@ -190,13 +195,13 @@ class SimEnv:
             return wx[0] - 0.05 <= p.x <= wx[1] + 0.05 and wy[0] - 0.05 <= p.y <= wy[1] + 0.05
         for name, p in now.items():
             was = before[name]
-            on_table_before = was.z > -0.05 and not in_bin(was, self.scenario.world)
+            on_table_before = was.z > -0.05 and not in_bin(centres_before[name], world)
             off = p.z < -0.05 or not (-0.25 <= p.x <= 1.0 and -0.8 <= p.y <= 0.8)
             if off and not (was.z < -0.05):
                 events.append(f"{name} fell off the table")
-            elif in_bin(p, self.scenario.world) and on_table_before and name != held_before:
+            elif in_bin(centres[name], world) and on_table_before and name != held_before:
                 events.append(f"{name} knocked into the bin")
-            elif on_table_before and inside(was) and not in_bin(p, self.scenario.world) and not inside(p):
+            elif on_table_before and inside(was) and not in_bin(centres[name], world) and not inside(p):
                 events.append(f"{name} left the workspace")  # once, when it leaves
         if out.reason.startswith("dropped ") and "while carrying" in out.reason:
             events.append(out.reason)
@@ -205,7 +210,7 @@ class SimEnv:
     def result(self) -> EpisodeResult:
         symmetry = {n: m.symmetry for n, m in self.models.items()}
         executed = sum(1 for s in self.log if s.executed)
-        return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed)
+        return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed, self._centres())
 
     # -- the oracle's view (privileged) ----------------------------------------------------
     def privileged_grasp_feasible(self, action: Action, assume: dict | None = None, quick: bool = False) -> bool:

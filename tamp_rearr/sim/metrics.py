@@ -33,7 +33,8 @@ def yaw_error(yaw: float, goal_yaw: float, symmetry: int) -> float:
 
 
 def in_bin(pose: PlanarPose, world: WorldConfig) -> bool:
-    """True when the object's origin lies inside the bin's walls, below their top."""
+    """True when `pose` (an object's centre: `World.centre_pose`) lies inside the bin's walls,
+    below their top."""
     (bx, by), (lx, ly, h) = world.bin_center, world.bin_size
     return bool(abs(pose.x - bx) <= lx / 2 and abs(pose.y - by) <= ly / 2 and pose.z <= h + 0.05)
 
@@ -71,12 +72,15 @@ class EpisodeResult:
         return d
 
 
-def evaluate(spec, final_poses: dict, symmetry: dict, world: WorldConfig, planning_steps: int) -> EpisodeResult:
-    """Metrics of an episode from the final poses of its objects (name -> PlanarPose)."""
+def evaluate(spec, final_poses: dict, symmetry: dict, world: WorldConfig, planning_steps: int,
+             centres: dict | None = None) -> EpisodeResult:
+    """Metrics of an episode from the final poses of its objects (name -> PlanarPose: the pose
+    of its frame, which the goal poses are given in) and where their centres are (name ->
+    PlanarPose, for the in-bin test; default: the frames' poses)."""
     outcomes = []
     for name in spec.objects:
         pose = final_poses[name]
-        binned = in_bin(pose, world)
+        binned = in_bin((centres or final_poses)[name], world)
         if name in spec.targets:
             goal = spec.goal_poses[name]
             pos = float(np.hypot(pose.x - goal.x, pose.y - goal.y))

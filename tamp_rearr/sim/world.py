@@ -422,6 +422,17 @@ class World:
         p = X.translation()
         return PlanarPose(float(p[0]), float(p[1]), float(p[2]), float(np.arctan2(R[1, 0], R[0, 0])))
 
+    def centre_pose(self, name: str) -> PlanarPose:
+        """Where the object's centre of mass is (world x, y, z; the yaw of its frame). Where an
+        object is, for the in-bin test: its frame's origin lies on its underside (the model
+        frame rests on the table), so an object lying on its side has its origin off its body,
+        and a screwdriver rolled onto its side against the bin's wall, inside the bin, had its
+        origin 1 mm past the wall (16-20 selective episode 6 at db84833)."""
+        X = self.pose(name)
+        p = X @ self.objects[name].body.CalcCenterOfMassInBodyFrame(self.plant_context)
+        R = X.rotation().matrix()
+        return PlanarPose(float(p[0]), float(p[1]), float(p[2]), float(np.arctan2(R[1, 0], R[0, 0])))
+
     def tilt(self, name: str) -> float:
         """Angle (rad) between the object's z axis and world z: 0 when resting upright."""
         R = self.pose(name).rotation().matrix()
