@@ -191,6 +191,41 @@ def test_the_q_map_selector_grasps_a_round_fruit_above_its_middle_as_the_heurist
     assert action.z < 0.07 - 0.005
 
 
+def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neighbour_too():
+    # The heuristic's rule (16-20 selective episode 7 at db84833: a grasp across one screwdriver
+    # lifted the other, lying beside it in the open jaw), for the Q-maps: the best grasp closes
+    # across the tool and would catch the shaft lying along it; the next, turned a quarter, does not.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    tool = (np.abs(gx - 0.5) <= 0.10) & (np.abs(gy) <= 0.015)
+    shaft = (np.abs(gx - 0.5) <= 0.10) & (np.abs(gy - 0.027) <= 0.006)
+    h, w = GRID.shape
+    across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (across the tool), along x
+    grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
+    r, c = GRID.to_cell(0.5, 0.0)
+    grasp[across, r, c], grasp[along, r, c] = 3.0, 2.0
+
+    def chosen(neighbour):
+        height = np.where(tool, 0.027, np.where(shaft & neighbour, 0.015, 0.0)).astype(np.float32)
+        fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+        coarse = downsample_mask(height > 0.0, 2, GRID.shape)
+        net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, 0.027, 0.0).astype(np.float32),
+                           np.zeros((h, w), np.int32))
+        selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
+        action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=tool), ObjectHistory())
+        return action.kind, why["q"]["rotation"]
+
+    assert chosen(False) == ("GRASP", across)
+    assert chosen(True) == ("GRASP", along)
+
+
 def test_no_push_carries_an_object_out_of_the_workspace():
     from tamp_rearr.policy.qnet import pushes_kept_inside
 

@@ -7,7 +7,9 @@ Two selectors with one interface (`perception.actions` in a scenario):
   cells within reach of it (a push elsewhere would not serve the object sequencing chose),
   highest Q over both; no push whose stroke would carry an object out of the workspace.
   Grasps that already failed on this object are masked out around their cell (2 cm) and
-  rotation (+-1), so a repeated observation does not repeat a failed action.
+  rotation (+-1), so a repeated observation does not repeat a failed action. A grasp whose
+  pads would close on a neighbour too (`heuristic_actions.closes_on_another`) gives way to the
+  next best.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.
@@ -24,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
-from tamp_rearr.policy.heuristic_actions import Proposal, PushStroke, dome_grasp_z, grasp_proposals, push_proposals
+from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, dome_grasp_z,
+                                                 grasp_proposals, push_proposals)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -34,6 +37,9 @@ FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves a
 # moves is ahead of the fingers): in the first benchmark 15 % of the objects left the
 # workspace by pushes, which training rewarded as successful pushes (the depth changed).
 PUSH_EDGE_MARGIN = 0.05
+# Q-map grasps turned down in one decision because their pads would close on a neighbour too
+# (each takes out its cell's 2 cm and its rotation) before the grasp maps are given up for a push.
+MAX_CAUGHT_REJECTIONS = 24
 
 
 @dataclass
@@ -134,11 +140,24 @@ class QMapActions:
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)
         p = np.where(push_ok, push_q, -np.inf)
-        choice = select_action(p, g, None, net_hm.height, self.net_grid)
-        choice.push_map, choice.grasp_map = push_q, grasp_q
-        if choice.kind == "GRASP":
+        others = _others(hm, seg.mask)
+        for _ in range(MAX_CAUGHT_REJECTIONS + 1):
+            choice = select_action(p, g, None, net_hm.height, self.net_grid)
+            if choice.kind != "GRASP":
+                break
             # A fruit pinched at its widest part turns over in the jaw: the heuristic's dome rule.
             choice.z = max(choice.z, dome_grasp_z(hm, seg.mask) or choice.z)
+            # Nor a grasp whose pads would close on a neighbour too (the heuristic's rule): the
+            # next best elsewhere, or at another rotation, or a push.
+            if not closes_on_another(hm, others, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")):
+                break
+            near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
+            g[choice.rotation] = np.where(near, -np.inf, g[choice.rotation])
+            if _ == MAX_CAUGHT_REJECTIONS - 1:
+                g[:] = -np.inf
+            if not np.isfinite(g).any() and not np.isfinite(p).any():
+                return None, {"selector": self.name, "proposal": "every grasp would close on a neighbour too"}
+        choice.push_map, choice.grasp_map = push_q, grasp_q
         why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
         proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
