@@ -152,7 +152,7 @@ def test_a_neighbour_placed_at_its_own_goal_does_not_block_a_goal_the_generator_
 
     def blockers(poses, targets=("brick", "driver")):
         state = {"spec": SimpleNamespace(goal_poses={t: goals[t] for t in targets}), "poses": poses,
-                 "models": {n: square for n in poses}, "world_config": WorldConfig()}
+                 "centres": poses, "models": {n: square for n in poses}, "world_config": WorldConfig()}
         return OraclePolicy()._goal_blockers("brick", state)
 
     at_home = {"brick": PlanarPose(0.35, -0.2, 0.0, 0.0), "driver": PlanarPose(0.50, 0.062, 0.0, 0.0)}
@@ -186,7 +186,8 @@ def test_a_target_near_its_goal_that_no_grasp_reaches_is_not_pushed_away_from_it
 
     def step(at):
         state = {"spec": SimpleNamespace(goal_poses={"box": goal}, targets=["box"]),
-                 "poses": {"box": at}, "models": {"box": square}, "world_config": WorldConfig()}
+                 "poses": {"box": at}, "centres": {"box": at}, "models": {"box": square},
+                 "world_config": WorldConfig()}
         pushed.clear()
         return oracle._step(None, state, {"non_targets": [], "targets": ["box"]}, {})
 

@@ -177,11 +177,12 @@ class OraclePolicy:
 
     def _pending(self, state) -> dict:
         spec, poses, cfg = state["spec"], state["poses"], state["world_config"]
-        non_targets = [n for n in spec.non_targets if not in_bin(poses[n], cfg) and poses[n].z > -0.05]
+        binned = _binned(state)
+        non_targets = [n for n in spec.non_targets if n not in binned and poses[n].z > -0.05]
         targets = []
         for t in spec.targets:
             p, g = poses[t], spec.goal_poses[t]
-            if p.z < -0.05 or in_bin(p, cfg):
+            if p.z < -0.05 or t in binned:
                 continue  # lost: nothing the oracle can do about it
             dist = _goal_distance(spec, t, p)
             turned = yaw_error(p.yaw, g.yaw, state["models"][t].symmetry) > HOME_YAW_TOL
@@ -260,7 +261,8 @@ class OraclePolicy:
         def home(n, p):
             return _goal_distance(spec, n, p) <= HOME_POSITION_TOL
 
-        return [n for n, p in poses.items() if n != target and p.z > -0.05 and not in_bin(p, cfg)
+        binned = _binned(state)
+        return [n for n, p in poses.items() if n != target and p.z > -0.05 and n not in binned
                 and overlap(goal, self._fp(models, n, p), gap=-HOME_OVERLAP if home(n, p) else 0.005)]
 
     def _would_block(self, env, state, target, pending, at=None) -> str | None:
@@ -302,8 +304,9 @@ class OraclePolicy:
         goes first."""
         spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
         yaw = poses[name].yaw
+        binned = _binned(state)
         blocked = [self._fp(models, n, p) for n, p in poses.items() if n != name and p.z > -0.05
-                   and not in_bin(p, cfg)]
+                   and n not in binned]
         blocked += [self._fp(models, t, g) for t, g in spec.goal_poses.items()]
         free = []
         for x in np.arange(cfg.workspace_x[0] + 0.04, cfg.workspace_x[1] - 0.04, 0.02):
@@ -439,8 +442,8 @@ class OraclePolicy:
     def _push_out(self, env, state, name, failures) -> bool:
         poses, models = state["poses"], state["models"]
         p = poses[name]
-        others = np.array([(q.x, q.y) for n, q in poses.items() if n != name and q.z > -0.05
-                           and not in_bin(q, state["world_config"])])
+        binned = _binned(state)
+        others = np.array([(q.x, q.y) for n, q in poses.items() if n != name and q.z > -0.05 and n not in binned])
         if len(others) == 0:
             return False
         cfg = state["world_config"]
@@ -501,3 +504,10 @@ def _goal_distance(spec, name: str, pose) -> float:
     """Planar distance (m) from an object's pose to its goal; infinite for a non-target."""
     g = spec.goal_poses.get(name)
     return float(np.hypot(pose.x - g.x, pose.y - g.y)) if g is not None else float("inf")
+
+
+def _binned(state) -> set:
+    """Names of the objects in the bin, by where their centres are (`World.centre_pose`), as
+    the episode's metric counts them."""
+    cfg = state["world_config"]
+    return {n for n, c in state["centres"].items() if in_bin(c, cfg)}

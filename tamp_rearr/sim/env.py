@@ -232,13 +232,14 @@ class SimEnv:
             return any(plan(a) is not None for a in actions)
 
     def privileged_state(self) -> dict:
-        """Simulator truth for the oracle policy: spec (targets, goals), current poses, models,
-        and the held object's pose in the TCP frame."""
+        """Simulator truth for the oracle policy: spec (targets, goals), current poses (and the
+        objects' centres, for the in-bin test), models, and the held object's pose in the TCP frame."""
         held = self.robot.held
         X_TO = None
         if held is not None:
             X_TO = self.world.tcp_pose().inverse() @ self.world.pose(held)
-        return {"spec": self.episode.spec, "poses": self._poses(), "models": self.models, "held": held,
+        return {"spec": self.episode.spec, "poses": self._poses(), "centres": self._centres(), "models": self.models,
+                "held": held,
                 "X_TO": X_TO, "world_config": self.scenario.world, "tcp": self.world.tcp_pose(),
                 "X": {n: self.world.pose(n) for n in self.episode.spec.objects}}
 
