@@ -120,11 +120,11 @@ def test_the_step_log_says_which_object_a_step_knocked_over():
 
     env = SimEnv(load_scenario(SCENARIOS / "quickstart.yaml"))
     env.reset(0)
-    before, tilts = env._poses(), env._tilts()
-    assert env._events(before, SimpleNamespace(reason="pushed"), None, tilts) == []
+    before, centres, tilts = env._poses(), env._centres(), env._tilts()
+    assert env._events(before, centres, SimpleNamespace(reason="pushed"), None, tilts) == []
     name = sorted(env.episode.spec.objects)[0]
     world = env.world
     p = world.pose(name).translation()
     world.plant.SetFreeBodyPose(world.plant_context, world.objects[name].body,
                                 RigidTransform(RollPitchYaw(np.pi / 2, 0.0, 0.0), [p[0], p[1], 0.05]))
-    assert env._events(before, SimpleNamespace(reason="pushed"), None, tilts) == [f"{name} toppled over"]
+    assert env._events(before, centres, SimpleNamespace(reason="pushed"), None, tilts) == [f"{name} toppled over"]
