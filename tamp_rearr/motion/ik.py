@@ -16,6 +16,15 @@ import numpy as np
 
 from tamp_rearr.assets.panda import ARM_JOINTS, FINGERS_OPEN, Q_READY
 
+# SNOPT major iterations for one IK solve. A solvable top-down pose solves in a few dozen
+# (1-120 ms here); one that cannot be solved (past a joint limit, the hand against a neighbour)
+# ran to SNOPT's default limit of 1000, 2-6 s each, and a refused grasp costs six solves. At
+# 200, on the grasps of a 19-object scene (16-20 selective episode 13: its five refused grasps
+# and 15 others), every answer and yaw was the same as without the cap and the 148 solves took
+# 35 s instead of 75; at 50, one yaw differed. The agent's first 30 steps of that episode were
+# the same with and without the cap.
+IK_MAJOR_ITERATIONS = 200
+
 
 @dataclass(frozen=True)
 class IkResult:
@@ -52,7 +61,7 @@ def solve_top_down_ik(plant, context, scratch_context, robot, position, yaw: flo
     `context` holds the scene as it is; `scratch_context` is a plant context inside a diagram
     whose SceneGraph answers distance queries (its positions are overwritten)."""
     from pydrake.multibody.inverse_kinematics import InverseKinematics
-    from pydrake.solvers import Solve
+    from pydrake.solvers import SnoptSolver, Solve
 
     start = time.perf_counter()
     q_all = _normalised_positions(plant, context)
@@ -81,6 +90,8 @@ def solve_top_down_ik(plant, context, scratch_context, robot, position, yaw: flo
     guess = q_fixed.copy()
     guess[arm_idx] = seed_arm
     prog.SetInitialGuess(q, guess)
+    if IK_MAJOR_ITERATIONS is not None:
+        prog.SetSolverOption(SnoptSolver.id(), "Major iterations limit", IK_MAJOR_ITERATIONS)
     result = Solve(prog)
     elapsed = time.perf_counter() - start
     if not result.is_success():
