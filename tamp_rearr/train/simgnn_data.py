@@ -115,8 +115,12 @@ def sampler_for(lo: int, hi: int, swap):
                     "selective": True, "clutter": lo >= 8, "swap": swap, "max_attempts": 400}}))
 
 
-def generate_dataset(seeds, cache_dir: Path, sizes=SIZES, states=STATES, progress=None) -> list:
-    """All pairs for the given episode seeds, reading or writing `cache_dir/seed_NNNNN.pkl`."""
+def generate_dataset(seeds, cache_dir: Path, progress=None) -> list:
+    """All pairs for the given episode seeds, reading or writing `cache_dir/seed_NNNNN.pkl`.
+    The size classes and states per episode are the module's SIZES and STATES, which
+    DATA_VERSION (in the default cache folder's name) stands for: a cached seed is only valid
+    for the settings that made it, so they are not arguments."""
+    sizes, states = SIZES, STATES
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
     samplers = {}
