@@ -141,7 +141,7 @@ class QMapActions:
         g = np.where(grasp_ok, grasp_q, -np.inf)
         p = np.where(push_ok, push_q, -np.inf)
         others = _others(hm, seg.mask)
-        for _ in range(MAX_CAUGHT_REJECTIONS + 1):
+        for turned_down in range(MAX_CAUGHT_REJECTIONS + 1):
             choice = select_action(p, g, None, net_hm.height, self.net_grid)
             if choice.kind != "GRASP":
                 break
@@ -153,7 +153,7 @@ class QMapActions:
                 break
             near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
             g[choice.rotation] = np.where(near, -np.inf, g[choice.rotation])
-            if _ == MAX_CAUGHT_REJECTIONS - 1:
+            if turned_down == MAX_CAUGHT_REJECTIONS - 1:
                 g[:] = -np.inf
             if not np.isfinite(g).any() and not np.isfinite(p).any():
                 return None, {"selector": self.name, "proposal": "every grasp would close on a neighbour too"}
