@@ -141,7 +141,8 @@ class QMapActions:
         g = np.where(grasp_ok, grasp_q, -np.inf)
         p = np.where(push_ok, push_q, -np.inf)
         others = _others(hm, seg.mask)
-        for turned_down in range(MAX_CAUGHT_REJECTIONS + 1):
+        caught = {"selector": self.name, "proposal": "every grasp would close on a neighbour too"}
+        for _ in range(MAX_CAUGHT_REJECTIONS):
             choice = select_action(p, g, None, net_hm.height, self.net_grid)
             if choice.kind != "GRASP":
                 break
@@ -153,10 +154,12 @@ class QMapActions:
                 break
             near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
             g[choice.rotation] = np.where(near, -np.inf, g[choice.rotation])
-            if turned_down == MAX_CAUGHT_REJECTIONS - 1:
-                g[:] = -np.inf
             if not np.isfinite(g).any() and not np.isfinite(p).any():
-                return None, {"selector": self.name, "proposal": "every grasp would close on a neighbour too"}
+                return None, caught
+        else:  # every grasp tried closed on a neighbour: the best push
+            if not np.isfinite(p).any():
+                return None, caught
+            choice = select_action(p, np.full_like(g, -np.inf), None, net_hm.height, self.net_grid)
         choice.push_map, choice.grasp_map = push_q, grasp_q
         why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
         proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)

@@ -176,7 +176,7 @@ class OraclePolicy:
                 return  # nothing left that any primitive can do
 
     def _pending(self, state) -> dict:
-        spec, poses, cfg = state["spec"], state["poses"], state["world_config"]
+        spec, poses = state["spec"], state["poses"]
         binned = _binned(state)
         non_targets = [n for n in spec.non_targets if n not in binned and poses[n].z > -0.05]
         targets = []
@@ -255,7 +255,7 @@ class OraclePolicy:
         only if it reaches HOME_OVERLAP into it. The generator leaves goals as little as 3 mm
         apart (`episode.min_gap`): a screwdriver placed home 'blocked' a brick's goal beside it
         for the rest of 3-7 swap episode 2."""
-        spec, poses, models, cfg = state["spec"], state["poses"], state["models"], state["world_config"]
+        spec, poses, models = state["spec"], state["poses"], state["models"]
         goal = self._fp(models, target, spec.goal_poses[target])
 
         def home(n, p):

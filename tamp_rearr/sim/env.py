@@ -189,7 +189,7 @@ class SimEnv:
                 if abs(tilt - tilts_before[name]) > TOPPLE_TILT and before[name].z > -0.05 \
                         and not in_bin(centres[name], world):
                     events.append(f"{name} toppled over" if tilt > tilts_before[name] else f"{name} stood up")
-        wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
+        wx, wy = world.workspace_x, world.workspace_y
 
         def inside(p) -> bool:  # within 5 cm of the workspace
             return wx[0] - 0.05 <= p.x <= wx[1] + 0.05 and wy[0] - 0.05 <= p.y <= wy[1] + 0.05
@@ -239,7 +239,6 @@ class SimEnv:
         if held is not None:
             X_TO = self.world.tcp_pose().inverse() @ self.world.pose(held)
         return {"spec": self.episode.spec, "poses": self._poses(), "centres": self._centres(), "models": self.models,
-                "held": held,
-                "X_TO": X_TO, "world_config": self.scenario.world, "tcp": self.world.tcp_pose(),
+                "held": held, "X_TO": X_TO, "world_config": self.scenario.world, "tcp": self.world.tcp_pose(),
                 "X": {n: self.world.pose(n) for n in self.episode.spec.objects}}
 
