@@ -505,6 +505,9 @@ def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_th
     for then in turned:
         assert np.linalg.norm(centre(then) - centre(plan[0][1])) < 1e-9
     assert max(np.hypot(then[1] - 0.5, then[2] - 0.1) for then in turned) > 0.05  # the hand moves instead
+    # One of them is the object end for end: the wrist on its other branch, the hand 8 cm over.
+    flipped = [then for then in turned if abs(np.cos(then[3] - grasp.theta - home.rotation) + 1) < 1e-9]
+    assert len(flipped) == 1 and np.hypot(flipped[0][1] - 0.5, flipped[0][2] - 0.1) == pytest.approx(0.08)
 
 
 def _bar(grid, index, x, y, color, half_length=0.10, half_width=0.012):
@@ -595,10 +598,11 @@ def test_turns_that_would_cover_another_goal_spot_come_after_setting_the_object_
     plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=False)
     kinds = [kind for kind, _ in plan]
     turns = [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"]
-    assert kinds == ["PLACE"] + ["PLACE_TURNED"] * 4 + ["BUFFER", "RETURN"] + ["PLACE_TURNED"] * 2 + ["DISCARD"]
-    assert turns == [-20, -45, -90, 90, 20, 45] and plan.yields_to == {1}
+    assert kinds == ["PLACE"] + ["PLACE_TURNED"] * 5 + ["BUFFER", "RETURN"] + ["PLACE_TURNED"] * 2 + ["DISCARD"]
+    # End for end (180), the bar covers its own goal spot and nothing else.
+    assert turns == [-20, 180, -45, -90, 90, 20, 45] and plan.yields_to == {1}
     plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=True)
-    assert [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"] == [-20, 20, -45, 45, -90, 90]
+    assert [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"] == [-20, 20, 180, -45, 45, -90, 90]
     assert not plan.yields_to
     assert agent._other_goal_spots(None, nxt) is None  # an object for the bin takes no spot
 
@@ -889,3 +893,56 @@ def test_room_is_not_asked_back_of_an_object_that_made_room_nor_twice_of_one_nei
     assert ask(AgentMemory()) == 1
     assert ask(AgentMemory(room_asked={"goal:0": {"goal:1"}})) is None  # asked once already
     assert ask(AgentMemory(room_asked={"goal:1": {"goal:0"}})) is None  # the box made room for the target
+
+
+def _bar_agent(monkeypatch):
+    """The agent with a 20 cm bar on an otherwise empty table, grasped 7 cm off its centre
+    (at its handle), and an empty goal image; the test fills the goal image."""
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    bar = _bar(agent.grid, 0, 0.45, -0.15, (200.0, 40.0, 40.0))
+    grasp = Proposal("GRASP", 0.38, -0.15, 0.02, 0.0, "scripted")
+    net_hm = SimpleNamespace(height=np.zeros(agent.net_grid.shape, np.float32))
+    net_hm.height[agent_module.downsample_mask(bar.mask, 2, agent.net_grid.shape)] = 0.03
+    agent._goal_occupied = np.zeros(agent.net_grid.shape, bool)
+    return agent, bar, grasp, net_hm
+
+
+def _bar_cells_at(agent, bar, grasp, spot):
+    """The net-grid cells the bar covers set down with the TCP at `spot`, unturned."""
+    rows, cols = np.nonzero(agent_module.downsample_mask(bar.mask, 2, agent.net_grid.shape))
+    xs, ys = agent.net_grid.to_world(rows, cols)
+    return agent.net_grid.to_cell(xs - grasp.x + spot[0], ys - grasp.y + spot[1])
+
+
+def test_a_long_object_is_buffered_where_its_own_outline_fits_between_goal_objects(monkeypatch):
+    # Table 3 (10 goal objects) at 36cf1b6: the buffer spot had to clear a disc about the
+    # grasp point reaching the object's far end, 30 cm across for a screwdriver held by its
+    # handle; no spot was ever free, and the screwdriver was put back five times, or binned.
+    agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
+    gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
+    corridor = (gy > 0.10) & (gy < 0.18)  # 8 cm free across the whole table; the rest is goal objects
+    agent._goal_occupied = ~corridor
+    spot = agent._buffer_spot(net_hm, bar, grasp)
+    assert spot is not None
+    rows, cols = _bar_cells_at(agent, bar, grasp, spot)
+    assert corridor[rows, cols].all()
+    assert abs(spot[1] - 0.14) < 0.02  # the middle of the corridor keeps the clearance both sides
+    # An occupant cleared from a goal spot is not set back on it, even where it is the only room.
+    fx, fy = agent.grid.to_world(*np.indices(agent.grid.shape))
+    spot = agent._buffer_spot(net_hm, bar, grasp, keep_off=(fy > 0.08) & (fy < 0.20))
+    rows, cols = _bar_cells_at(agent, bar, grasp, spot)
+    assert not corridor[rows, cols].any()
+
+
+def test_with_no_spot_clear_of_the_goal_image_a_buffer_covers_as_little_of_it_as_it_can(monkeypatch):
+    agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
+    gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
+    hole = (np.abs(gx - 0.55) < 0.06) & (np.abs(gy - 0.15) < 0.04)  # 12 cm of a 20 cm bar fit here
+    agent._goal_occupied = ~hole
+    spot = agent._buffer_spot(net_hm, bar, grasp)
+    assert spot is not None
+    rows, cols = _bar_cells_at(agent, bar, grasp, spot)
+    covered = int(agent._goal_occupied[rows, cols].sum())
+    assert covered < 0.5 * len(rows)  # most of the bar lies in the hole
+    net_hm.height[:] = 0.05  # the table itself full: nowhere to set it down
+    assert agent._buffer_spot(net_hm, bar, grasp) is None

@@ -10,8 +10,9 @@ spot) or DISCARD (no match: not in the goal). Then replan from a fresh image.
 
 Swaps: when the placer finds the chosen object's goal spot occupied, the agent first turns to
 the occupant (the segment under the matched footprint), once; if that one is itself blocked (a
-cycle), the object goes to a buffer spot (free in the current image and clear of every
-goal-image object) and comes home once its spot is clear, which the sequencing sees as "not at
+cycle), the object goes to a buffer spot (where its outline is free in the current image and
+clear of every goal-image object, else covers the least of them) and comes home once its spot
+is clear, which the sequencing sees as "not at
 its goal yet". An object whose spot stays blocked by something no grasp moves (after two pushes
 of it), or whose spot is taken while no buffer spot is free, waits until the scene changes. A
 PLACE is checked against the matched goal object (its centre, and the turn by mask
@@ -69,7 +70,12 @@ MAX_OCCUPANT_PUSHES = 2
 # Proposals tried in one decision when planning fails before anything moves (an unreachable
 # grasp pose): the scene is unchanged, so the next proposal needs no new image.
 MAX_PLANS_PER_DECISION = 8
-PLACE_TURNS_DEG = (-20, 20, -45, 45, -90, 90)  # fallback turns of a goal placement that fails to plan
+# Fallback turns of a goal placement that fails to plan, about the object's centre. 180 is the
+# object end for end: its footprint is the goal's (for an outline symmetric about its centre)
+# and the hand comes down at the other end, on the other branch of the wrist. A flat
+# screwdriver whose goal yaw put the wrist at -3.1 rad (its limit is 2.9) met a neighbour at
+# every other turn, and was put back five times (Table 3, 10 objects, episode 0 at 36cf1b6).
+PLACE_TURNS_DEG = (-20, 20, 180, -45, 45, -90, 90)
 # A turned placement must not take another goal object's spot: a banana placed turned by 45
 # degrees about its centre lay across the gelatin box's goal beside it, and the box could not
 # be placed at any yaw (16-20 selective episode 4 at d2bf89d). Goal spots count this far out
@@ -375,6 +381,7 @@ class SelectiveRearrangementAgent:
         place = place_for(index, seg, grasp)
         occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" and room_for is None else None
         okey = None if occupant is None else self._key(segments[occupant], nxt.goal_of.get(occupant))
+        keep_off = None  # cells a buffer spot keeps clear of (the goal spot an occupant is cleared from)
         if place.kind == "BUFFER":
             base = {**base, "occupant": None if occupant is None else int(occupant), "occupant_key": okey}
         if place.kind == "BUFFER" and room_for is None and key in memory.buffered and (
@@ -414,13 +421,17 @@ class SelectiveRearrangementAgent:
                     return self._push(env, action, why, base, memory, okey, (nxt.heightmap, net_hm, oseg), home)
                 grasp, seg, key, seg_index = action, oseg, okey, occupant
                 place = place_for(occupant, seg, grasp)
+                # Set aside, it must not go back onto the spot it is cleared from (a buffer
+                # spot may cover goal spots when no other is free).
+                spot = goal_segments.get(nxt.goal_of.get(index))
+                keep_off = None if spot is None else spot.mask
         history = memory.history(key)
         goal = _goal_index(key)
         goal_spots = self._other_goal_spots(goal, nxt)
         avoid = None if room_xy is None else (*room_xy, MAKE_ROOM_CLEAR)
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
-                                   may_intrude=key in memory.yielded, avoid=avoid)
+                                   may_intrude=key in memory.yielded, avoid=avoid, keep_off=keep_off)
             if plan[0][0] == "RETURN":
                 # Its goal spot is taken and no buffer spot is free: picking it up would only
                 # put it back. It waits until some action changes the scene.
@@ -547,13 +558,13 @@ class SelectiveRearrangementAgent:
         return best
 
     def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg, goal_spots=None, may_intrude=True,
-                   avoid=None) -> list:
+                   avoid=None, keep_off=None) -> list:
         """(kind, then) pairs for the held object, best first; `then` as GRASP's argument
         (the hand yaw at release for the proposal's yaw). `goal_spots`: goal index -> the
         other goal objects' spots (`_other_goal_spots`); a turned placement that would take
         one comes after setting the object aside unless `may_intrude`, and the plan's
         `yields_to` names the spots so left free. `avoid`: (x, y, radius) a buffer spot keeps
-        out of."""
+        out of; `keep_off`: heightmap cells (a goal spot) the object set aside keeps clear of."""
         turn = place.rotation
         plan = _Plan()
         intruding = []
@@ -582,7 +593,8 @@ class SelectiveRearrangementAgent:
         # back where it was picked up (that spot is free now), unturned.
         aside = []
         if place.kind in ("PLACE", "BUFFER", "BIN"):
-            spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid)
+            spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=0.0 if place.kind == "BIN" else turn,
+                                     keep_off=keep_off)
             if spot is not None:
                 aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
                              else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
@@ -729,29 +741,56 @@ class SelectiveRearrangementAgent:
         return any(g not in home and memory.attempts.get(f"goal:{g}", 0) < MAX_ATTEMPTS_PER_OBJECT
                    and f"goal:{g}" not in memory.deferred for g in pending)
 
-    def _buffer_spot(self, net_hm, seg, grasp, avoid=None):
-        """The free cell nearest the object where its footprint (a disc about the grasp
-        point) clears everything on the table now and every object of the goal image (and
-        keeps `avoid`'s radius from its (x, y), where given)."""
-        from scipy.ndimage import distance_transform_edt
+    def _buffer_spot(self, net_hm, seg, grasp, avoid=None, turn: float = 0.0, keep_off=None):
+        """Where to set the object down aside: the TCP (x, y) nearest the grasp at which the
+        object's own outline (its segment, turned by `turn` about the grasp point) keeps
+        BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN inside the
+        workspace, clear of every object of the goal image too; failing that, the spot that
+        covers the least of the goal image's objects (the one whose goal it lies on is then
+        an occupant, cleared first). `avoid`: (x, y, radius) the TCP keeps out of; `keep_off`:
+        heightmap cells the outline keeps clear of as of the table's objects. None: no spot. (A disc about the grasp point stood in for the outline before: a 21 cm
+        screwdriver held by its handle needed a free disc 30 cm across, and among ten goal
+        objects no spot was ever free: it was put back, or binned, Table 3 at 36cf1b6.)"""
+        from scipy.signal import fftconvolve
 
-        mask = downsample_mask(seg.mask, 2, self.net_grid.shape)
+        grid = self.net_grid
+        mask = downsample_mask(seg.mask, 2, grid.shape)
         rows, cols = np.nonzero(mask)
-        xs, ys = self.net_grid.to_world(rows, cols)
-        radius = float(np.max(np.hypot(xs - grasp.x, ys - grasp.y))) if len(xs) else 0.05
-        blocked = ((net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)) | self._goal_occupied
-        free = distance_transform_edt(~blocked) * self.net_grid.resolution
-        gx, gy = self.net_grid.to_world(*np.indices(free.shape))
-        wx, wy = self.scenario.world.workspace_x, self.scenario.world.workspace_y
-        m = radius + WORKSPACE_MARGIN
-        ok = (free >= radius + BUFFER_CLEARANCE) & (gx >= wx[0] + m) & (gx <= wx[1] - m) & (gy >= wy[0] + m) & (gy <= wy[1] - m)
-        if avoid is not None:
-            ok &= np.hypot(gx - avoid[0], gy - avoid[1]) >= avoid[2]
-        if not ok.any():
+        if not len(rows):
             return None
-        d = np.where(ok, np.hypot(gx - grasp.x, gy - grasp.y), np.inf)
-        r, c = np.unravel_index(int(np.argmin(d)), d.shape)
-        return float(gx[r, c]), float(gy[r, c])
+        xs, ys = grid.to_world(rows, cols)
+        c, s = np.cos(turn), np.sin(turn)
+        dx, dy = xs - grasp.x, ys - grasp.y
+        offsets = np.unique(np.stack([np.round((s * dx + c * dy) / grid.resolution),
+                                      np.round((c * dx - s * dy) / grid.resolution)], axis=1).astype(int), axis=0)
+        reach = int(np.abs(offsets).max())
+        kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
+        kernel[offsets[:, 0] + reach, offsets[:, 1] + reach] = 1.0
+        margin = int(np.ceil(WORKSPACE_MARGIN / grid.resolution))
+        inside = np.zeros(grid.shape, bool)
+        inside[margin:-margin, margin:-margin] = True
+        clearance = int(np.ceil(BUFFER_CLEARANCE / grid.resolution))
+        table = (net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)
+        if keep_off is not None:
+            table = table | downsample_mask(keep_off, 2, grid.shape)
+
+        def on(cells, outside):  # footprint cells on `cells` with the TCP at each cell (outside the grid: `outside`)
+            padded = np.pad(cells.astype(float), reach, constant_values=outside)
+            return np.round(fftconvolve(padded, kernel[::-1, ::-1], mode="valid"))
+
+        gx, gy = grid.to_world(*np.indices(grid.shape))
+        distance = np.hypot(gx - grasp.x, gy - grasp.y)
+        if avoid is not None:
+            distance[np.hypot(gx - avoid[0], gy - avoid[1]) < avoid[2]] = np.inf
+        score = np.where(on(_dilate(table | self._goal_occupied, clearance) | ~inside, 1.0) > 0, np.inf, distance)
+        if not np.isfinite(score).any():
+            # The fewest goal-image cells first, then the nearest (distances are under 1e3 m).
+            score = np.where(on(_dilate(table, clearance) | ~inside, 1.0) > 0, np.inf,
+                             on(self._goal_occupied, 0.0) * 1e3 + distance)
+        if not np.isfinite(score).any():
+            return None
+        r, k = np.unravel_index(int(np.argmin(score)), score.shape)
+        return float(gx[r, k]), float(gy[r, k])
 
     def _key(self, seg, goal) -> str:
         """Who an object is, across steps: its goal object, or for an object not in the goal its
