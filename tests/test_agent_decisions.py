@@ -920,7 +920,7 @@ def test_a_long_object_is_buffered_where_its_own_outline_fits_between_goal_objec
     # handle; no spot was ever free, and the screwdriver was put back five times, or binned.
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
-    corridor = (gy > 0.10) & (gy < 0.18)  # 8 cm free across the whole table; the rest is goal objects
+    corridor = (gy > 0.05) & (gy < 0.23)  # 18 cm free across the table (the jaw opens to 12.4 cm)
     agent._goal_occupied = ~corridor
     spot = agent._buffer_spot(net_hm, bar, grasp)
     assert spot is not None
@@ -929,7 +929,7 @@ def test_a_long_object_is_buffered_where_its_own_outline_fits_between_goal_objec
     assert abs(spot[1] - 0.14) < 0.02  # the middle of the corridor keeps the clearance both sides
     # An occupant cleared from a goal spot is not set back on it, even where it is the only room.
     fx, fy = agent.grid.to_world(*np.indices(agent.grid.shape))
-    spot = agent._buffer_spot(net_hm, bar, grasp, keep_off=(fy > 0.08) & (fy < 0.20))
+    spot = agent._buffer_spot(net_hm, bar, grasp, keep_off=(fy > 0.03) & (fy < 0.25))
     rows, cols = _bar_cells_at(agent, bar, grasp, spot)
     assert not corridor[rows, cols].any()
 

@@ -47,6 +47,7 @@ from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
+from tamp_rearr.policy.heuristic_actions import FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
@@ -743,14 +744,15 @@ class SelectiveRearrangementAgent:
 
     def _buffer_spot(self, net_hm, seg, grasp, avoid=None, turn: float = 0.0, keep_off=None):
         """Where to set the object down aside: the TCP (x, y) nearest the grasp at which the
-        object's own outline (its segment, turned by `turn` about the grasp point) keeps
-        BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN inside the
-        workspace, clear of every object of the goal image too; failing that, the spot that
-        covers the least of the goal image's objects (the one whose goal it lies on is then
-        an occupant, cleared first). `avoid`: (x, y, radius) the TCP keeps out of; `keep_off`:
-        heightmap cells the outline keeps clear of as of the table's objects. None: no spot. (A disc about the grasp point stood in for the outline before: a 21 cm
-        screwdriver held by its handle needed a free disc 30 cm across, and among ten goal
-        objects no spot was ever free: it was put back, or binned, Table 3 at 36cf1b6.)"""
+        object's own outline (its segment, turned by `turn` about the grasp point) and the open
+        fingers keep BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN
+        inside the workspace, clear of every object of the goal image too; failing that, the
+        spot that covers the least of the goal image's objects (the one whose goal it lies on
+        is then an occupant, cleared first). `avoid`: (x, y, radius) the TCP keeps out of;
+        `keep_off`: heightmap cells kept clear of as the table's objects are. None: no spot.
+        (A disc about the grasp point stood in for the outline before: a 21 cm screwdriver
+        held by its handle needed a free disc 30 cm across, and among ten goal objects no spot
+        was ever free: it was put back, or binned, Table 3 at 36cf1b6.)"""
         from scipy.signal import fftconvolve
 
         grid = self.net_grid
@@ -760,9 +762,16 @@ class SelectiveRearrangementAgent:
             return None
         xs, ys = grid.to_world(rows, cols)
         c, s = np.cos(turn), np.sin(turn)
-        dx, dy = xs - grasp.x, ys - grasp.y
-        offsets = np.unique(np.stack([np.round((s * dx + c * dy) / grid.resolution),
-                                      np.round((c * dx - s * dy) / grid.resolution)], axis=1).astype(int), axis=0)
+        # And the open fingers either side of the TCP, which the jaw opens to on letting go.
+        yaw = grasp.theta + turn
+        close, along = np.array([np.sin(yaw), -np.cos(yaw)]), np.array([np.cos(yaw), np.sin(yaw)])
+        d, w = np.meshgrid(np.arange(FINGER_FROM, FINGER_TO + 1e-9, grid.resolution / 2),
+                           np.arange(-FINGER_HALF_WIDTH, FINGER_HALF_WIDTH + 1e-9, grid.resolution / 2))
+        fingers = np.concatenate([side * d.ravel()[:, None] * close + w.ravel()[:, None] * along for side in (1, -1)])
+        dx = np.r_[c * (xs - grasp.x) - s * (ys - grasp.y), fingers[:, 0]]
+        dy = np.r_[s * (xs - grasp.x) + c * (ys - grasp.y), fingers[:, 1]]
+        offsets = np.unique(np.stack([np.round(dy / grid.resolution), np.round(dx / grid.resolution)], axis=1)
+                            .astype(int), axis=0)
         reach = int(np.abs(offsets).max())
         kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
         kernel[offsets[:, 0] + reach, offsets[:, 1] + reach] = 1.0
