@@ -946,3 +946,33 @@ def test_with_no_spot_clear_of_the_goal_image_a_buffer_covers_as_little_of_it_as
     assert covered < 0.5 * len(rows)  # most of the bar lies in the hole
     net_hm.height[:] = 0.05  # the table itself full: nowhere to set it down
     assert agent._buffer_spot(net_hm, bar, grasp) is None
+
+
+def test_a_screwdriver_turned_at_its_goal_turns_about_the_middle_of_its_outline_not_its_centroid(monkeypatch):
+    # Table 3, 10 objects, episode 0 (replayed at 5ce7bdd): a flat screwdriver placed turned by
+    # 45 degrees about its seen centroid, which its wide handle pulls 3.4 cm from the middle,
+    # was left 5.1 cm from its goal (the tolerance is 5).
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    grid = agent.grid
+    tool = _bar(grid, 0, 0.45, -0.15, (200.0, 40.0, 40.0), half_width=0.004)  # the shaft, 21 cm long
+    mask = tool.mask.copy()
+    r, c = grid.to_cell(0.40, -0.15)
+    mask[r - 8:r + 8, c - 22:c + 22] = True  # the handle, 3.2 x 9 cm, at one end
+    rows, cols = np.nonzero(mask)
+    cx, cy = grid.to_world(rows.mean(), cols.mean())
+    tool = replace(tool, mask=mask, world_xy=(float(cx), float(cy)), angle=0.0)
+    middle = agent_module._outline_centre(tool, grid)
+    assert np.hypot(*(middle - (cx, cy))) > 0.02 and np.hypot(*(middle - (0.45, -0.15))) < 0.005
+    grasp = Proposal("GRASP", 0.40, -0.15, 0.02, 0.0, "scripted")  # at the handle
+    home = PlaceDecision("PLACE", 0.30, 0.10, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: None)
+    plan = agent._held_plan(home, grasp, None, tool)
+
+    def lands(then):  # where the outline's middle lands
+        _, x, y, jaw = then
+        return np.array([x, y]) + agent_module._turned_offset(tool, grasp, jaw - grasp.theta, about=middle)
+
+    turned = [then for kind, then in plan if kind == "PLACE_TURNED"]
+    assert len(turned) == len(agent_module.PLACE_TURNS_DEG)
+    for then in turned:
+        assert np.linalg.norm(lands(then) - lands(plan[0][1])) < 1e-9

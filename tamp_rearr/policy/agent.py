@@ -577,11 +577,17 @@ class SelectiveRearrangementAgent:
             # about the object's centre, which stays where the placement puts it: turned about
             # the grasp point, a gelatin box held 3-4 cm off its centre and turned by 45
             # degrees landed 5.4 cm from its goal (16-20 selective episode 4 at dc228ca).
-            centre = np.array([place.x, place.y]) + _turned_offset(seg, grasp, turn)
+            # The pivot is the middle of the object's outline, not the centroid of what is seen
+            # of it: a screwdriver's handle weighs the centroid 3.4 cm towards it, and turned by
+            # 45 degrees about the centroid it was left 5.1 cm from its goal (Table 3, 10
+            # objects, episode 0); end for end, twice that. The outline's middle is where a
+            # flip leaves the footprint, and where an object's frame usually sits.
+            pivot = _outline_centre(seg, self.grid)
+            centre = np.array([place.x, place.y]) + _turned_offset(seg, grasp, turn, about=pivot)
             at_goal_yaw = self._spots_taken(seg, grasp, place.x, place.y, turn, goal_spots)
             for d in PLACE_TURNS_DEG:
                 yaw = turn + np.radians(d)
-                x, y = centre - _turned_offset(seg, grasp, yaw)
+                x, y = centre - _turned_offset(seg, grasp, yaw, about=pivot)
                 option = ("PLACE_TURNED", ("place", float(x), float(y), grasp.theta + yaw))
                 taken = {g for g, area in self._spots_taken(seg, grasp, x, y, yaw, goal_spots).items()
                          if area >= at_goal_yaw.get(g, 0.0) + GOAL_SPOT_INTRUSION}
@@ -827,10 +833,22 @@ def _nothing_left(nxt) -> str:
     return "done: every goal object matched at its goal, nothing else on the table"
 
 
-def _turned_offset(seg, grasp, turn: float) -> np.ndarray:
-    """Where the object's seen centre lies from the TCP once the object, held at the grasp
-    point, has turned by `turn`."""
-    return place_footprint(np.subtract(seg.world_xy, (grasp.x, grasp.y))[None], 0.0, 0.0, turn)[0]
+def _turned_offset(seg, grasp, turn: float, about=None) -> np.ndarray:
+    """Where the object's seen centre (or the point `about`, world x, y) lies from the TCP once
+    the object, held at the grasp point, has turned by `turn`."""
+    point = seg.world_xy if about is None else about
+    return place_footprint(np.subtract(point, (grasp.x, grasp.y))[None], 0.0, 0.0, turn)[0]
+
+
+def _outline_centre(seg, grid) -> np.ndarray:
+    """The middle of the segment's extent along its major and minor axes (world x, y): unlike
+    the centroid, it stays put when a symmetric outline is turned end for end."""
+    xs, ys = grid.to_world(*np.nonzero(seg.mask))
+    major = np.array([np.cos(seg.angle), np.sin(seg.angle)])
+    minor = np.array([-major[1], major[0]])
+    pts = np.stack([xs, ys], axis=1)
+    along, across = pts @ major, pts @ minor
+    return 0.5 * (along.min() + along.max()) * major + 0.5 * (across.min() + across.max()) * minor
 
 
 def _home_goals(nxt) -> set:
