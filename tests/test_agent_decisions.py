@@ -934,6 +934,20 @@ def test_a_long_object_is_buffered_where_its_own_outline_fits_between_goal_objec
     assert not corridor[rows, cols].any()
 
 
+def test_a_buffer_spot_keeps_the_hands_body_off_a_tall_neighbour_but_not_off_a_low_one(monkeypatch):
+    # Table 3, 10 objects, episode 2 (replayed at 5ce7bdd): the buffer spot cleared the
+    # screwdriver's outline and fingers, but the hand's body met a neighbour on the way down.
+    agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
+    gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
+    block = (gy > -0.07) & (gy < -0.05) & (gx > 0.30) & (gx < 0.46)  # 8-10 cm beside the jaw's line
+    assert agent._buffer_spot(net_hm, bar, grasp) == pytest.approx((0.38, -0.15))  # where it lies
+    net_hm.height[block] = 0.03  # under the hand's underside (3.7 cm above the TCP at 2 cm)
+    assert agent._buffer_spot(net_hm, bar, grasp) == pytest.approx((0.38, -0.15))
+    net_hm.height[block] = 0.15
+    x, y = agent._buffer_spot(net_hm, bar, grasp)
+    assert y < -0.07 - agent_module.HAND_HALF_LENGTH  # the hand's far end clears the block
+
+
 def test_with_no_spot_clear_of_the_goal_image_a_buffer_covers_as_little_of_it_as_it_can(monkeypatch):
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))

@@ -47,7 +47,8 @@ from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
-from tamp_rearr.policy.heuristic_actions import FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO
+from tamp_rearr.policy.heuristic_actions import (FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO, HAND_ABOVE_TCP,
+                                                 HAND_HALF_LENGTH, HAND_HALF_WIDTH)
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
@@ -752,15 +753,14 @@ class SelectiveRearrangementAgent:
         """Where to set the object down aside: the TCP (x, y) nearest the grasp at which the
         object's own outline (its segment, turned by `turn` about the grasp point) and the open
         fingers keep BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN
-        inside the workspace, clear of every object of the goal image too; failing that, the
+        inside the workspace (and the hand's body clears what stands taller than its underside
+        at the grasp's height), clear of every object of the goal image too; failing that, the
         spot that covers the least of the goal image's objects (the one whose goal it lies on
         is then an occupant, cleared first). `avoid`: (x, y, radius) the TCP keeps out of;
         `keep_off`: heightmap cells kept clear of as the table's objects are. None: no spot.
         (A disc about the grasp point stood in for the outline before: a 21 cm screwdriver
         held by its handle needed a free disc 30 cm across, and among ten goal objects no spot
         was ever free: it was put back, or binned, Table 3 at 36cf1b6.)"""
-        from scipy.signal import fftconvolve
-
         grid = self.net_grid
         mask = downsample_mask(seg.mask, 2, grid.shape)
         rows, cols = np.nonzero(mask)
@@ -768,40 +768,37 @@ class SelectiveRearrangementAgent:
             return None
         xs, ys = grid.to_world(rows, cols)
         c, s = np.cos(turn), np.sin(turn)
-        # And the open fingers either side of the TCP, which the jaw opens to on letting go.
+        outline = np.stack([c * (xs - grasp.x) - s * (ys - grasp.y), s * (xs - grasp.x) + c * (ys - grasp.y)], axis=1)
+        # The hand at its yaw then: the open fingers either side of the TCP (the jaw opens on
+        # letting go), and the hand's body above them, which only what stands taller meets.
         yaw = grasp.theta + turn
         close, along = np.array([np.sin(yaw), -np.cos(yaw)]), np.array([np.cos(yaw), np.sin(yaw)])
-        d, w = np.meshgrid(np.arange(FINGER_FROM, FINGER_TO + 1e-9, grid.resolution / 2),
-                           np.arange(-FINGER_HALF_WIDTH, FINGER_HALF_WIDTH + 1e-9, grid.resolution / 2))
-        fingers = np.concatenate([side * d.ravel()[:, None] * close + w.ravel()[:, None] * along for side in (1, -1)])
-        dx = np.r_[c * (xs - grasp.x) - s * (ys - grasp.y), fingers[:, 0]]
-        dy = np.r_[s * (xs - grasp.x) + c * (ys - grasp.y), fingers[:, 1]]
-        offsets = np.unique(np.stack([np.round(dy / grid.resolution), np.round(dx / grid.resolution)], axis=1)
-                            .astype(int), axis=0)
-        reach = int(np.abs(offsets).max())
-        kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
-        kernel[offsets[:, 0] + reach, offsets[:, 1] + reach] = 1.0
+        step = grid.resolution / 2
+        fingers = np.concatenate([_rectangle(side * close, along, (FINGER_FROM, FINGER_TO),
+                                             FINGER_HALF_WIDTH, step) for side in (1, -1)])
+        hand = _rectangle(close, along, (-HAND_HALF_LENGTH, HAND_HALF_LENGTH), HAND_HALF_WIDTH, step)
+        low, body = _footprint_kernel(np.concatenate([outline, fingers]), grid), _footprint_kernel(hand, grid)
         margin = int(np.ceil(WORKSPACE_MARGIN / grid.resolution))
         inside = np.zeros(grid.shape, bool)
         inside[margin:-margin, margin:-margin] = True
         clearance = int(np.ceil(BUFFER_CLEARANCE / grid.resolution))
-        table = (net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)
+        own = _dilate(mask, 2)
+        table = (net_hm.height > MIN_HEIGHT) & ~own
         if keep_off is not None:
             table = table | downsample_mask(keep_off, 2, grid.shape)
-
-        def on(cells, outside):  # footprint cells on `cells` with the TCP at each cell (outside the grid: `outside`)
-            padded = np.pad(cells.astype(float), reach, constant_values=outside)
-            return np.round(fftconvolve(padded, kernel[::-1, ::-1], mode="valid"))
+        tall = _dilate((net_hm.height > grasp.z + HAND_ABOVE_TCP) & ~own, 1)
 
         gx, gy = grid.to_world(*np.indices(grid.shape))
         distance = np.hypot(gx - grasp.x, gy - grasp.y)
         if avoid is not None:
             distance[np.hypot(gx - avoid[0], gy - avoid[1]) < avoid[2]] = np.inf
-        score = np.where(on(_dilate(table | self._goal_occupied, clearance) | ~inside, 1.0) > 0, np.inf, distance)
+        distance[_covers(tall, body, 0.0) > 0] = np.inf
+        score = np.where(_covers(_dilate(table | self._goal_occupied, clearance) | ~inside, low, 1.0) > 0, np.inf,
+                         distance)
         if not np.isfinite(score).any():
             # The fewest goal-image cells first, then the nearest (distances are under 1e3 m).
-            score = np.where(on(_dilate(table, clearance) | ~inside, 1.0) > 0, np.inf,
-                             on(self._goal_occupied, 0.0) * 1e3 + distance)
+            score = np.where(_covers(_dilate(table, clearance) | ~inside, low, 1.0) > 0, np.inf,
+                             _covers(self._goal_occupied, low, 0.0) * 1e3 + distance)
         if not np.isfinite(score).any():
             return None
         r, k = np.unravel_index(int(np.argmin(score)), score.shape)
@@ -919,6 +916,31 @@ def _agree_with_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDec
 def _loggable(why: dict) -> dict:
     """The selector's account without its maps (those stay in the trace, not the JSON log)."""
     return {k: v for k, v in why.items() if k != "qchoice"}
+
+
+def _rectangle(u, v, u_range, half_v, step) -> np.ndarray:
+    """Points (N x 2, world offsets) filling the rectangle u_range along u by +-half_v along v."""
+    a, b = np.meshgrid(np.arange(u_range[0], u_range[1] + 1e-9, step), np.arange(-half_v, half_v + 1e-9, step))
+    return a.ravel()[:, None] * np.asarray(u) + b.ravel()[:, None] * np.asarray(v)
+
+
+def _footprint_kernel(offsets: np.ndarray, grid) -> np.ndarray:
+    """World offsets from the TCP (N x 2) as a square 0/1 kernel of grid cells centred on the TCP's."""
+    cells = np.unique(np.round(offsets[:, ::-1] / grid.resolution).astype(int), axis=0)  # (row: y, col: x)
+    reach = int(np.abs(cells).max())
+    kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
+    kernel[cells[:, 0] + reach, cells[:, 1] + reach] = 1.0
+    return kernel
+
+
+def _covers(cells: np.ndarray, kernel: np.ndarray, outside: float) -> np.ndarray:
+    """For the TCP at each cell, how many of the kernel's cells fall on `cells` (beyond the
+    grid: `outside` each), by FFT correlation."""
+    from scipy.signal import fftconvolve
+
+    reach = kernel.shape[0] // 2
+    padded = np.pad(cells.astype(float), reach, constant_values=outside)
+    return np.round(fftconvolve(padded, kernel[::-1, ::-1], mode="valid"))
 
 
 def _dilate(mask: np.ndarray, cells: int) -> np.ndarray:
