@@ -417,3 +417,22 @@ def test_a_grasp_whose_jaw_would_close_on_a_neighbour_lying_beside_the_object_is
     hm, seg = box_scene(0.03, 0.22, 0.027, x=0.5, y=0.0, yaw=0.0)
     _add_box(hm, 0.5, 0.085, 0.22, 0.012, 0.015)
     assert grasp_proposals(hm, seg)[0].why == "minor axis"
+
+
+def test_a_grasp_across_a_screwdrivers_thin_shaft_goes_low_enough_for_the_pads_to_reach_it():
+    # Table 3, 20 objects, episode 0 at 36cf1b6: a flat screwdriver, its handle 3.3 cm high and
+    # its shaft 1.2 cm, read as a dome; every grasp went in at 2.4 cm, and those across the shaft
+    # (its middle boxed in) closed above it, on nothing, three times.
+    from tamp_rearr.policy.heuristic_actions import FINGERTIP_BELOW_TCP, PAD_OVERLAP, Proposal, pads_reach
+
+    hm, _ = box_scene(0.032, 0.09, 0.033, x=0.44, y=0.0, yaw=0.0)  # the handle, along x
+    gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))
+    shaft = (gx > 0.485) & (gx < 0.61) & (np.abs(gy) < 0.004)
+    hm.height[shaft] = 0.012
+    seg = describe(0, hm.height > 0.004, hm)
+    on_shaft = pads_reach(hm, seg.mask, Proposal("GRASP", 0.56, 0.0, 0.024, 0.0, "end"))
+    assert on_shaft.z <= 0.012 + FINGERTIP_BELOW_TCP - PAD_OVERLAP + 1e-6  # the pads overlap the shaft
+    on_handle = Proposal("GRASP", 0.44, 0.0, 0.024, 0.0, "middle")
+    assert pads_reach(hm, seg.mask, on_handle) == on_handle  # tall enough there: unchanged
+    for p in grasp_proposals(hm, seg):  # every proposal's pads reach what lies between them
+        assert p.z == pads_reach(hm, seg.mask, p).z

@@ -27,7 +27,7 @@ import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
 from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, dome_grasp_z,
-                                                 grasp_proposals, push_proposals)
+                                                 grasp_proposals, pads_reach, push_proposals)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -148,6 +148,8 @@ class QMapActions:
                 break
             # A fruit pinched at its widest part turns over in the jaw: the heuristic's dome rule.
             choice.z = max(choice.z, dome_grasp_z(hm, seg.mask) or choice.z)
+            # But low enough for the pads to reach the part between them (a screwdriver's shaft).
+            choice.z = pads_reach(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")).z
             # Nor a grasp whose pads would close on a neighbour too (the heuristic's rule): the
             # next best elsewhere, or at another rotation, or a push.
             if not closes_on_another(hm, others, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")):

@@ -104,6 +104,11 @@ MIN_NEIGHBOUR_HEIGHT = 0.004  # m: lower is the table
 # them is one a finger comes down on (the finger check's, offered last, as the heightmap may be
 # wrong there). Fewer cells than MIN_CAUGHT_CELLS are the mixed cells at an outline.
 CAUGHT_HALF_SPAN = 0.03
+# The pads reach at least this far below the top of the object's part between them: a grasp's
+# height comes from the object's top (or its dome), and across a thin part of a long object
+# (a flat screwdriver's shaft, 1.2 cm high beside a 3.3 cm handle) the pads closed above it,
+# on nothing, three times (Table 3, 20 objects, episode 0 at 36cf1b6).
+PAD_OVERLAP = 0.008
 MIN_CAUGHT_CELLS = 6
 # Where every proposal has a neighbour in the way: the jaw turned in steps of pi / 16 about the
 # centre (all 16 of the paper's rotations, a parallel jaw's theta and theta + pi being one),
@@ -216,6 +221,7 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
             reach = float(np.max(pts @ d)) - 0.006
             p = np.array([cx, cy]) + reach * d
             out.append(Proposal("GRASP", float(p[0]), float(p[1]), z, float(angle + np.pi / 2), "rim"))
+    out = [pads_reach(hm, mask, p) for p in out]
     seen = _observed(hm, mask)  # not closed: a closing would erode the cells on the border
     others = _others(hm, mask)  # once per segment: a dilation of the whole grid
     out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta)
@@ -226,7 +232,8 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
         turns = sorted((k * np.pi / EXTRA_YAWS for k in range(1, EXTRA_YAWS)), key=lambda t: min(t, np.pi - t))
         for t in turns:
             turned = np.degrees(t if t <= np.pi / 2 else t - np.pi)
-            p = Proposal("GRASP", cx, cy, z, float(angle + t), f"minor axis turned {turned:+.0f} deg, clear")
+            p = pads_reach(hm, mask, Proposal("GRASP", cx, cy, z, float(angle + t),
+                                              f"minor axis turned {turned:+.0f} deg, clear"))
             if any(_jaw_angle(p.theta - q.theta) < np.radians(3.0) and np.hypot(p.x - q.x, p.y - q.y) < 1e-6
                    for q in out):
                 continue  # already proposed (and blocked)
@@ -266,7 +273,7 @@ def _end_grasps(hm, mask, pts, centre, z, angle, span_major, seen) -> list[Propo
             closing = np.array([np.sin(a), -np.cos(a)])
             if np.ptp(band @ closing) + hm.grid.resolution > (JAW_LIMIT if turn == 0.0 else JAW_LIMIT - 0.01):
                 continue
-            p = Proposal("GRASP", float(x), float(y), z, float(a), f"minor axis, {t:+.2f}{why}")
+            p = pads_reach(hm, mask, Proposal("GRASP", float(x), float(y), z, float(a), f"minor axis, {t:+.2f}{why}"))
             if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta):
                 out.append(p)
     return out
@@ -293,6 +300,21 @@ def _grasp_meets(hm, other, p: Proposal, fixtures) -> bool:
     parts.append((close, (-HAND_HALF_LENGTH - m, HAND_HALF_LENGTH + m), HAND_HALF_WIDTH + m, p.z + HAND_ABOVE_TCP))
     return any(_higher_than(hm, other, fixtures, p.x, p.y, u, across, (-half, half), bottom)
                for u, across, half, bottom in parts)
+
+
+def pads_reach(hm, mask, p: Proposal) -> Proposal:
+    """`p` lowered, where needed, until its pads reach PAD_OVERLAP below the top of the object's
+    cells between them (never below MIN_Z); unchanged where too few of them are seen."""
+    close = np.array([np.sin(p.theta), -np.cos(p.theta)])
+    rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, close, (-CAUGHT_HALF_SPAN, CAUGHT_HALF_SPAN),
+                                        (-FINGER_HALF_ALONG, FINGER_HALF_ALONG))
+    rows, cols = rows[keep], cols[keep]
+    on = mask[rows, cols]
+    if np.count_nonzero(on) < MIN_CAUGHT_CELLS:
+        return p
+    local = float(np.percentile(hm.height[rows[on], cols[on]], 95))
+    z = max(MIN_Z, local + FINGERTIP_BELOW_TCP - PAD_OVERLAP)
+    return replace(p, z=z) if z < p.z else p
 
 
 def closes_on_another(hm, other, p: Proposal) -> bool:
