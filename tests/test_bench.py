@@ -132,3 +132,31 @@ def test_shortfalls_name_an_agent_that_stopped_with_a_goal_object_out_of_sight()
     row = {"outcomes": [], "budget_reached": False,
            "stop_reason": "stopped: nothing left to move, but goal objects [1] of the goal image are not seen"}
     assert shortfalls(row) == ["the agent " + row["stop_reason"]]
+
+
+def test_table3_counts_a_grasp_and_its_placement_as_one_step_beside_every_action(tmp_path):
+    # The paper's Table 3 has ten targets done in 15.61 steps, fewer than a GRASP and a PLACE
+    # each: its step is a grasp with its placement, or a push. Records made before results
+    # counted pushes have them counted from their step logs.
+    import gzip
+
+    from tamp_rearr.eval.bench import aggregate, markdown
+
+    cell = Cell("table3", "table3_10objects", "agent", "accessibility")
+    steps = [{"executed": True, "action": {"kind": k}} for k in ("PUSH", "GRASP", "PLACE", "PUSH", "GRASP", "PLACE")]
+    steps.append({"executed": False, "action": {"kind": "PUSH"}})  # refused before anything moved
+    for index, with_pushes in ((0, True), (1, False)):
+        folder = episode_folder(tmp_path, cell, 0, index)
+        folder.mkdir(parents=True)
+        row = {"index": index, "completed": True, "planning_steps": 6, "grasps": 2, "grasp_successes": 2,
+               "objects": 10, "outcomes": []}
+        if with_pushes:
+            row["pushes"] = 2
+        else:
+            with gzip.open(folder / "steps.jsonl.gz", "wt") as f:
+                f.write("\n".join(json.dumps(s) for s in steps) + "\n")
+        (folder / "result.json").write_text(json.dumps(row))
+    report = aggregate([cell], 1, 2, tmp_path)
+    assert report["cells"][0]["pooled"]["planning_steps"] == 6
+    assert report["cells"][0]["pooled"]["grasp_push_steps"] == 4
+    assert "| 6.0 | 4.0 | 15.61 |" in markdown(report)

@@ -152,8 +152,25 @@ def _terminate_on_sigterm():
 
 
 def _finished(out, cell, seed, index):
-    f = episode_folder(out, cell, seed, index) / "result.json"
-    return json.loads(f.read_text()) if f.is_file() else None
+    folder = episode_folder(out, cell, seed, index)
+    f = folder / "result.json"
+    if not f.is_file():
+        return None
+    row = json.loads(f.read_text())
+    if "pushes" not in row:  # recorded before results counted pushes: count them in the step log
+        row["pushes"] = _executed_pushes(folder)
+    return row
+
+
+def _executed_pushes(folder: Path) -> int | None:
+    import gzip
+
+    for name, opener in (("steps.jsonl", open), ("steps.jsonl.gz", gzip.open)):
+        if (folder / name).is_file():
+            with opener(folder / name, "rt") as f:
+                steps = [json.loads(line) for line in f if line.strip()]
+            return sum(1 for st in steps if st.get("executed") and (st.get("action") or {}).get("kind") == "PUSH")
+    return None
 
 
 def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: int = 2,
@@ -290,11 +307,15 @@ def markdown(report) -> str:
         lines.append("")
     t3 = [c for c in cells if c["table"] == "table3"]
     if t3:
-        lines += ["| Table 3 cell | episodes | completion % | planning steps | paper steps |", "|---|---|---|---|---|"]
+        lines += ["| Table 3 cell | episodes | completion % | planning steps (every action) | grasps + pushes "
+                  "| paper steps |", "|---|---|---|---|---|---|"]
         for c in t3:
             lines.append(f"| {c['scenario']}, graph {c['scene_graph']} ({c['policy']}) | {c['episodes']} "
-                         f"| {_f(c['completion_mean'])} | {_f(c['pooled'].get('planning_steps'), 1)} | {_f(c['paper'])} |")
-        lines.append("")
+                         f"| {_f(c['completion_mean'])} | {_f(c['pooled'].get('planning_steps'), 1)} "
+                         f"| {_f(c['pooled'].get('grasp_push_steps'), 1)} | {_f(c['paper'])} |")
+        lines += ["", "Planning steps count every executed action (PUSH, GRASP, PLACE); grasps + pushes counts a "
+                  "grasp and the placement after it as one, which the paper's Table 3 appears to do (ten targets "
+                  "in 15.61 steps is fewer than a GRASP and a PLACE each).", ""]
     missed = [(c["cell"], k, v) for c in cells for k, v in c.get("not_completed", {}).items()]
     if missed:
         lines += ["Episodes not completed, and why:", ""]

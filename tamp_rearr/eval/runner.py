@@ -49,6 +49,10 @@ def summarise(results: list[dict]) -> dict:
         "position_error_cm": mean("position_error_cm", done),
         "rotation_error_deg": mean("rotation_error_deg", done),
         "planning_steps": mean("planning_steps", done),
+        # The paper's count, as far as its Table 3 shows: ten targets in 15.61 steps is fewer than
+        # a GRASP and a PLACE each, so a grasp and the placement after it are one step there.
+        "grasp_push_steps": mean("grasp_push_steps", [dict(r, grasp_push_steps=r["grasps"] + r["pushes"])
+                                                      for r in done if r.get("pushes") is not None]),
         "position_error_cm_all": mean("position_error_cm", results),
         "grasp_success": (sum(r["grasp_successes"] for r in results) / grasps) if grasps else None,
         "wall_s_per_episode": mean("wall_s", results),
@@ -138,6 +142,7 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         "position_error_cm": result.position_error_cm, "rotation_error_deg": result.rotation_error_deg,
         "planning_steps": result.planning_steps, "steps_logged": len(env.log),
         "grasps": len(grasps), "grasp_successes": sum(1 for s in grasps if s.success),
+        "pushes": sum(1 for s in env.log if s.action["kind"] == "PUSH" and s.executed),
         "objects": len(env.episode.spec.objects), "targets": len(env.episode.spec.targets),
         "swaps": len(env.episode.spec.swaps), "budget_reached": env.budget_left <= 0,
         "sim_s": float(sum(s.sim_time for s in env.log)), "wall_s": time.perf_counter() - start,
