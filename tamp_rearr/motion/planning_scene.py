@@ -48,6 +48,15 @@ class PlanningScene:
         come to near the neighbours (the held object is meant to end on the table)."""
         return self._closest(q, set(self.table), influence)
 
+    def table_clearance(self, q: np.ndarray, influence: float = 0.3) -> float:
+        """Smallest signed distance (m) between the table top and the robot with what it holds
+        (`influence` where nothing comes nearer)."""
+        self.plant.SetPositions(self.plant_context, q)
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        table = set(self.table)
+        return float(min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(influence)
+                          if p.id_A in table or p.id_B in table), default=influence))
+
     def _closest(self, q: np.ndarray, left_out: set, influence: float) -> float:
         """Smallest signed distance over the pairs with no geometry in `left_out`."""
         self.plant.SetPositions(self.plant_context, q)

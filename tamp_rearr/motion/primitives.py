@@ -38,6 +38,9 @@ FINGERS_CLOSED = 0.0
 # more means IK jumped to another branch of the arm.
 MAX_WAYPOINT_JUMP = 0.5
 PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a neighbour
+# m an object may hang lower in the hand than at its pick-up before the release point rises by
+# the whole of it at once (less is left to the descent's centimetre steps).
+PLACE_HANG_ALLOWANCE = 0.03
 SWING_WAIT = 0.6  # s a placement waits at most, before letting go, for the held object to come to rest
 SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in the jaw
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
@@ -434,6 +437,21 @@ class PandaPrimitives:
         if not pre.success:
             out.reason = f"place unreachable: {pre.reason}"
             return self._finish(out)
+        # An object that hangs far below where it was held at the pick-up (a screwdriver held
+        # off its handle's weight pivots 50 degrees in the jaw, its tip 13 cm below the TCP) is
+        # let go that much higher, from where its lowest point just clears the table: the
+        # descent below could not absorb it, and every placement, a buffer spot and putting it
+        # back alike, failed to plan; the screwdriver, a target, went to the bin (Table 3, 10
+        # objects, episode 2, replayed at fd9b067).
+        hang = self.cfg.approach_height + self.cfg.release_height - scene.table_clearance(
+            np.r_[pre.q_arm, FINGERS_CLOSED, FINGERS_CLOSED])
+        if hang > PLACE_HANG_ALLOWANCE:
+            z += hang
+            above = (x, y, z + self.cfg.approach_height)
+            pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, FINGERS_CLOSED, out)
+            if not pre.success:
+                out.reason = f"place unreachable for the object hanging {hang * 100:.0f} cm low: {pre.reason}"
+                return self._finish(out)
         # If the object has turned in the hand (a thin cylinder pivots), it reaches lower than at
         # the pick-up: stop the descent where the held object (in the planning scene, as it
         # hangs now) still clears the table, rather than press it into the table.
