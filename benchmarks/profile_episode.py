@@ -1,7 +1,7 @@
 """Where an episode's time goes: the agent on one benchmark episode, under cProfile.
 
     python benchmarks/profile_episode.py scenarios/table2_16to20_clutter_selective.yaml \
-        [--episode 1] [--budget 12] [--top 20] [--no-sleeping]
+        [--episode 1] [--budget 12] [--top 20] [--no-sleeping] [--scene-graph accessibility]
 
 Runs the learned agent on episode `--episode` of the scenario with the step budget set to
 `--budget` executed actions (failed plans are capped at three per budgeted action, as in the
@@ -35,9 +35,14 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, default=12, help="executed actions (the episode's step budget)")
     ap.add_argument("--top", type=int, default=20)
     ap.add_argument("--no-sleeping", action="store_true", help="simulate every object at every step")
+    ap.add_argument("--scene-graph", choices=("none", "position", "accessibility"),
+                    help="the sequencing's scene graph (Table 3's cells; default: the scenario's)")
     args = ap.parse_args(argv)
 
     scenario = dataclasses.replace(load_scenario(args.scenario), step_budget=args.budget)
+    if args.scene_graph:
+        scenario = dataclasses.replace(scenario, sequencing=dataclasses.replace(scenario.sequencing,
+                                                                                scene_graph=args.scene_graph))
     if args.no_sleeping:
         world = scenario.world
         scenario = dataclasses.replace(scenario, world=dataclasses.replace(
@@ -58,6 +63,11 @@ def main(argv=None) -> int:
     result = env.result()
     error = "-" if result.position_error is None else f"{result.position_error * 100:.2f} cm"
     print(f"completed {result.completed}, position error {error}, planning steps {result.planning_steps}")
+    for o in result.objects:
+        if (o.target and not o.placed) or (not o.target and not o.in_bin):
+            where = "in the bin" if o.in_bin else "on the table"
+            print(f"  missed: {'target' if o.target else 'non-target'} {o.name}, {where}"
+                  + (f", {o.position_error * 100:.1f} cm from its goal" if o.target and o.position_error is not None else ""))
     print("| step | action | executed | sim s | wall s | reason |\n|---|---|---|---|---|---|")
     for s in env.log:
         print(f"| {s.step} | {s.action['kind']} | {s.executed} | {s.sim_time:.1f} | {s.wall_time:.1f} | "
