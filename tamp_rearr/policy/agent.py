@@ -12,9 +12,9 @@ Swaps: when the placer finds the chosen object's goal spot occupied, the agent f
 the occupant (the segment under the matched footprint), once; if that one is itself blocked (a
 cycle), the object goes to a buffer spot (where its outline is free in the current image and
 clear of every goal-image object, else covers the least of them) and comes home once its spot
-is clear, which the sequencing sees as "not at
-its goal yet". An object whose spot stays blocked by something no grasp moves (after two pushes
-of it), or whose spot is taken while no buffer spot is free, waits until the scene changes. A
+is clear, which the sequencing sees as "not at its goal yet". An object whose spot stays
+blocked by something no grasp moves (after two pushes of it), or whose spot is taken while no
+buffer spot is free, waits until the scene changes. A
 PLACE is checked against the matched goal object (its centre, and the turn by mask
 registration); a PLACE turned to dodge a limit keeps off the spots of goal objects not yet
 home, or the object is set aside and waits for them. An object that no grasp could reach in two
@@ -48,7 +48,7 @@ from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
 from tamp_rearr.policy.heuristic_actions import (FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO, HAND_ABOVE_TCP,
-                                                 HAND_HALF_LENGTH, HAND_HALF_WIDTH)
+                                                 HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points)
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
@@ -772,11 +772,13 @@ class SelectiveRearrangementAgent:
         # The hand at its yaw then: the open fingers either side of the TCP (the jaw opens on
         # letting go), and the hand's body above them, which only what stands taller meets.
         yaw = grasp.theta + turn
-        close, along = np.array([np.sin(yaw), -np.cos(yaw)]), np.array([np.cos(yaw), np.sin(yaw)])
-        step = grid.resolution / 2
-        fingers = np.concatenate([_rectangle(side * close, along, (FINGER_FROM, FINGER_TO),
-                                             FINGER_HALF_WIDTH, step) for side in (1, -1)])
-        hand = _rectangle(close, along, (-HAND_HALF_LENGTH, HAND_HALF_LENGTH), HAND_HALF_WIDTH, step)
+        close = np.array([np.sin(yaw), -np.cos(yaw)])
+        def rectangle(u, u_range, half_across):  # offsets from the TCP, sampled on the finer grid
+            return np.stack(_rectangle_points(self.grid, 0.0, 0.0, u, u_range, (-half_across, half_across)), axis=1)
+
+        fingers = np.concatenate([rectangle(side * close, (FINGER_FROM, FINGER_TO), FINGER_HALF_WIDTH)
+                                  for side in (1, -1)])
+        hand = rectangle(close, (-HAND_HALF_LENGTH, HAND_HALF_LENGTH), HAND_HALF_WIDTH)
         low, body = _footprint_kernel(np.concatenate([outline, fingers]), grid), _footprint_kernel(hand, grid)
         margin = int(np.ceil(WORKSPACE_MARGIN / grid.resolution))
         inside = np.zeros(grid.shape, bool)
@@ -916,12 +918,6 @@ def _agree_with_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDec
 def _loggable(why: dict) -> dict:
     """The selector's account without its maps (those stay in the trace, not the JSON log)."""
     return {k: v for k, v in why.items() if k != "qchoice"}
-
-
-def _rectangle(u, v, u_range, half_v, step) -> np.ndarray:
-    """Points (N x 2, world offsets) filling the rectangle u_range along u by +-half_v along v."""
-    a, b = np.meshgrid(np.arange(u_range[0], u_range[1] + 1e-9, step), np.arange(-half_v, half_v + 1e-9, step))
-    return a.ravel()[:, None] * np.asarray(u) + b.ravel()[:, None] * np.asarray(v)
 
 
 def _footprint_kernel(offsets: np.ndarray, grid) -> np.ndarray:
