@@ -990,3 +990,31 @@ def test_a_screwdriver_turned_at_its_goal_turns_about_the_middle_of_its_outline_
     assert len(turned) == len(agent_module.PLACE_TURNS_DEG)
     for then in turned:
         assert np.linalg.norm(lands(then) - lands(plan[0][1])) < 1e-9
+
+
+class BesideAHomeNeighbour(ScriptedScene):
+    """The placer finds the target's goal spot occupied, but what lies there is a goal object
+    at its own goal beside it, 3.5 cm off the spot's centre."""
+
+    def __init__(self, grid, **kwargs):
+        super().__init__(grid, **kwargs)
+        self.occupant = _segment(grid, 1, 0.585, 0.10, (40.0, 40.0, 200.0))
+        self.occupant_goal = _segment(grid, 1, 0.585, 0.10, (40.0, 40.0, 200.0))
+
+    def next_object(self, *args, **kwargs):
+        return NextObject(chosen=None if self.done else 0, mask=self.target.mask,
+                          current_segments=[self.target, self.occupant], goal_segments=[self.goal, self.occupant_goal],
+                          goal_of={0: 0, 1: 1}, at_goal={1}, scores={0: 0.9}, heightmap="heightmap")
+
+
+def test_a_goal_spot_taken_only_by_a_goal_object_at_its_own_goal_is_placed_on_not_cleared(monkeypatch):
+    # Table 3, 20 objects, position graph, episode 0 (replayed at 3930526): an object at its
+    # goal beside another's was taken for the occupant of that goal spot, picked up and put
+    # back at its own goal four times, then pushed off it, and the episode was lost.
+    agent, scene = agent_in(monkeypatch, BesideAHomeNeighbour, GraspThenPush(), "BUFFER")
+    agent.run(scene)
+    done = [(kind, what, why) for kind, what, why, executed, _ in scene.log if executed]
+    assert done[0] == ("GRASP", "target", None), scene.log
+    assert done[1][0] == "PLACE" and done[1][2] == "goal spot free: place it", scene.log
+    assert not any(e[:2] in (("GRASP", "occupant"), ("PUSH", "occupant")) for e in done)
+    assert scene.done and agent.stop_reason.startswith("done")

@@ -377,6 +377,16 @@ class SelectiveRearrangementAgent:
             place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
             if room_for is not None and i == index and place.kind != "BIN":
                 return replace(place, kind="BUFFER")  # aside, even from its goal
+            if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
+                    self._occupant(place, segments, s) in nxt.at_goal:
+                # What covers the matched spot is a goal object at its own goal: the goal image
+                # puts the two side by side and the placer's footprint met the neighbour's edge.
+                # Cleared as an occupant, it is only put back where it was: one was picked up
+                # and placed at its goal four times in a row, then pushed off it, and the
+                # episode was lost (Table 3, 20 objects, position graph, episode 0, replayed at
+                # 3930526). Placed at its goal instead; where there is no room the planner
+                # refuses, and the object is set aside and room asked for, as at any crowded goal.
+                place = replace(place, kind="PLACE", beside_home_object=True)
             return _agree_with_goal(place, s, g, goal_segments.get(goal))
 
         grasp, seg_index = action, index

@@ -182,6 +182,9 @@ class PlaceDecision:
     # overlap (IoU) at the placer's turn and at the registration's that replaced it.
     centre_correction: float | None = None
     turn_from_registration: tuple | None = None
+    # Set where the agent placed it although the placer found the spot occupied, the occupant
+    # being a goal object at its own goal beside it.
+    beside_home_object: bool = False
 
     def summary(self) -> dict:
         out = {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
@@ -191,6 +194,8 @@ class PlaceDecision:
             out["centre_correction_m"] = self.centre_correction
         if self.turn_from_registration is not None:
             out["turn_from_registration_iou"] = list(self.turn_from_registration)
+        if self.beside_home_object:
+            out["beside_home_object"] = True
         return out
 
 
