@@ -436,3 +436,21 @@ def test_a_grasp_across_a_screwdrivers_thin_shaft_goes_low_enough_for_the_pads_t
     assert pads_reach(hm, seg.mask, on_handle) == on_handle  # tall enough there: unchanged
     for p in grasp_proposals(hm, seg):  # every proposal's pads reach what lies between them
         assert p.z == pads_reach(hm, seg.mask, p).z
+
+
+@pytest.mark.parametrize("handle_x, shaft", [(0.44, (0.485, 0.61)), (0.56, (0.39, 0.515))])
+def test_a_boxed_in_screwdriver_is_offered_end_grasps_on_its_heavy_handle_before_its_shaft(handle_x, shaft):
+    # Held by its shaft, a flat screwdriver pivoted 53 degrees in the jaw (its weight is in the
+    # handle) and could not be set down where it was meant to go (Table 3, 10 objects, episode 2).
+    hm, _ = box_scene(0.032, 0.09, 0.033, x=handle_x, y=0.0, yaw=0.0)  # the handle, along x
+    gx, gy = hm.grid.to_world(*np.indices(hm.grid.shape))
+    hm.height[(gx > shaft[0]) & (gx < shaft[1]) & (np.abs(gy) < 0.006)] = 0.012  # the shaft
+    seg = describe(0, hm.height > 0.004, hm)
+    middle = float(np.mean(gx[seg.mask]))
+    _add_box(hm, middle, 0.06, 0.03, 0.05, 0.08)  # tall neighbours either side of its middle
+    _add_box(hm, middle, -0.06, 0.03, 0.05, 0.08)
+    ends = [p for p in grasp_proposals(hm, seg) if _is_end_grasp(p)]
+    handle_side = np.sign(handle_x - middle)
+    assert ends, "boxed in about its middle: end grasps are offered"
+    assert np.sign(ends[0].x - middle) == handle_side  # the handle's side first
+    assert any(np.sign(p.x - middle) == -handle_side for p in ends)  # the shaft's still offered, after

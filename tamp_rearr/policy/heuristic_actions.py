@@ -276,6 +276,16 @@ def _end_grasps(hm, mask, pts, centre, z, angle, span_major, seen) -> list[Propo
             p = pads_reach(hm, mask, Proposal("GRASP", float(x), float(y), z, float(a), f"minor axis, {t:+.2f}{why}"))
             if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta):
                 out.append(p)
+    # Nearest the object's weight first (its cells weighted by their height, the volume above
+    # them): held far from it, a long object pivots in the jaw. A flat screwdriver held by its
+    # shaft hung 53 degrees and could not be set down where it was meant to go (Table 3, 10
+    # objects, episode 2).
+    rows, cols = np.nonzero(mask)
+    heights = hm.height[rows, cols].astype(float)
+    if heights.sum() > 0:
+        xs, ys = hm.grid.to_world(rows, cols)
+        weight = float(np.sum(heights * ((xs - centre[0]) * major[0] + (ys - centre[1]) * major[1])) / heights.sum())
+        out.sort(key=lambda q: abs((q.x - centre[0]) * major[0] + (q.y - centre[1]) * major[1] - weight))
     return out
 
 
