@@ -62,8 +62,12 @@ def test_an_object_wider_than_the_jaw_is_taken_by_its_rim_only_when_it_is_hollow
     assert grasp_proposals(hm, seg) == []
     hm, seg = ring_scene(0.10, 0.08)  # a mug-like ring 10 cm across: straddle its wall
     props = grasp_proposals(hm, seg)
-    assert len(props) == 4 and {p.why for p in props} == {"rim"}
+    assert len(props) == 8 and {p.why for p in props} == {"rim"}
     assert all(abs(np.hypot(p.x - 0.5, p.y) - (0.05 - 0.006)) < 0.004 for p in props)
+    # Around the rim every 45 degrees, the four sides first; the jaw closes across the wall.
+    around = [np.degrees(np.arctan2(p.y, p.x - 0.5)) % 360 for p in props]
+    assert [round(a / 45) * 45 % 360 for a in around] == [180, 90, 270, 0, 135, 45, 225, 315]
+    assert all(_angle_diff(p.theta, np.radians(a) + np.pi / 2) < np.radians(3) for p, a in zip(props, around))
 
 
 def test_a_grasp_whose_finger_would_come_down_on_the_object_itself_is_refused():

@@ -214,9 +214,12 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
         if span_across(angle + turn) <= JAW_LIMIT:
             out.append(Proposal("GRASP", cx, cy, z, float(angle + turn), why))
     if span_minor > JAW_LIMIT and hollow:
-        # Too wide for the jaw: straddle the rim, the fingers across the wall.
+        # Too wide for the jaw: straddle the rim, the fingers across the wall; the four
+        # diagonals after the four sides (a bowl among neighbours had its four side grasps
+        # refused by the planner in every look and was left on the table: Table 3, 20
+        # objects, position graph, episode 3 at 36cf1b6).
         z = max(MIN_Z, top - 0.012)
-        for angle in np.radians([180.0, 90.0, 270.0, 0.0]):
+        for angle in np.radians([180.0, 90.0, 270.0, 0.0, 135.0, 45.0, 225.0, 315.0]):
             d = np.array([np.cos(angle), np.sin(angle)])
             reach = float(np.max(pts @ d)) - 0.006
             p = np.array([cx, cy]) + reach * d
