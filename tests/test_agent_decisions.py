@@ -697,20 +697,6 @@ class BoxedInAndUnpushable(BoxedInBesideAHomeBox):
         return super().execute(action, decision)
 
 
-def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room(monkeypatch):
-    # 16-20 selective episode 13 at db84833: a Rubik's cube among goal objects at their goals.
-    # The selector offered a few grasps, all refused, then pushes, all refused; room was only
-    # asked after eight refused grasps in one decision, so none was, and the cube stayed.
-    agent, scene = agent_in(monkeypatch, BoxedInAndUnpushable, GraspsThenPushes(), "PLACE", place_xy=(0.60, -0.23))
-    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
-    agent.run(scene)
-    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
-    assert done == [("GRASP", "box"), ("PLACE", "box"), ("GRASP", "peach"), ("DISCARD", "peach"),
-                    ("GRASP", "box"), ("PLACE", "box")], scene.log
-    assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
-
-
 class GraspsThenNothing:
     """Like the heuristic among goal objects: three grasp proposals, then nothing at all (every
     push would shove the object into an object at its goal or a tall neighbour)."""
@@ -724,13 +710,20 @@ class GraspsThenNothing:
                         "scripted"), {"proposal": "GRASP"}
 
 
-def test_an_object_left_with_no_grasp_and_no_push_to_offer_gets_room(monkeypatch):
+@pytest.mark.parametrize("scene_class, selector", [
+    # 16-20 selective episode 13 at db84833: a Rubik's cube among goal objects at their goals.
+    # The selector offered a few grasps, all refused, then pushes, all refused; room was only
+    # asked after eight refused grasps in one decision, so none was, and the cube stayed.
+    (BoxedInAndUnpushable, GraspsThenPushes()),
     # Table 3, 20 objects, accessibility graph, episode 0 (replayed at ef4aa37): a flat
     # screwdriver beside a standing mustard bottle, its grasps all refused (the hand met the
     # bottle), no push offered. Once its proposals were used up, each later decision ended at
     # "nothing to push" before room could be asked, and spent one of its attempts, until none
     # was left and the agent gave up on it.
-    agent, scene = agent_in(monkeypatch, BoxedInBesideAHomeBox, GraspsThenNothing(), "PLACE", place_xy=(0.60, -0.23))
+    (BoxedInBesideAHomeBox, GraspsThenNothing()),
+], ids=["pushes refused", "nothing to push"])
+def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room(monkeypatch, scene_class, selector):
+    agent, scene = agent_in(monkeypatch, scene_class, selector, "PLACE", place_xy=(0.60, -0.23))
     monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
         "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
     agent.run(scene)
