@@ -480,6 +480,30 @@ def test_an_object_with_no_path_to_the_bin_is_set_down_in_free_space_or_put_back
     assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-2:] == ["RETURN", "DISCARD"]
 
 
+def test_a_goal_object_is_binned_only_after_other_buffer_spots_and_turns_were_refused(monkeypatch):
+    # Table 3, 20 objects, position graph, episode 1 at 3733d4c: a Phillips screwdriver, a
+    # target, had its goal (at every turn), its one buffer spot and its pick-up spot refused by
+    # the planner, and went to the bin.
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    grasp = Proposal("GRASP", 0.45, 0.1, 0.05, 0.3, "scripted")
+    home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+    free = [(0.3, -0.1), (0.32, -0.12), (0.3, 0.15), (0.6, -0.2)]  # the second is too near the first
+
+    def spot(net_hm, seg, grasp, avoid=None, turn=0.0, keep_off=None):
+        discs = agent_module._discs(avoid)
+        return next((c for c in free if all(np.hypot(c[0] - x, c[1] - y) >= r for x, y, r in discs)), None)
+
+    monkeypatch.setattr(agent, "_buffer_spot", spot)
+    plan = agent._held_plan(home, grasp, None, scene.target)
+    assert [kind for kind, _ in plan][-5:] == ["BUFFER", "RETURN", "BUFFER", "BUFFER", "DISCARD"]
+    assert plan[-5][1] == ("place", 0.3, -0.1, 0.3)
+    assert plan[-3][1] == pytest.approx(("place", 0.3, 0.15, 0.3 + np.pi / 2))  # elsewhere, turned a quarter
+    assert plan[-2][1] == pytest.approx(("place", 0.6, -0.2, 0.3 + np.pi))  # and end for end
+    # An object on its way to the bin gets no more than before.
+    to_bin = PlaceDecision("BIN", 0.0, 0.0, 0.0, 0.2, 0.0, np.zeros(1), np.zeros(1))
+    assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "SET_DOWN", "RETURN"]
+
+
 def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_the_spot(monkeypatch):
     # 16-20 selective episode 4 at dc228ca: a gelatin box held 3-4 cm off its centre, placed
     # turned by 45 degrees about the grasp point, landed 5.4 cm from its goal.
@@ -598,7 +622,9 @@ def test_turns_that_would_cover_another_goal_spot_come_after_setting_the_object_
     plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=False)
     kinds = [kind for kind, _ in plan]
     turns = [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"]
-    assert kinds == ["PLACE"] + ["PLACE_TURNED"] * 5 + ["BUFFER", "RETURN"] + ["PLACE_TURNED"] * 2 + ["DISCARD"]
+    # (The stand-in buffer spot is the same one every time: the other spots are last but one.)
+    assert kinds == ["PLACE"] + ["PLACE_TURNED"] * 5 + ["BUFFER", "RETURN"] + ["PLACE_TURNED"] * 2 + \
+        ["BUFFER"] * len(agent_module.OTHER_SPOT_TURNS) + ["DISCARD"]
     # End for end (180), the bar covers its own goal spot and nothing else.
     assert turns == [-20, 180, -45, -90, 90, 20, 45] and plan.yields_to == {1}
     plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=True)

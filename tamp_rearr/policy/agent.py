@@ -109,6 +109,10 @@ MAKE_ROOM_CLEAR = 0.15  # m
 # never of one that this object made room for: two goal spots too close for the hand to fill
 # both would otherwise trade places for ever.
 WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
+# Where a held goal object's goal, buffer spot and pick-up spot were all refused: more buffer
+# spots, each this far from those tried, the object turned by these angles from its goal yaw.
+OTHER_SPOT_APART = 0.08  # m
+OTHER_SPOT_TURNS = (np.pi / 2, np.pi)
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
 # at least this, and better than the overlap at the placer's turn by the margin.
 REGISTRATION_MIN_OVERLAP = 0.5
@@ -616,7 +620,7 @@ class SelectiveRearrangementAgent:
                     plan.append(option)
         # Where it goes when that cannot be planned: free table space (a buffer spot), else
         # back where it was picked up (that spot is free now), unturned.
-        aside = []
+        aside, elsewhere = [], []
         if place.kind in ("PLACE", "BUFFER", "BIN"):
             spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=0.0 if place.kind == "BIN" else turn,
                                      keep_off=keep_off)
@@ -624,6 +628,19 @@ class SelectiveRearrangementAgent:
                 aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
                              else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
             aside.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
+            if place.kind != "BIN" and spot is not None:
+                # A goal object is binned only when nothing else can be planned: other spots
+                # first, away from the one refused, the object turned a quarter and end for
+                # end. A Phillips screwdriver whose goal, buffer spot and pick-up spot were all
+                # refused (the planner found no path, or no IK, with it in the hand) went to the
+                # bin, and the episode was lost (Table 3, 20 objects, position graph, episode 1
+                # at 3733d4c).
+                refused = _discs(avoid) + [(spot[0], spot[1], OTHER_SPOT_APART)]
+                for extra in OTHER_SPOT_TURNS:
+                    other = self._buffer_spot(net_hm, seg, grasp, avoid=refused, turn=turn + extra, keep_off=keep_off)
+                    if other is not None:
+                        elsewhere.append(("BUFFER", ("place", other[0], other[1], grasp.theta + turn + extra)))
+                        refused.append((other[0], other[1], OTHER_SPOT_APART))
         discard = [("DISCARD", ("bin",))]
         if place.kind == "BIN":
             # No path to the bin with it (a long box held near its end): set it down rather
@@ -632,8 +649,8 @@ class SelectiveRearrangementAgent:
             # its neighbours on the way down, and the free spot comes first.
             return plan + discard + aside
         # A goal object must not end in the bin because a placement failed: rather on another's
-        # spot, when it cannot be set aside either.
-        plan.extend(aside + intruding + discard)
+        # spot, when it cannot be set aside either, and then at other spots, turned.
+        plan.extend(aside + intruding + elsewhere + discard)
         return plan
 
     @staticmethod
@@ -773,7 +790,7 @@ class SelectiveRearrangementAgent:
         inside the workspace (and the hand's body clears what stands taller than its underside
         at the grasp's height), clear of every object of the goal image too; failing that, the
         spot that covers the least of the goal image's objects (the one whose goal it lies on
-        is then an occupant, cleared first). `avoid`: (x, y, radius) the TCP keeps out of;
+        is then an occupant, cleared first). `avoid`: (x, y, radius), or a list of them, the TCP keeps out of;
         `keep_off`: heightmap cells kept clear of as the table's objects are. None: no spot.
         (A disc about the grasp point stood in for the outline before: a 21 cm screwdriver
         held by its handle needed a free disc 30 cm across, and among ten goal objects no spot
@@ -809,8 +826,8 @@ class SelectiveRearrangementAgent:
 
         gx, gy = grid.to_world(*np.indices(grid.shape))
         distance = np.hypot(gx - grasp.x, gy - grasp.y)
-        if avoid is not None:
-            distance[np.hypot(gx - avoid[0], gy - avoid[1]) < avoid[2]] = np.inf
+        for ax, ay, radius in _discs(avoid):
+            distance[np.hypot(gx - ax, gy - ay) < radius] = np.inf
         distance[_covers(tall, body, 0.0) > 0] = np.inf
         score = np.where(_covers(_dilate(table | self._goal_occupied, clearance) | ~inside, low, 1.0) > 0, np.inf,
                          distance)
@@ -847,6 +864,13 @@ def _nothing_left(nxt) -> str:
         return (f"stopped: nothing left to move, but goal objects {unseen} of the goal image are not seen on the "
                 "table")
     return "done: every goal object matched at its goal, nothing else on the table"
+
+
+def _discs(avoid) -> list:
+    """`avoid` as a list of (x, y, radius) discs: None, one disc, or a list of them."""
+    if avoid is None:
+        return []
+    return [tuple(avoid)] if np.isscalar(avoid[0]) else [tuple(d) for d in avoid]
 
 
 def _turned_offset(seg, grasp, turn: float, about=None) -> np.ndarray:
