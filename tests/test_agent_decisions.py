@@ -489,9 +489,8 @@ def test_a_goal_object_is_binned_only_after_other_buffer_spots_and_turns_were_re
     home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
     free = [(0.3, -0.1), (0.32, -0.12), (0.3, 0.15), (0.6, -0.2)]  # the second is too near the first
 
-    def spot(net_hm, seg, grasp, avoid=None, turn=0.0, keep_off=None):
-        discs = agent_module._discs(avoid)
-        return next((c for c in free if all(np.hypot(c[0] - x, c[1] - y) >= r for x, y, r in discs)), None)
+    def spot(net_hm, seg, grasp, avoid=(), turn=0.0, keep_off=None):
+        return next((c for c in free if all(np.hypot(c[0] - x, c[1] - y) >= r for x, y, r in avoid)), None)
 
     monkeypatch.setattr(agent, "_buffer_spot", spot)
     plan = agent._held_plan(home, grasp, None, scene.target)

@@ -451,7 +451,7 @@ class SelectiveRearrangementAgent:
         history = memory.history(key)
         goal = _goal_index(key)
         goal_spots = self._other_goal_spots(goal, nxt)
-        avoid = None if room_xy is None else (*room_xy, MAKE_ROOM_CLEAR)
+        avoid = () if room_xy is None else ((*room_xy, MAKE_ROOM_CLEAR),)
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
                                    may_intrude=key in memory.yielded, avoid=avoid, keep_off=keep_off)
@@ -581,12 +581,12 @@ class SelectiveRearrangementAgent:
         return best
 
     def _held_plan(self, place: PlaceDecision, grasp, net_hm, seg, goal_spots=None, may_intrude=True,
-                   avoid=None, keep_off=None) -> list:
+                   avoid=(), keep_off=None) -> list:
         """(kind, then) pairs for the held object, best first; `then` as GRASP's argument
         (the hand yaw at release for the proposal's yaw). `goal_spots`: goal index -> the
         other goal objects' spots (`_other_goal_spots`); a turned placement that would take
         one comes after setting the object aside unless `may_intrude`, and the plan's
-        `yields_to` names the spots so left free. `avoid`: (x, y, radius) a buffer spot keeps
+        `yields_to` names the spots so left free. `avoid`: (x, y, radius) discs a buffer spot keeps
         out of; `keep_off`: heightmap cells (a goal spot) the object set aside keeps clear of."""
         turn = place.rotation
         plan = _Plan()
@@ -635,7 +635,7 @@ class SelectiveRearrangementAgent:
                 # refused (the planner found no path, or no IK, with it in the hand) went to the
                 # bin, and the episode was lost (Table 3, 20 objects, position graph, episode 1
                 # at 3733d4c).
-                refused = _discs(avoid) + [(spot[0], spot[1], OTHER_SPOT_APART)]
+                refused = [*avoid, (spot[0], spot[1], OTHER_SPOT_APART)]
                 for extra in OTHER_SPOT_TURNS:
                     other = self._buffer_spot(net_hm, seg, grasp, avoid=refused, turn=turn + extra, keep_off=keep_off)
                     if other is not None:
@@ -783,14 +783,14 @@ class SelectiveRearrangementAgent:
         return any(g not in home and memory.attempts.get(f"goal:{g}", 0) < MAX_ATTEMPTS_PER_OBJECT
                    and f"goal:{g}" not in memory.deferred for g in pending)
 
-    def _buffer_spot(self, net_hm, seg, grasp, avoid=None, turn: float = 0.0, keep_off=None):
+    def _buffer_spot(self, net_hm, seg, grasp, avoid=(), turn: float = 0.0, keep_off=None):
         """Where to set the object down aside: the TCP (x, y) nearest the grasp at which the
         object's own outline (its segment, turned by `turn` about the grasp point) and the open
         fingers keep BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN
         inside the workspace (and the hand's body clears what stands taller than its underside
         at the grasp's height), clear of every object of the goal image too; failing that, the
         spot that covers the least of the goal image's objects (the one whose goal it lies on
-        is then an occupant, cleared first). `avoid`: (x, y, radius), or a list of them, the TCP keeps out of;
+        is then an occupant, cleared first). `avoid`: (x, y, radius) discs the TCP keeps out of;
         `keep_off`: heightmap cells kept clear of as the table's objects are. None: no spot.
         (A disc about the grasp point stood in for the outline before: a 21 cm screwdriver
         held by its handle needed a free disc 30 cm across, and among ten goal objects no spot
@@ -826,7 +826,7 @@ class SelectiveRearrangementAgent:
 
         gx, gy = grid.to_world(*np.indices(grid.shape))
         distance = np.hypot(gx - grasp.x, gy - grasp.y)
-        for ax, ay, radius in _discs(avoid):
+        for ax, ay, radius in avoid:
             distance[np.hypot(gx - ax, gy - ay) < radius] = np.inf
         distance[_covers(tall, body, 0.0) > 0] = np.inf
         score = np.where(_covers(_dilate(table | self._goal_occupied, clearance) | ~inside, low, 1.0) > 0, np.inf,
@@ -864,13 +864,6 @@ def _nothing_left(nxt) -> str:
         return (f"stopped: nothing left to move, but goal objects {unseen} of the goal image are not seen on the "
                 "table")
     return "done: every goal object matched at its goal, nothing else on the table"
-
-
-def _discs(avoid) -> list:
-    """`avoid` as a list of (x, y, radius) discs: None, one disc, or a list of them."""
-    if avoid is None:
-        return []
-    return [tuple(avoid)] if np.isscalar(avoid[0]) else [tuple(d) for d in avoid]
 
 
 def _turned_offset(seg, grasp, turn: float, about=None) -> np.ndarray:
