@@ -186,6 +186,31 @@ def test_a_grasp_near_the_robot_base_comes_straight_down_on_one_ik_branch():
         assert np.hypot(p[0] - 0.285, p[1] + 0.076) < 0.005, (t, p)
 
 
+def test_the_held_object_is_the_one_the_jaw_pinches_not_the_nearest_one():
+    # A jaw pinching a mug's rim has the mug's centre 3.7 cm away; a screwdriver lying beside
+    # the rim, on a face that puts its origin 2 cm up, is nearer. Taken for the held object, it
+    # made every placement plan for a screwdriver hanging 17 cm below the hand while the real
+    # mug stood against the fingers, and all of them failed (a benchmark episode).
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("mug", "phillips_screwdriver")}
+    world = World(WORLD, list(models.values()))
+    robot = PandaPrimitives(world, models, WORLD, MotionConfig())
+    reset(world, robot, {"mug": PlanarPose(0.5, 0.0, 0.0, 0.0)})
+    world._parked.discard("phillips_screwdriver")
+    world.plant.SetFreeBodyPose(world.plant_context, world.objects["phillips_screwdriver"].body,
+                                RigidTransform(RollPitchYaw(-2 * np.pi / 3, 0.0, np.pi / 2), [0.438, 0.0, 0.0201]))
+    world.advance(0.5)
+    rim = np.array([0.5 - 0.037, 0.0])  # the middle of the mug's wall, on the screwdriver's side
+    screwdriver = world.pose("phillips_screwdriver").translation()
+    assert np.hypot(*(screwdriver[:2] - rim)) < 0.037 and screwdriver[2] > 0.02
+    out = robot.grasp(*rim, 0.082 - 0.012, np.pi / 2)
+    assert out.held == "mug" and robot.held == "mug", out.reason
+    assert world.pose("mug").translation()[2] > 0.08
+    assert world.finger_gap("mug") < 0.002 < world.finger_gap("phillips_screwdriver")
+
+
 def test_a_toppled_object_is_known_by_its_whole_outline_when_grasped(cell):
     # A mustard bottle lying on its side reaches 15 cm from its base, far outside its upright
     # footprint: a grasp at its cap must leave the bottle itself out of the hand's clearance

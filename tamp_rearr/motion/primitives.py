@@ -43,6 +43,9 @@ PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a
 PLACE_HANG_ALLOWANCE = 0.03
 SWING_WAIT = 0.6  # s a placement waits at most, before letting go, for the held object to come to rest
 SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in the jaw
+# m: an object no farther than this from both fingers is pinched (the soft pads sink into it a
+# little; a finger that only brushes its side leaves the other centimetres away).
+PINCH_GAP = 0.002
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
 PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
@@ -80,20 +83,20 @@ def move_fingers(world, finger: float, duration: float) -> None:
 
 
 def object_between_fingers(world, width_threshold: float) -> str | None:
-    """The object between the fingers (simulator truth, for bookkeeping and the planning
-    scene's held object), if the jaw is held open wider than `width_threshold`."""
+    """The object the jaw pinches (simulator truth, for bookkeeping and the planning scene's
+    held object), if the jaw is held open wider than `width_threshold`: among the objects near
+    the TCP, the one touching both fingers. The nearest lifted object, as this once was, named
+    a screwdriver lying under the jaw while the jaw held a mug beside it by its rim; every
+    placement then planned for a screwdriver hanging 17 cm below the hand, with the real mug
+    against the fingers, and failed (Table 3, 20 objects, position graph, episode 2)."""
     if world.finger_width() < width_threshold:
         return None
     tcp = world.tcp_pose().translation()
-    # Lifted (its origin, at its base, above 2 cm) and within 12 cm: a bowl taken by its rim
-    # has its centre 7-8 cm from the jaw.
-    best, dist = None, 0.12
-    for name in world.in_scene():
-        p = world.pose(name).translation()
-        d = np.linalg.norm(p[:2] - tcp[:2])
-        if d < dist and p[2] > 0.02:
-            best, dist = name, d
-    return best
+    # Within 12 cm: a bowl taken by its rim has its centre 7-8 cm from the jaw.
+    near = [n for n in world.in_scene() if np.linalg.norm(world.pose(n).translation()[:2] - tcp[:2]) < 0.12]
+    gaps = {n: world.finger_gap(n) for n in near}
+    best = min(gaps, key=gaps.get, default=None)
+    return best if best is not None and gaps[best] < PINCH_GAP else None
 
 
 @dataclass

@@ -369,6 +369,26 @@ class World:
                 up -= f[2]
         return float(up)
 
+    def finger_gap(self, name: str) -> float:
+        """How far (m) the object is from the farther of the two fingers: about zero or less
+        while the jaw pinches it, more when only one finger touches it or neither does."""
+        if not hasattr(self, "_finger_geometries"):
+            self._finger_geometries = [self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(n, self.panda))
+                                       for n in ("panda_leftfinger", "panda_rightfinger")]
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        own = self.plant.GetCollisionGeometriesForBody(self.objects[name].body)
+        gaps = []
+        for finger in self._finger_geometries:
+            nearest = np.inf
+            for f in finger:
+                for g in own:
+                    try:
+                        nearest = min(nearest, query.ComputeSignedDistancePairClosestPoints(f, g).distance)
+                    except RuntimeError:  # a shape pair signed distance does not support
+                        continue
+            gaps.append(nearest)
+        return float(max(gaps))
+
     def tcp_positions_along(self, q_arms) -> np.ndarray:
         """TCP positions (N x 3) for arm configurations, computed in the scratch context (the
         simulation is untouched): for drawing planned paths."""
