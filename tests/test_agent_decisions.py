@@ -995,6 +995,31 @@ def test_a_buffer_spot_keeps_the_hands_body_off_a_tall_neighbour_but_not_off_a_l
     assert y < -0.07 - agent_module.HAND_HALF_LENGTH  # the hand's far end clears the block
 
 
+def test_the_floor_of_a_bowl_is_not_free_table_for_setting_an_object_down(monkeypatch):
+    # A bowl's floor is barely higher than the table: a pear's goal inside a bowl looked free,
+    # the pear was set down in it, and then no grasp of the bowl could clear the pear (Table 3,
+    # 20 objects, position graph, episode 3). Inside another object's segment is taken.
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    grid, net = agent.grid, agent.net_grid
+    box = _segment(grid, 0, 0.45, -0.10, (200.0, 40.0, 40.0))  # 3.2 cm square, held at its centre
+    grasp = Proposal("GRASP", 0.45, -0.10, 0.02, 0.0, "scripted")
+    fx, fy = grid.to_world(*np.indices(grid.shape))
+    bowl_mask = np.hypot(fx - 0.45, fy + 0.10) < 0.11  # a 22 cm bowl; the box lies on its floor
+    bowl = replace(box, index=1, mask=bowl_mask, area=int(bowl_mask.sum()))
+    gx, gy = net.to_world(*np.indices(net.shape))
+    net_hm = SimpleNamespace(height=np.zeros(net.shape, np.float32))
+    r = np.hypot(gx - 0.45, gy + 0.10)
+    net_hm.height[r < 0.11] = 0.004  # the floor, under MIN_HEIGHT
+    net_hm.height[(r >= 0.10) & (r < 0.11)] = 0.05  # the wall
+    net_hm.height[agent_module.downsample_mask(box.mask, 2, net.shape)] = 0.03
+    agent._goal_occupied = np.zeros(net.shape, bool)
+    agent._nxt = SimpleNamespace(current_segments=[box, bowl])
+    x, y = agent._buffer_spot(net_hm, box, grasp)
+    assert np.hypot(x - 0.45, y + 0.10) > 0.11 + 0.016  # outside the bowl, the box clear of its rim
+    agent._nxt = SimpleNamespace(current_segments=[box])  # without the bowl's segment: where it lies
+    assert agent._buffer_spot(net_hm, box, grasp) == pytest.approx((0.45, -0.10), abs=0.005)
+
+
 def test_with_no_spot_clear_of_the_goal_image_a_buffer_covers_as_little_of_it_as_it_can(monkeypatch):
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))

@@ -202,6 +202,7 @@ class SelectiveRearrangementAgent:
         self.grid = HeightmapGrid.for_world(scenario.world)
         self.net_grid = coarse_grid(self.grid)
         self.segmenter = make_segmenter(scenario.perception.segmentation)
+        self._nxt = None  # the latest look (NextObject): its segments, matching and sequencing
         self.graph_kind = scenario.sequencing.scene_graph
         self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
@@ -228,6 +229,7 @@ class SelectiveRearrangementAgent:
         self._goal_spots: dict = {}  # goal index -> its spot in the goal image, widened by GOAL_SPOT_ROOM
         held: HeldPlan | None = None
         self._sites = []  # where executed actions changed the scene (x, y)
+        self._nxt = None
         self._moved: dict = {}  # object key -> its grasps and pushes that were executed
         idle = 0  # decisions in a row that logged no step
         while env.budget_left > 0:
@@ -285,7 +287,7 @@ class SelectiveRearrangementAgent:
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
         """Execute through the Env and keep the step's full account (maps included) in the trace."""
         record = env.execute(action, decision)
-        self.trace.append(StepTrace(record, getattr(self, "_nxt", None), place, qmaps))
+        self.trace.append(StepTrace(record, self._nxt, place, qmaps))
         if record.executed and action.kind in ("GRASP", "PUSH"):
             key = decision.get("object_key")
             self._moved[key] = self._moved.get(key, 0) + 1
@@ -553,7 +555,7 @@ class SelectiveRearrangementAgent:
         channels = heightmap_channels(net_hm.color, net_hm.height)
         stack = np.concatenate([channels, mask[None].astype(np.float32)], axis=0)
         crop = crop_around(stack, int(row), int(col), CROP_STORE)
-        occupied = (net_hm.height > MIN_HEIGHT) & ~_dilate(mask, 2)
+        occupied = self._taken_cells(net_hm, seg, _dilate(mask, 2))
         if not self.classify_by_matching:
             return self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
         if not in_goal or goal_segment is None:
@@ -562,6 +564,18 @@ class SelectiveRearrangementAgent:
             return decision
         region = _dilate(downsample_mask(goal_segment.mask, 2, self.net_grid.shape), 4)
         return self.placer.decide(crop, self._goal_input, occupied, self.net_grid, goal_region=region)
+
+    def _taken_cells(self, net_hm, seg, own) -> np.ndarray:
+        """Cells (of the 4 mm grid) that something other than `seg` stands on now: higher than
+        the table, or inside another object's segment. The floor of a bowl is barely above the
+        table, and by height alone a pear's goal inside a bowl looked free: the pear was set
+        down in the bowl, and with it standing there no rim grasp of the bowl could be planned
+        (Table 3, 20 objects, position graph, episode 3). `own`: `seg`'s cells, left out."""
+        taken = net_hm.height > MIN_HEIGHT
+        for other in self._nxt.current_segments if self._nxt is not None else ():
+            if other.index != seg.index:
+                taken = taken | downsample_mask(other.mask, 2, self.net_grid.shape)
+        return taken & ~own
 
     def _occupant(self, place: PlaceDecision, segments: dict, held_seg) -> int | None:
         """The segment covering most of the 8 cm square around the matched goal spot (other
@@ -726,7 +740,7 @@ class SelectiveRearrangementAgent:
         """The held goal object was set aside after every placement at its goal met a
         neighbour: ask for the neighbour in the way of its goal spot (in the image it was
         picked up from, where the neighbours stand as they do now) to be moved aside."""
-        nxt = getattr(self, "_nxt", None)
+        nxt = self._nxt
         goal = _goal_index(held.object_key)
         spot = None if nxt is None else next((g for g in nxt.goal_segments if g.index == goal), None)
         own = held.decision.get("chosen_segment")
@@ -819,7 +833,7 @@ class SelectiveRearrangementAgent:
         inside[margin:-margin, margin:-margin] = True
         clearance = int(np.ceil(BUFFER_CLEARANCE / grid.resolution))
         own = _dilate(mask, 2)
-        table = (net_hm.height > MIN_HEIGHT) & ~own
+        table = self._taken_cells(net_hm, seg, own)
         if keep_off is not None:
             table = table | downsample_mask(keep_off, 2, grid.shape)
         tall = _dilate((net_hm.height > grasp.z + HAND_ABOVE_TCP) & ~own, 1)
