@@ -260,6 +260,34 @@ def test_a_place_beside_a_standing_neighbour_fails_to_plan_instead_of_dropping_t
     assert world.tilt("sugar_box") < 0.05
 
 
+@pytest.mark.parametrize("gap, placed", [(0.07, True), (0.06, False)], ids=["7 cm off", "6 cm off"])
+def test_a_placement_beside_a_standing_cup_leaves_the_cup_where_it_stood(gap, placed):
+    # Opened all the way to let go, the jaw shoved a cup standing 7 cm from the TCP along it
+    # 2 cm aside, and a cup standing beside a goal toppled (a benchmark episode). The jaw now
+    # opens only as far as the neighbours leave room, and a placement whose fingers, as wide
+    # as the held brick, would touch the cup is refused before anything moves.
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("foam_brick", "cup_a")}
+    world = World(WORLD, list(models.values()))
+    robot = PandaPrimitives(world, models, WORLD, MotionConfig())
+    reset(world, robot, {"foam_brick": PlanarPose(0.40, -0.15, 0.0, 0.0), "cup_a": PlanarPose(0.50, 0.10 + gap, 0.0, 0.0)})
+    assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+    X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
+    x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.10, 0.0, 0.0), X_TO)
+    assert abs(np.cos(yaw)) > 0.99  # the jaw closes along y, towards the cup
+    cup = world.planar_pose("cup_a")
+    out = robot.place(x, y, yaw)
+    assert out.executed == placed, out.reason
+    world.advance(0.3)
+    after = world.planar_pose("cup_a")
+    assert np.hypot(after.x - cup.x, after.y - cup.y) < 0.005 and world.tilt("cup_a") < 0.05
+    if placed:
+        brick = world.planar_pose("foam_brick")
+        assert np.hypot(brick.x - 0.50, brick.y - 0.10) < 0.01 and robot.held is None
+    else:
+        assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
+
+
 def test_planning_can_assume_an_object_elsewhere_or_gone_without_moving_anything(cell):
     # The oracle's look-ahead asks whether a grasp would still be reachable with another object
     # standing at its goal: a standing sugar box beside the brick, along the 20 cm hand, is in

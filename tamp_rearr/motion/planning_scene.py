@@ -48,6 +48,21 @@ class PlanningScene:
         come to near the neighbours (the held object is meant to end on the table)."""
         return self._closest(q, set(self.table), influence)
 
+    def finger_clearance(self, q: np.ndarray, influence: float = 0.05) -> float:
+        """Smallest signed distance (m) between the two fingers and anything but the table and
+        the held object (which the fingers are filtered against): how far the jaw may open
+        before it touches a neighbour."""
+        from tamp_rearr.assets.panda import FINGER_BODIES
+
+        fingers = {g for name in FINGER_BODIES
+                   for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(name, self.panda))}
+        table = set(self.table)
+        self.plant.SetPositions(self.plant_context, q)
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        return float(min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(influence)
+                          if (p.id_A in fingers) != (p.id_B in fingers) and p.id_A not in table and p.id_B not in table),
+                         default=influence))
+
     def table_clearance(self, q: np.ndarray, influence: float = 0.3) -> float:
         """Smallest signed distance (m) between the table top and the robot with what it holds
         (`influence` where nothing comes nearer)."""

@@ -46,6 +46,9 @@ SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in
 # m: an object no farther than this from both fingers is pinched (the soft pads sink into it a
 # little; a finger that only brushes its side leaves the other centimetres away).
 PINCH_GAP = 0.002
+# m each finger opens beyond the held object to let it go at a placement: at most, and at least
+# (the soft pads sink a millimetre into what they hold).
+RELEASE_GAP, MIN_RELEASE_GAP = 0.008, 0.002
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
 PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
@@ -435,8 +438,12 @@ class PandaPrimitives:
         yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
         z = self.grasp_tcp_height + self.cfg.release_height
         scene = self._scene()
+        # The fingers as they are, around the held object, for the clearance checks (closed to
+        # nothing, they passed a place with a cup 3 cm from the TCP, and the fingers holding a
+        # 5 cm brick were against it); the commands keep squeezing (FINGERS_CLOSED).
+        grip = self.world.finger_width() / 2
         above = (x, y, z + self.cfg.approach_height)
-        pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, FINGERS_CLOSED, out)
+        pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, grip, out)
         if not pre.success:
             out.reason = f"place unreachable: {pre.reason}"
             return self._finish(out)
@@ -447,11 +454,11 @@ class PandaPrimitives:
         # back alike, failed to plan; the screwdriver, a target, went to the bin (Table 3, 10
         # objects, episode 2, replayed at fd9b067).
         hang = self.cfg.approach_height + self.cfg.release_height - scene.table_clearance(
-            np.r_[pre.q_arm, FINGERS_CLOSED, FINGERS_CLOSED])
+            np.r_[pre.q_arm, grip, grip])
         if hang > PLACE_HANG_ALLOWANCE:
             z += hang
             above = (x, y, z + self.cfg.approach_height)
-            pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, FINGERS_CLOSED, out)
+            pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, grip, out)
             if not pre.success:
                 out.reason = f"place unreachable for the object hanging {hang * 100:.0f} cm low: {pre.reason}"
                 return self._finish(out)
@@ -463,10 +470,10 @@ class PandaPrimitives:
         # is let pass; beyond that the place fails to plan (the agent tries it turned).
         down, cleared = None, False
         for lift in np.arange(0.0, self.cfg.approach_height, 0.01):
-            down = self._straight(scene, above, (x, y, z + lift), yaw, pre.q_arm, FINGERS_CLOSED, out)
+            down = self._straight(scene, above, (x, y, z + lift), yaw, pre.q_arm, grip, out)
             if down is None:
                 break
-            q = np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]
+            q = np.r_[down[-1], grip, grip]
             if scene.min_distance(q) > -0.002:
                 z, cleared = z + lift, True
                 break
@@ -478,7 +485,13 @@ class PandaPrimitives:
         if not cleared:
             out.reason = "a neighbour is in the way of the place (the hand or the held object would hit it)"
             return self._finish(out)
-        up = self._straight(scene, (x, y, z), above, yaw, down[-1], FINGERS_OPEN, out) or [pre.q_arm]
+        # The jaw lets go by opening only as far as the neighbours leave room (RELEASE_GAP at
+        # most, MIN_RELEASE_GAP at least): opened to 8 cm the fingers shoved a cup standing 7 cm
+        # from the TCP, along the jaw, 2 cm aside, and a cup standing beside a goal toppled
+        # that way (Table 3, 10 objects, position graph, episode 0).
+        room = scene.finger_clearance(np.r_[down[-1], grip, grip]) - 0.001
+        opening = min(FINGERS_OPEN, grip + float(np.clip(room, MIN_RELEASE_GAP, RELEASE_GAP)))
+        up = self._straight(scene, (x, y, z), above, yaw, down[-1], opening, out) or [pre.q_arm]
         plan = self._transfer(scene, pre.q_arm, FINGERS_CLOSED, out, yaw)
         if not plan.success:
             out.reason = plan.reason
@@ -486,8 +499,8 @@ class PandaPrimitives:
         out.executed = True
         self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
         self._let_swing_die(out)
-        self._release(out)
-        self._follow_waypoints(up, FINGERS_OPEN, out, fraction=0.3)
+        self._release(out, finger=opening)
+        self._follow_waypoints(up, opening, out, fraction=0.3)
         self.go_observe(out)
         out.reason = "released"
         return self._finish(out)
@@ -627,8 +640,8 @@ class PandaPrimitives:
             waited += 0.02
         out.sim_time += waited
 
-    def _release(self, out, extra: float = 0.0) -> None:
-        self._fingers(FINGERS_OPEN, OPEN_TIME + extra, out)
+    def _release(self, out, extra: float = 0.0, finger: float = FINGERS_OPEN) -> None:
+        self._fingers(finger, OPEN_TIME + extra, out)
         self.held = None
         self.grasp_tcp_height = None
 
