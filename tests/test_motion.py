@@ -288,6 +288,38 @@ def test_a_placement_beside_a_standing_cup_leaves_the_cup_where_it_stood(gap, pl
         assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
 
 
+def test_the_way_back_to_the_observation_pose_is_planned_from_higher_up_not_taken_blind(cell, monkeypatch):
+    # After placing a mustard bottle, no path back to the observation pose could be planned
+    # from beside it, nor from the safe height, and the joint-space line taken instead swept
+    # the bottle over (a benchmark episode; the arm pose is that episode's). Planned again from
+    # higher up, the way back leaves the bottle standing.
+    from tamp_rearr.assets.panda import Q_OBSERVE
+    from tamp_rearr.motion import primitives
+    from tamp_rearr.motion.planner import Plan, plan_transfer
+    from tamp_rearr.motion.primitives import MotionOutcome
+
+    world, models, robot = cell
+    reset(world, robot, {"mustard_bottle": PlanarPose(0.3588, 0.0036, 0.0, 1.4443)})
+    world.hold_arm(np.array([-1.7414, 1.4957, 1.9965, -2.6114, -1.175, 1.4393, -2.8973]), 0.0328)
+    world.advance(0.3)
+    assert world.tcp_pose().translation()[2] == pytest.approx(0.269, abs=0.005)
+    starts = []
+
+    def only_from_high_up(scene, q0, q1, fingers, *args, **kwargs):
+        height = scene.tcp_pose(np.r_[q0, fingers, fingers]).translation()[2]
+        starts.append(height)
+        if height < 0.39:  # as in the episode: nothing with the full margin, no close call
+            return Plan(False, None, "refused by the test", 0.0, "none", {})
+        return plan_transfer(scene, q0, q1, fingers, *args, **kwargs)
+
+    monkeypatch.setattr(primitives, "plan_transfer", only_from_high_up)
+    robot.go_observe(MotionOutcome("PLACE", True, "", world.finger_width()))
+    world.advance(0.5)
+    assert world.tilt("mustard_bottle") < 0.05
+    assert np.abs(world.arm_positions() - Q_OBSERVE).max() < 0.05
+    assert max(starts) > 0.39
+
+
 def test_planning_can_assume_an_object_elsewhere_or_gone_without_moving_anything(cell):
     # The oracle's look-ahead asks whether a grasp would still be reachable with another object
     # standing at its goal: a standing sugar box beside the brick, along the 20 cm hand, is in

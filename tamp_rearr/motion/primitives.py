@@ -49,6 +49,9 @@ PINCH_GAP = 0.002
 # m each finger opens beyond the held object to let it go at a placement: at most, and at least
 # (the soft pads sink a millimetre into what they hold).
 RELEASE_GAP, MIN_RELEASE_GAP = 0.008, 0.002
+# m: TCP heights straight above which the way back to the observation pose is planned again
+# when it cannot be planned from where the arm is (after the safe height).
+OBSERVE_LIFTS = (0.40, 0.50)
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
 PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
@@ -260,19 +263,38 @@ class PandaPrimitives:
         plan = self._transfer(scene, Q_OBSERVE, finger, outcome)
         if plan.success:
             return
-        # No path with the full margin. The optimiser's path that clears everything by less
-        # still beats a blind line: a joint-space line back from a placement swept a standing
-        # mustard bottle over (its neighbour was released 13 cm away).
-        close_call = plan.details.get("close_call")
-        if close_call is not None:
-            self._follow(close_call, finger, outcome)
-            return
-        # Last resort: straight up to the safe height first, then a joint-space line.
+        # No path with the full margin from here: plan again from higher up, straight above
+        # (the arm has more room there), in OBSERVE_LIFTS. The first path with the full
+        # margin wins; else the one that clears everything by the most, though by less (a
+        # joint-space line back from a placement swept a standing mustard bottle over, and so
+        # did the one after the lift to the safe height, from beside a bottle just placed:
+        # Table 3, 10 objects, position graph, episode 0).
         q = self.world.arm_positions()
         X = scene.tcp_pose(np.r_[q, finger, finger])
-        p = X.translation()
-        up = self._straight(scene, p, (p[0], p[1], max(p[2], self.cfg.safe_height)), tcp_yaw(X.rotation().matrix()),
-                            q, finger, outcome)
+        p, yaw = X.translation(), tcp_yaw(X.rotation().matrix())
+        best = (plan.details.get("close_call_clearance", -np.inf), [], plan.details.get("close_call"))
+        for height in (self.cfg.safe_height, *OBSERVE_LIFTS):
+            if height <= p[2] + 0.01:
+                continue
+            up = self._straight(scene, p, (p[0], p[1], height), yaw, q, finger, outcome)
+            if up is None:
+                break
+            lifted = plan_transfer(scene, up[-1], Q_OBSERVE, finger, self.cfg.min_distance, self.cfg.safe_height,
+                                   fraction=EMPTY_HAND_SPEED_FRACTION)
+            outcome.plan_times.append(["trajopt", lifted.solve_time])
+            if lifted.success:
+                best = (np.inf, up, lifted.trajectory)
+                break
+            if lifted.details.get("close_call_clearance", -np.inf) > best[0]:
+                best = (lifted.details["close_call_clearance"], up, lifted.details["close_call"])
+        _, up, path = best
+        if path is not None:
+            if up:
+                self._follow_waypoints(up, finger, outcome)
+            self._follow(path, finger, outcome)
+            return
+        # Last resort: straight up to the safe height first, then a joint-space line.
+        up = self._straight(scene, p, (p[0], p[1], max(p[2], self.cfg.safe_height)), yaw, q, finger, outcome)
         if up is not None:
             self._follow_waypoints(up, finger, outcome)
         self._line(Q_OBSERVE, finger, outcome)
