@@ -39,9 +39,7 @@ class PlanningScene:
     def clearance(self, q: np.ndarray, skip=(), influence: float = 0.05) -> float:
         """Like min_distance, leaving out pairs with a geometry of the robot bodies named in
         `skip` (the fingers of a push, which are meant to touch)."""
-        skipped = {g for name in skip
-                   for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(name, self.panda))}
-        return self._closest(q, skipped, influence)
+        return self._closest(q, self._robot_geometries(skip), influence)
 
     def clearance_off_table(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Like min_distance, leaving out the table: what a placement's robot and held object
@@ -54,14 +52,14 @@ class PlanningScene:
         before it touches a neighbour."""
         from tamp_rearr.assets.panda import FINGER_BODIES
 
-        fingers = {g for name in FINGER_BODIES
-                   for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(name, self.panda))}
-        table = set(self.table)
-        self.plant.SetPositions(self.plant_context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
-        return float(min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(influence)
-                          if (p.id_A in fingers) != (p.id_B in fingers) and p.id_A not in table and p.id_B not in table),
-                         default=influence))
+        rest = [self.plant.get_body(i).name() for i in self.plant.GetBodyIndices(self.panda)]
+        rest = [name for name in rest if name not in FINGER_BODIES]  # the held object is on the hand
+        return self._closest(q, self._robot_geometries(rest) | set(self.table), influence)
+
+    def _robot_geometries(self, names) -> set:
+        """The collision geometries of the robot bodies named."""
+        return {g for name in names
+                for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(name, self.panda))}
 
     def table_clearance(self, q: np.ndarray, influence: float = 0.3) -> float:
         """Smallest signed distance (m) between the table top and the robot with what it holds

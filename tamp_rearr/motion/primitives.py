@@ -208,13 +208,16 @@ class PandaPrimitives:
 
     def _transfer(self, scene, q_goal, finger, outcome, yaw_goal=None) -> Plan:
         q0 = self.world.arm_positions()
-        fraction = SPEED_FRACTION if self.held is not None else EMPTY_HAND_SPEED_FRACTION
         plan = plan_transfer(scene, q0, q_goal, finger, self.cfg.min_distance, self.cfg.safe_height, yaw1=yaw_goal,
-                             fraction=fraction)
+                             fraction=self._speed_fraction())
         outcome.plan_times.append(["trajopt", plan.solve_time])
         if plan.success:
             self._follow(plan.trajectory, finger, outcome)
         return plan
+
+    def _speed_fraction(self) -> float:
+        """Of the joints' limits, for a transfer: slower with something in the hand."""
+        return SPEED_FRACTION if self.held is not None else EMPTY_HAND_SPEED_FRACTION
 
     def _line(self, q_goal, finger, outcome) -> None:
         self._follow(timed_line(self.world.arm_positions(), q_goal), finger, outcome)
@@ -280,7 +283,7 @@ class PandaPrimitives:
             if up is None:
                 break
             lifted = plan_transfer(scene, up[-1], Q_OBSERVE, finger, self.cfg.min_distance, self.cfg.safe_height,
-                                   fraction=EMPTY_HAND_SPEED_FRACTION)
+                                   fraction=self._speed_fraction())
             outcome.plan_times.append(["trajopt", lifted.solve_time])
             if lifted.success:
                 best = (np.inf, up, lifted.trajectory)

@@ -203,6 +203,7 @@ class SelectiveRearrangementAgent:
         self.net_grid = coarse_grid(self.grid)
         self.segmenter = make_segmenter(scenario.perception.segmentation)
         self._nxt = None  # the latest look (NextObject): its segments, matching and sequencing
+        self._segment_cells_of, self._segment_cells_cache = None, {}  # (`_segment_cells`)
         self.graph_kind = scenario.sequencing.scene_graph
         self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
@@ -572,10 +573,21 @@ class SelectiveRearrangementAgent:
         down in the bowl, and with it standing there no rim grasp of the bowl could be planned
         (Table 3, 20 objects, position graph, episode 3). `own`: `seg`'s cells, left out."""
         taken = net_hm.height > MIN_HEIGHT
-        for other in self._nxt.current_segments if self._nxt is not None else ():
-            if other.index != seg.index:
-                taken = taken | downsample_mask(other.mask, 2, self.net_grid.shape)
+        for index, cells in self._segment_cells().items():
+            if index != seg.index:
+                taken = taken | cells
         return taken & ~own
+
+    def _segment_cells(self) -> dict:
+        """The latest look's segments on the 4 mm grid (index -> cells), computed once a look:
+        a decision asks `_taken_cells` for every placement and buffer spot it weighs."""
+        if self._nxt is None:
+            return {}
+        if self._segment_cells_of is not self._nxt:
+            self._segment_cells_of = self._nxt
+            self._segment_cells_cache = {s.index: downsample_mask(s.mask, 2, self.net_grid.shape)
+                                         for s in self._nxt.current_segments}
+        return self._segment_cells_cache
 
     def _occupant(self, place: PlaceDecision, segments: dict, held_seg) -> int | None:
         """The segment covering most of the 8 cm square around the matched goal spot (other

@@ -374,7 +374,7 @@ class World:
         while the jaw pinches it, more when only one finger touches it or neither does."""
         if not hasattr(self, "_finger_geometries"):
             self._finger_geometries = [self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(n, self.panda))
-                                       for n in ("panda_leftfinger", "panda_rightfinger")]
+                                       for n in FINGER_BODIES]
         query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         own = self.plant.GetCollisionGeometriesForBody(self.objects[name].body)
         gaps = []
