@@ -1090,3 +1090,69 @@ def test_a_goal_spot_taken_only_by_a_goal_object_at_its_own_goal_is_placed_on_no
     assert done[1][0] == "PLACE" and done[1][2] == "goal spot free: place it", scene.log
     assert not any(e[:2] in (("GRASP", "occupant"), ("PUSH", "occupant")) for e in done)
     assert scene.done and agent.stop_reason.startswith("done")
+
+
+class ProppedOnTheSequencedOne(StillImages):
+    """Two non-targets: a box propped on the screwdriver that sequencing picks first. A grasp
+    of the screwdriver with the box on it is refused (as the motion layer does), naming where
+    the box is, unless the action says to lift it anyway; `box_graspable=False`: no grasp of
+    the box can be planned."""
+
+    def __init__(self, grid, box_graspable=True):
+        self.screwdriver = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
+        self.box = _segment(grid, 1, 0.40, -0.05, (40.0, 40.0, 200.0))
+        self.box_graspable = box_graspable
+        self.log, self.holding, self.gone = [], None, set()
+
+    @property
+    def budget_left(self):
+        return 30 - sum(1 for e in self.log if e[2])
+
+    def execute(self, action, decision):
+        near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03  # noqa: E731
+        what, executed, decision = self.holding, True, dict(decision)
+        if action.kind == "GRASP":
+            what = "screwdriver" if near(self.screwdriver) else "box" if near(self.box) else None
+            if what == "screwdriver" and "box" not in self.gone and not action.disturb:
+                executed = False
+                decision["rests_on_it"] = [list(self.box.world_xy)]
+            elif what == "box" and not self.box_graspable:
+                executed = False
+            self.holding = what if executed else None
+        elif action.kind == "DISCARD":
+            self.gone.add(self.holding)
+            self.holding = None
+        self.log.append((action.kind, what, executed, action.kind == "GRASP" and action.disturb))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        segments = [s for s, n in ((self.screwdriver, "screwdriver"), (self.box, "box")) if n not in self.gone]
+        scores = {s.index: 0.9 - 0.4 * s.index for s in segments}
+        return NextObject(chosen=min(scores) if scores else None, mask=None, current_segments=segments,
+                          goal_segments=[], goal_of={}, scores=scores, heightmap="heightmap")
+
+
+def test_an_object_resting_on_the_sequenced_one_is_taken_off_it_first(monkeypatch):
+    # Table 3, 20 objects, episode 0 (position and accessibility graphs, replayed at 35b8c58):
+    # a pudding box propped on a flat screwdriver's end fell flat when the screwdriver was
+    # lifted and, lying flat, was wider than the jaw. The grasp is refused while the box rests
+    # on it; the box goes first, then the screwdriver, without being told to disturb anything.
+    agent, scene = agent_in(monkeypatch, ProppedOnTheSequencedOne, GraspThenPush(), "BIN", place_xy=(0.0, 0.0))
+    agent.run(scene)
+    assert scene.log == [("GRASP", "screwdriver", False, False), ("GRASP", "box", True, False),
+                         ("DISCARD", "box", True, False), ("GRASP", "screwdriver", True, False),
+                         ("DISCARD", "screwdriver", True, False)], scene.log
+    assert agent.trace[1].record.decision["why"].startswith("take it off")
+    assert agent.stop_reason.startswith("done")
+
+
+def test_an_object_under_one_that_cannot_be_taken_off_is_lifted_anyway(monkeypatch):
+    agent, scene = agent_in(monkeypatch, ProppedOnTheSequencedOne, GraspsThenPushes(), "BIN", place_xy=(0.0, 0.0),
+                            box_graspable=False)
+    agent.run(scene)
+    executed = [e for e in scene.log if e[2]]
+    # The box was asked to come off once; none of its grasps could be planned, so the
+    # screwdriver was lifted with the box on it rather than left on the table.
+    assert ("GRASP", "box", False, False) in scene.log
+    assert executed[:2] == [("GRASP", "screwdriver", True, True), ("DISCARD", "screwdriver", True, False)], scene.log
+    assert "screwdriver" in scene.gone

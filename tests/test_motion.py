@@ -495,3 +495,52 @@ def test_a_strawberry_pinched_by_the_soft_fingers_neither_turns_over_nor_rolls_o
     rest = world.planar_pose("strawberry")
     assert np.hypot(rest.x - (grasp.x - 0.15), rest.y - grasp.y) < 0.01
     assert np.degrees(world.tilt("strawberry")) < 20
+
+
+@pytest.fixture(scope="module")
+def propped():
+    """A pudding box propped on a flat screwdriver's end, as they lay in a benchmark episode
+    (Table 3, 20 objects, episode 0, at step 93): the box stands 5.8 deg off upright."""
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("flat_screwdriver", "pudding_box")}
+    world = World(WORLD, list(models.values()))
+    return world, models, PandaPrimitives(world, models, WORLD, MotionConfig())
+
+
+def _prop_up(world, robot):
+    world.reset()
+    robot.held = None
+    for name, xyz, rpy in (("flat_screwdriver", [0.3489, -0.0206, -0.0017], [-0.0001, 0.0949, 1.9989]),
+                           ("pudding_box", [0.3325, 0.0816, 0.003], [0.0988, -0.0226, -2.8477])):
+        world.set_pose(name, RigidTransform(RollPitchYaw(rpy), xyz))
+    world.advance(0.5)
+    assert np.degrees(world.tilt("pudding_box")) == pytest.approx(5.8, abs=1.0)  # still propped
+
+
+def test_a_grasp_that_would_drop_an_object_resting_on_it_is_refused_naming_where_that_one_is(propped):
+    world, models, robot = propped
+    _prop_up(world, robot)
+    assert world.resting_on("flat_screwdriver") == ["pudding_box"]
+    assert world.resting_on("pudding_box") == []  # it rests on the screwdriver, not the other way
+    cand = grasp_candidates(models["flat_screwdriver"], world.planar_pose("flat_screwdriver"))[0]
+    out = robot.grasp(cand.x, cand.y, cand.z, cand.theta)
+    assert not out.executed and "pudding_box rests on flat_screwdriver" in out.reason
+    (x, y), = out.rests_on_it
+    box = world.planar_pose("pudding_box")
+    assert np.hypot(x - box.x, y - box.y) < 0.02
+    # Lifted anyway, the screwdriver takes the box's support away and the box falls flat (8.9
+    # cm across then: wider than the jaw opens).
+    out = robot.grasp(cand.x, cand.y, cand.z, cand.theta, disturb=True)
+    assert out.executed and out.held == "flat_screwdriver", out.reason
+    world.advance(0.5)
+    assert np.degrees(world.tilt("pudding_box")) > 60
+
+
+def test_the_box_taken_off_first_leaves_the_screwdriver_free_to_grasp(propped):
+    world, models, robot = propped
+    _prop_up(world, robot)
+    cand = grasp_candidates(models["pudding_box"], world.planar_pose("pudding_box"))[0]
+    out = robot.grasp(cand.x, cand.y, cand.z, cand.theta)
+    assert out.held == "pudding_box", out.reason
+    assert robot.discard().executed
+    assert world.resting_on("flat_screwdriver") == []

@@ -116,6 +116,9 @@ class MotionOutcome:
     held: str | None = None  # name of the object in the hand afterwards (simulator truth)
     trajectories: list = field(default_factory=list)  # executed arm trajectories, for replay
     grasp_yaw: float | None = None  # GRASP: the jaw yaw used (theta or theta + pi)
+    # GRASP refused because objects rest on the one it would lift: where they are, (x, y) of
+    # each one's outline centre, so the policy can take them off first.
+    rests_on_it: list = field(default_factory=list)
 
 
 class PandaPrimitives:
@@ -319,6 +322,22 @@ class PandaPrimitives:
                 best, top = name, height
         return best
 
+    def _grasped_at(self, x: float, y: float, z: float) -> str | None:
+        """The object a grasp with the TCP at (x, y, z) would close on: of those whose outline
+        holds (x, y), the topmost one whose height range holds z, else the topmost (simulator
+        truth, for the support check)."""
+        best, top = None, -1.0
+        for name in self._present():
+            corners = self._prism_corners(name)
+            if _contains(convex_hull(corners[:, :2]), x, y) and corners[:, 2].min() <= z <= corners[:, 2].max() \
+                    and corners[:, 2].max() > top:
+                best, top = name, float(corners[:, 2].max())
+        return best if best is not None else self._object_at(x, y)
+
+    def _outline_centre(self, name: str) -> np.ndarray:
+        """(x, y) of the centre of the object's outline seen from above."""
+        return self._outline(name)[0].mean(axis=0)
+
     def _objects_along(self, start, end, half_width: float) -> list[str]:
         """The objects whose outline comes within `half_width` of the segment start -> end
         (extended by a push's travel beyond it): what a push meets on its way."""
@@ -399,14 +418,23 @@ class PandaPrimitives:
         return None, "; ".join(reasons) or "no yaw"
 
     # -- primitives --------------------------------------------------------------------------
-    def grasp(self, x: float, y: float, z: float, theta: float, then=None) -> MotionOutcome:
+    def grasp(self, x: float, y: float, z: float, theta: float, then=None, disturb: bool = False) -> MotionOutcome:
         """Approach above, descend, close, lift; the jaw closes along the hand's y axis, at yaw
-        theta (or theta + pi, see choose_grasp_yaw)."""
+        theta (or theta + pi, see choose_grasp_yaw). Refused, with nothing moved, when other
+        objects rest on the one it would lift, unless `disturb`: they are to be taken off first."""
         out = MotionOutcome("GRASP", False, "", self.world.finger_width())
         if self.held is not None:
             out.reason = "already holding an object"
             return self._finish(out)
         z = max(z, MIN_GRASP_Z)
+        target = self._grasped_at(x, y, z)
+        on_top = [] if disturb or target is None else self.world.resting_on(target)
+        if on_top:
+            one = len(on_top) == 1
+            out.reason = (f"{', '.join(on_top)} {'rests' if one else 'rest'} on {target}: lifting it would drop "
+                          f"{'it' if one else 'them'}")
+            out.rests_on_it = [tuple(float(v) for v in self._outline_centre(n)) for n in on_top]
+            return self._finish(out)
         yaw, why = self.choose_grasp_yaw(x, y, z, theta, then)
         if yaw is None:
             out.reason = f"no reachable grasp: {why}"

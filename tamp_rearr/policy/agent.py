@@ -127,6 +127,15 @@ REPLAN_RADIUS = 0.15
 # step, before the agent stops: each one changes its memory, so a handful suffice unless they go
 # round in a loop.
 MAX_IDLE_DECISIONS = 50
+# Why a neighbour is moved aside (AgentMemory.make_room): no grasp of the object beside it
+# could be planned, or it rests on the object and lifting that would drop it.
+ROOM_FOR_HAND, RESTS_ON_IT = "hand", "rests on it"
+MAKE_ROOM_WHY = {ROOM_FOR_HAND: "move a neighbour in the hand's way aside: no grasp of the object beside it "
+                                "could be planned",
+                 RESTS_ON_IT: "take it off the object it rests on first: lifting that one would drop it"}
+# m: an object the motion layer says rests on the one to be grasped is the segment under the
+# point it names, else the nearest segment within this of it.
+ON_TOP_REACH = 0.03
 
 
 @dataclass
@@ -182,13 +191,17 @@ class AgentMemory:
     # executed grasps and pushes then): when to make room for it.
     blocked_rounds: dict = field(default_factory=dict)
     # Neighbour key -> (the key of the object it is to make room for, the (x, y) to keep clear of:
-    # the object's, or its goal spot's) (taken at the next decision).
+    # the object's, or its goal spot's, and why: ROOM_FOR_HAND or RESTS_ON_IT) (taken at the
+    # next decision).
     make_room: dict = field(default_factory=dict)
     room_asked: dict = field(default_factory=dict)  # object key -> neighbour keys asked to make room
     # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
     # then): it waits until that object has moved.
     aside_for: dict = field(default_factory=dict)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
+    # Keys of objects lifted even with something resting on them: what rests on them was
+    # asked to come off once already, or the image shows nothing there to take off.
+    may_disturb: set = field(default_factory=set)
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -324,7 +337,7 @@ class SelectiveRearrangementAgent:
         room_for = room_xy = None
         for i in segments:
             if keys[i] in memory.make_room and memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT:
-                index, key, (room_for, room_xy) = i, keys[i], memory.make_room[keys[i]]
+                index, key, (room_for, room_xy, room_why) = i, keys[i], memory.make_room[keys[i]]
                 break
         memory.make_room.clear()  # a request for a neighbour not seen now lapses
 
@@ -358,9 +371,7 @@ class SelectiveRearrangementAgent:
         if waiting:
             base["waiting"] = sorted(int(i) for i in waiting)
         if room_for is not None:
-            base = {**base, "room_for": room_for,
-                    "why": "move a neighbour in the hand's way aside: no grasp of the object beside it "
-                           "could be planned"}
+            base = {**base, "room_for": room_for, "why": MAKE_ROOM_WHY[room_why]}
         net_hm = make_heightmap(obs, self.net_grid)
         home = _home_cells(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
@@ -389,8 +400,9 @@ class SelectiveRearrangementAgent:
         def place_for(i, s, g):
             goal = nxt.goal_of.get(i)
             place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
-            if room_for is not None and i == index and place.kind != "BIN":
-                return replace(place, kind="BUFFER")  # aside, even from its goal
+            if room_for is not None and i == index and place.kind != "BIN" and not (
+                    place.kind == "PLACE" and np.hypot(place.x - room_xy[0], place.y - room_xy[1]) >= MAKE_ROOM_CLEAR):
+                return replace(place, kind="BUFFER")  # aside, even from its goal, unless that is well away
             if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
                     self._occupant(place, segments, s) in nxt.at_goal:
                 # What covers the matched spot is a goal object at its own goal: the goal image
@@ -466,10 +478,23 @@ class SelectiveRearrangementAgent:
                 return None
             then = plan[0][1]
             decision = {**base, "action": "GRASP", **_loggable(why), "place": place.summary()}
-            record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then), decision,
-                                   place, why.get("qchoice"))
+            record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then,
+                                               disturb=key in memory.may_disturb), decision, place, why.get("qchoice"))
             if record.success:
                 break
+            if not record.executed and record.decision.get("rests_on_it"):
+                # Refused: something rests on it. That goes first; if it was asked to once
+                # already (or the image shows nothing there to take), this one is lifted anyway.
+                # It goes aside, as a neighbour in the hand's way does: its goal may be where it
+                # is, on this object (a pudding box propped on a screwdriver's end was taken off
+                # and placed at its goal, back on the screwdriver).
+                first = self._resting_on_it(record.decision["rests_on_it"], segments, seg_index, keys, key, memory)
+                if first is not None:
+                    self._make_room(keys[first], key, seg.world_xy, memory, RESTS_ON_IT)
+                    memory.attempts[key] -= 1  # nothing was done to it
+                    return None
+                memory.may_disturb.add(key)
+                continue
             if record.executed:
                 history.grasp_failures += 1
             else:
@@ -730,6 +755,35 @@ class SelectiveRearrangementAgent:
         SETTLE_TOLERANCE of its goal object's centre: left where it is."""
         return memory.goal_placements.get(key, 0) >= MAX_GOAL_PLACEMENTS and _near_goal(seg, nxt)
 
+    def _resting_on_it(self, points, segments, own, keys, key, memory) -> int | None:
+        """The segment of an object the motion layer says rests on segment `own` (`points`: the
+        (x, y) of each one's outline centre): under the point, else the nearest within
+        ON_TOP_REACH; not one asked to make room for this object before, or out of attempts."""
+
+        def may_go_first(i) -> bool:
+            return i != own and keys[i] not in memory.room_asked.get(key, ()) and \
+                memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT
+
+        for x, y in points:
+            row, col = (int(v) for v in self.grid.to_cell(x, y))
+            under = [i for i, s in segments.items() if self.grid.inside(row, col) and s.mask[row, col]]
+            if under:
+                if may_go_first(under[0]):
+                    return under[0]
+                continue
+            best, nearest = None, ON_TOP_REACH
+            for i, s in segments.items():
+                rows, cols = np.nonzero(s.mask)
+                if not may_go_first(i) or not len(rows):
+                    continue
+                cx, cy = self.grid.to_world(rows, cols)
+                d = float(np.min(np.hypot(cx - x, cy - y)))
+                if d < nearest:
+                    best, nearest = i, d
+            if best is not None:
+                return best
+        return None
+
     def _ask_for_room(self, key, seg, segments, keys, memory) -> bool:
         """After MAKE_ROOM_AFTER_ROUNDS decisions in a row in which no grasp of `seg` could be
         planned, ask for its nearest neighbour in the way (tall enough for the hand's body, or
@@ -766,8 +820,8 @@ class SelectiveRearrangementAgent:
             self._make_room(keys[neighbour], held.object_key, spot.world_xy, memory)
 
     @staticmethod
-    def _make_room(neighbour: str, key: str, xy, memory) -> None:
-        memory.make_room[neighbour] = (key, tuple(float(v) for v in xy))
+    def _make_room(neighbour: str, key: str, xy, memory, why: str = ROOM_FOR_HAND) -> None:
+        memory.make_room[neighbour] = (key, tuple(float(v) for v in xy), why)
         memory.room_asked.setdefault(key, set()).add(neighbour)
 
     def _neighbour_in_the_way(self, key, mask, height, own, segments, keys, memory, near=0.0) -> int | None:

@@ -160,11 +160,16 @@ class OraclePolicy:
         self.spot_failed = None  # the buffer spot that has just failed to plan, this hold
         # Objects no grasp could reach in the scene as it is; forgotten once anything moves.
         self.unreachable: set = set()
+        # Objects whose grasps the motion layer refused because others rest on them (those go
+        # first), and those the oracle lifts anyway: when nothing else is left to do, what
+        # rests on them cannot be taken off.
+        self.propping: set = set()
+        self.may_disturb: set = set()
         executed = 0
         while env.budget_left > 0:
             now = sum(1 for s in env.log if s.executed)
             if now != executed:
-                executed, self.unreachable = now, set()
+                executed, self.unreachable, self.propping = now, set(), set()
             state = env.privileged_state()
             if state["held"] is not None:  # a placement failed: put it somewhere sensible
                 self._settle_held(env, state, failures)
@@ -173,6 +178,10 @@ class OraclePolicy:
             if not todo["non_targets"] and not todo["targets"]:
                 return
             if not self._step(env, state, todo, failures):
+                if self.propping - self.may_disturb:
+                    self.may_disturb |= self.propping
+                    self.unreachable -= self.propping
+                    continue
                 return  # nothing left that any primitive can do
 
     def _pending(self, state) -> dict:
@@ -357,10 +366,14 @@ class OraclePolicy:
                     # Where the TCP must go for the object to land on dest, if the grasp holds the
                     # object where the candidate says.
                     then = ("place", *_tcp_for(dest, pose, cand))
-                action = Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then)
+                action = Action("GRASP", cand.x, cand.y, cand.z, cand.theta, then, disturb=name in self.may_disturb)
                 if not env.privileged_grasp_feasible(action):
                     continue  # unreachable this way: try the next grasp (checked without acting)
                 record = env.execute(action, {"policy": "oracle", "object": name, "why": why})
+                if not record.executed and record.decision.get("rests_on_it"):
+                    self.propping.add(name)  # every grasp of it would be refused: the others first
+                    self.unreachable.add(name)
+                    return False
                 if not record.executed:
                     continue
                 if not record.success:

@@ -60,6 +60,9 @@ class Action:
     z: float = 0.0
     theta: float = 0.0
     then: tuple | None = None
+    # GRASP: lift it even when other objects rest on it (by default the motion layer refuses,
+    # naming where they are in the step's decision as `rests_on_it`).
+    disturb: bool = False
 
     def __post_init__(self):
         if self.kind not in ACTIONS:
@@ -134,7 +137,7 @@ class SimEnv:
         held_before = self.robot.held
         r = self.robot
         if action.kind == "GRASP":
-            out = r.grasp(action.x, action.y, action.z, action.theta, action.then)
+            out = r.grasp(action.x, action.y, action.z, action.theta, action.then, action.disturb)
             success = out.held is not None
         elif action.kind == "PUSH":
             out = r.push(action.x, action.y, action.theta)
@@ -159,6 +162,8 @@ class SimEnv:
             decision=dict(decision or {}))
         if out.grasp_yaw is not None:
             record.decision.setdefault("grasp_yaw", out.grasp_yaw)
+        if out.rests_on_it:
+            record.decision["rests_on_it"] = [list(p) for p in out.rests_on_it]
         self.log.append(record)
         self.last_trajectories = list(out.trajectories)
         if self.on_step is not None:

@@ -46,6 +46,12 @@ SLEEP_DISTANCE = 0.06  # m
 WAKE_DISTANCE = 0.03  # m
 WAKE_CHECK = 0.005  # s
 SLEEP_CHECK = 0.05  # s of simulated time between looks for objects to put to sleep
+# What rests on what: two objects within SUPPORT_GAP, the contact normal within SUPPORT_CONE
+# of vertical. Resting contacts sit at -0.02 to 0 mm; 1 mm leaves room for the jitter. 60 deg
+# takes in a mug's rim on a box's edge (25 deg off vertical) and leaves out side-by-side
+# contacts (near horizontal).
+SUPPORT_GAP = 0.001
+SUPPORT_CONE = np.radians(60.0)
 
 
 def camera_pose(config: WorldConfig):
@@ -389,6 +395,38 @@ class World:
             gaps.append(nearest)
         return float(max(gaps))
 
+    def resting_on(self, name: str, gap: float = SUPPORT_GAP) -> list[str]:
+        """The objects that rest on `name`: within `gap` of it where the contact normal is
+        within SUPPORT_CONE of vertical, the other object above. Lifting `name` takes their
+        support away (a box propped on a screwdriver's end falls flat when the screwdriver is
+        lifted). Sleeping objects count too: the pair query ignores collision filters."""
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        own = self.plant.GetCollisionGeometriesForBody(self.objects[name].body)
+        tc, tr, _ = self._spheres_in_world([(self.objects[name].body, *self._object_spheres[name])])
+        on_top = []
+        for other in self.in_scene():
+            if other == name:
+                continue
+            oc, orad, _ = self._spheres_in_world([(self.objects[other].body, *self._object_spheres[other])])
+            if (np.linalg.norm(oc[:, None] - tc[None], axis=2) - orad[:, None] - tr[None]).min() > gap:
+                continue  # their bounding spheres are apart: no contact
+            if any(self._props(query, g, h, gap) for g in own
+                   for h in self.plant.GetCollisionGeometriesForBody(self.objects[other].body)):
+                on_top.append(other)
+        return on_top
+
+    @staticmethod
+    def _props(query, below, above, gap: float) -> bool:
+        """Whether geometry `below` holds up geometry `above`: within `gap`, the normal from
+        `above` towards `below` pointing down."""
+        try:
+            pair = query.ComputeSignedDistancePairClosestPoints(below, above)
+        except RuntimeError:  # a shape pair signed distance does not support
+            return False
+        # nhat_BA_W points out of B towards A; the query may swap the two it was given.
+        up = pair.nhat_BA_W[2] if pair.id_A == above else -pair.nhat_BA_W[2]  # from `below` to `above`
+        return pair.distance <= gap and up >= np.cos(SUPPORT_CONE)
+
     def tcp_positions_along(self, q_arms) -> np.ndarray:
         """TCP positions (N x 3) for arm configurations, computed in the scratch context (the
         simulation is untouched): for drawing planned paths."""
@@ -407,7 +445,8 @@ class World:
         return [n for n in self.objects if n not in self._parked]
 
     # -- objects -------------------------------------------------------------------------
-    def set_pose(self, name: str, pose: PlanarPose) -> None:
+    def set_pose(self, name: str, pose) -> None:
+        """Put an object in the scene at a PlanarPose (resting upright) or a full RigidTransform."""
         self._parked.discard(name)
         self.wake([name])
         self._last_look.pop(name, None)
@@ -415,7 +454,8 @@ class World:
 
     def _put(self, name: str, pose: PlanarPose) -> None:
         h = self.objects[name]
-        self.plant.SetFreeBodyPose(self.plant_context, h.body, planar_transform(pose))
+        X = pose if hasattr(pose, "rotation") else planar_transform(pose)
+        self.plant.SetFreeBodyPose(self.plant_context, h.body, X)
         self.plant.SetFreeBodySpatialVelocity(self.plant_context, h.body, _zero_velocity())
 
     def park(self, names) -> None:
