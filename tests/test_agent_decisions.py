@@ -1156,3 +1156,78 @@ def test_an_object_under_one_that_cannot_be_taken_off_is_lifted_anyway(monkeypat
     assert ("GRASP", "box", False, False) in scene.log
     assert executed[:2] == [("GRASP", "screwdriver", True, True), ("DISCARD", "screwdriver", True, False)], scene.log
     assert "screwdriver" in scene.gone
+
+
+
+class ProppedGoalObject(StillImages):
+    """A box propped on a screwdriver that sequencing picks first, as ProppedOnTheSequencedOne;
+    here the box is a goal object with its goal at `goal_xy`, and the screwdriver goes to the
+    bin. Set down where it stood, the box rests on the screwdriver again."""
+
+    def __init__(self, grid, goal_xy=(0.40, -0.05)):
+        self.grid = grid
+        self.screwdriver = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
+        self.box = _segment(grid, 1, 0.40, -0.05, (40.0, 40.0, 200.0))
+        self.box_goal = _segment(grid, 0, *goal_xy, (40.0, 40.0, 200.0))
+        self.on_screwdriver, self.binned = True, False
+        self.log, self.holding, self.placed = [], None, []
+
+    @property
+    def budget_left(self):
+        return 30 - sum(1 for e in self.log if e[2])
+
+    def execute(self, action, decision):
+        near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03  # noqa: E731
+        what, executed, decision = self.holding, True, dict(decision)
+        if action.kind == "GRASP":
+            what = "screwdriver" if not self.binned and near(self.screwdriver) else "box" if near(self.box) else None
+            if what == "screwdriver" and self.on_screwdriver and not action.disturb:
+                executed = False
+                decision["rests_on_it"] = [list(self.box.world_xy)]
+            self.holding = what if executed else None
+        elif action.kind == "PLACE" and self.holding == "box":
+            self.placed.append((action.x, action.y))
+            self.box = _segment(self.grid, 1, action.x, action.y, (40.0, 40.0, 200.0))
+            self.on_screwdriver = not self.binned and np.hypot(action.x - 0.40, action.y + 0.05) < 0.03
+            self.holding = None
+        elif action.kind == "DISCARD":
+            self.binned |= self.holding == "screwdriver"
+            self.holding = None
+        self.log.append((action.kind, what, executed, action.kind == "GRASP" and action.disturb))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def home(self):
+        return np.hypot(*np.subtract(self.box.world_xy, self.box_goal.world_xy)) < 0.01
+
+    def next_object(self, *args, **kwargs):
+        segments = ([] if self.binned else [self.screwdriver]) + [self.box]
+        scores = {s.index: 0.9 - 0.4 * s.index for s in segments if not (s.index == 1 and self.home())}
+        return NextObject(chosen=min(scores) if scores else None, mask=None, current_segments=segments,
+                          goal_segments=[self.box_goal], goal_of={0: None, 1: 0},
+                          at_goal={1} if self.home() else set(), scores=scores, heightmap="heightmap")
+
+
+@pytest.mark.parametrize("goal_xy, aside", [((0.40, -0.05), True), ((0.40, 0.20), False)],
+                         ids=["goal where it stands", "goal well away"])
+def test_an_object_taken_off_another_goes_to_its_goal_only_if_that_is_not_back_on_it(monkeypatch, goal_xy, aside):
+    # Replayed from Table 3, 20 objects, episode 0 at 645f86e's first version: the pudding box,
+    # taken off the screwdriver first, was placed at its goal, which was where it stood: back
+    # on the screwdriver. Now it goes to a buffer spot well away from the screwdriver, waits
+    # there until the screwdriver has gone, and then goes home.
+    agent, scene = agent_in(monkeypatch, ProppedGoalObject, GraspThenPush(), "PLACE", place_xy=goal_xy,
+                            goal_xy=goal_xy)
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index == 0 else "PLACE", *goal_xy, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    executed = [(kind, what) for kind, what, done, _ in scene.log if done]
+    first = scene.placed[0]
+    if aside:
+        assert np.hypot(first[0] - 0.40, first[1] + 0.15) >= agent_module.MAKE_ROOM_CLEAR - 0.01
+        assert executed == [("GRASP", "box"), ("PLACE", "box"), ("GRASP", "screwdriver"),
+                            ("DISCARD", "screwdriver"), ("GRASP", "box"), ("PLACE", "box")], scene.log
+    else:
+        assert first == pytest.approx(goal_xy)
+        assert executed == [("GRASP", "box"), ("PLACE", "box"), ("GRASP", "screwdriver"),
+                            ("DISCARD", "screwdriver")], scene.log
+    assert not any(disturb for *_, disturb in scene.log)  # the screwdriver was never lifted from under it
+    assert scene.binned and scene.home() and agent.stop_reason.startswith("done")

@@ -334,7 +334,7 @@ class SelectiveRearrangementAgent:
         index = fresh[0] if passing_over else eligible[0]
         key = keys[index]
         # A neighbour asked to make room for a boxed-in object goes first, to a buffer spot.
-        room_for = room_xy = None
+        room_for = room_xy = room_why = None
         for i in segments:
             if keys[i] in memory.make_room and memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT:
                 index, key, (room_for, room_xy, room_why) = i, keys[i], memory.make_room[keys[i]]
@@ -401,8 +401,14 @@ class SelectiveRearrangementAgent:
             goal = nxt.goal_of.get(i)
             place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
             if room_for is not None and i == index and place.kind != "BIN" and not (
-                    place.kind == "PLACE" and np.hypot(place.x - room_xy[0], place.y - room_xy[1]) >= MAKE_ROOM_CLEAR):
-                return replace(place, kind="BUFFER")  # aside, even from its goal, unless that is well away
+                    room_why == RESTS_ON_IT and place.kind == "PLACE"
+                    and np.hypot(place.x - room_xy[0], place.y - room_xy[1]) >= MAKE_ROOM_CLEAR):
+                # Aside, even from its goal. Taken off an object it rested on, it may go to its
+                # goal if that is well away. (A neighbour in the hand's way always goes aside:
+                # sent to its goal instead, one 11 cm from another goal object's spot near the
+                # robot left no placement there that could be planned; Table 3, 10 objects, no
+                # graph, episode 0 at 645f86e.)
+                return replace(place, kind="BUFFER")
             if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
                     self._occupant(place, segments, s) in nxt.at_goal:
                 # What covers the matched spot is a goal object at its own goal: the goal image
