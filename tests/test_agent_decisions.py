@@ -796,6 +796,32 @@ def test_a_goal_object_placed_twice_near_its_goal_is_left_there(monkeypatch):
     assert agent.stop_reason.startswith("done")
 
 
+
+class GraspsOffCentre:
+    """Grasps `off` (m) along x from the segment's centre once the object has been placed."""
+
+    name = "scripted"
+
+    def __init__(self, off):
+        self.off, self.calls = off, 0
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        self.calls += 1
+        off = self.off if self.calls > 1 else 0.0
+        return Proposal("GRASP", seg.world_xy[0] + off, seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": "GRASP"}
+
+
+@pytest.mark.parametrize("off, again", [(0.01, True), (0.057, False)], ids=["near its middle", "by its end"])
+def test_a_goal_object_just_off_its_goal_is_taken_again_only_near_its_middle(monkeypatch, off, again):
+    # Table 3, 10 objects, position graph, episode 0 at e30363a: a banana 2.06 cm off its goal
+    # after its placement was taken again 5.7 cm from its middle, hung 42 degrees in the jaw,
+    # toppled as it was set down, and ended 8.4 cm off.
+    agent, scene = agent_in(monkeypatch, LandsOffItsGoal, GraspsOffCentre(off), "PLACE", place_xy=(0.55, 0.10))
+    agent.run(scene)
+    kinds = [kind for kind, _ in scene.log]
+    assert kinds == (["GRASP", "PLACE"] * agent_module.MAX_GOAL_PLACEMENTS if again else ["GRASP", "PLACE"])
+    assert agent.stop_reason.startswith("done")
+
 class OffItsGoalAndBoxedIn(StillImages):
     """A target seen `offset` from its goal whose grasps the arm cannot plan; a push of it would
     execute (and carry it off in whatever direction had free space)."""

@@ -61,6 +61,14 @@ MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left
 # up and put back at the same spot six times (16-20 selective episode 3 at 6ddbc8b).
 MAX_GOAL_PLACEMENTS = 2
 SETTLE_TOLERANCE = 0.05  # m
+# A goal object already placed at its goal and seen within REFINE_OFFSET of it is placed again
+# only by a grasp within REFINE_OFF_CENTRE of its seen centre. Held far from its middle, an
+# object pivots in the jaw and lands on its end: a banana seen just over 2 cm off its goal
+# (2.06 cm in truth, within the 5 cm that counts) was taken again 5.7 cm from its middle, hung
+# 42 degrees in the jaw, toppled as it was set down and ended 8.4 cm off (Table 3, 10 objects,
+# position graph, episode 0 at e30363a). Left where it was, it would have counted as home.
+REFINE_OFFSET = 0.035  # m
+REFINE_OFF_CENTRE = 0.03  # m
 # A goal object seen within SETTLE_TOLERANCE of its goal is grasped, never pushed (a push carries
 # it 7 cm in a direction chosen for free space, not for its goal), and pushes of other objects
 # keep out of it as out of those at their goal: a flat screwdriver nudged 2-3 cm off its goal
@@ -482,6 +490,10 @@ class SelectiveRearrangementAgent:
                 memory.attempts[key] -= 1
                 memory.deferred.add(key)
                 return None
+            if self._risky_refinement(grasp, seg, key, nxt, memory):
+                memory.attempts[key] -= 1
+                memory.goal_placements[key] = MAX_GOAL_PLACEMENTS  # settled: left where it is
+                return None
             then = plan[0][1]
             decision = {**base, "action": "GRASP", **_loggable(why), "place": place.summary()}
             record = self._execute(env, Action("GRASP", grasp.x, grasp.y, grasp.z, grasp.theta, then,
@@ -754,6 +766,15 @@ class SelectiveRearrangementAgent:
         r, k = r[inside], k[inside]
         cell_area = self.grid.resolution ** 2
         return {g: float(spot[r, k].sum()) * cell_area for g, spot in goal_spots.items() if spot[r, k].any()}
+
+    @staticmethod
+    def _risky_refinement(grasp, seg, key, nxt, memory) -> bool:
+        """Whether `grasp` would take up a goal object placed at its goal before and seen within
+        REFINE_OFFSET of it, far from its middle (more than REFINE_OFF_CENTRE from its seen
+        centre): more likely to make its placement worse than better."""
+        offset = _goal_offset(seg, nxt)
+        return memory.goal_placements.get(key, 0) >= 1 and offset is not None and offset <= REFINE_OFFSET and \
+            float(np.hypot(grasp.x - seg.world_xy[0], grasp.y - seg.world_xy[1])) > REFINE_OFF_CENTRE
 
     @staticmethod
     def _settled(key, seg, nxt, memory) -> bool:
