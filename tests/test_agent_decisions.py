@@ -1257,3 +1257,55 @@ def test_an_object_taken_off_another_goes_to_its_goal_only_if_that_is_not_back_o
                             ("DISCARD", "screwdriver")], scene.log
     assert not any(disturb for *_, disturb in scene.log)  # the screwdriver was never lifted from under it
     assert scene.binned and scene.home() and agent.stop_reason.startswith("done")
+
+
+class TallBesideLow(StillImages):
+    """Two goal objects, both away from their goals: a tall bottle (sequenced first) whose goal
+    spot lies `gap` beside a flat screwdriver's (each spot 3.2 cm square)."""
+
+    def __init__(self, grid, gap=0.028):
+        self.grid = grid
+        self.segs = {0: replace(_segment(grid, 0, 0.40, -0.15, (200.0, 200.0, 40.0)), max_height=0.19),
+                     1: replace(_segment(grid, 1, 0.55, -0.15, (40.0, 40.0, 200.0)), max_height=0.025)}
+        self.goals = [replace(_segment(grid, 0, 0.40, 0.10, (200.0, 200.0, 40.0)), max_height=0.19),
+                      replace(_segment(grid, 1, 0.40, 0.10 + 0.032 + gap, (40.0, 40.0, 200.0)), max_height=0.025)]
+        self.log, self.holding = [], None
+
+    @property
+    def budget_left(self):
+        return 30 - sum(1 for e in self.log if e[2])
+
+    def execute(self, action, decision):
+        near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03  # noqa: E731
+        names = {0: "bottle", 1: "screwdriver"}
+        what = self.holding
+        if action.kind == "GRASP":
+            what = self.holding = next((names[i] for i, s in self.segs.items() if near(s)), None)
+        elif action.kind == "PLACE":
+            i = next(i for i, n in names.items() if n == what)
+            self.segs[i] = replace(self.goals[i], index=i)
+            self.holding = None
+        self.log.append((action.kind, what, True))
+        return SimpleNamespace(executed=True, success=True, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        home = {i for i, s in self.segs.items() if s.world_xy == self.goals[i].world_xy}
+        scores = {i: 0.9 - 0.4 * i for i in self.segs if i not in home}
+        return NextObject(chosen=min(scores) if scores else None, mask=None, current_segments=list(self.segs.values()),
+                          goal_segments=self.goals, goal_of={0: 0, 1: 1}, at_goal=home, scores=scores,
+                          heightmap="heightmap")
+
+
+@pytest.mark.parametrize("gap, low_first", [(0.028, True), (0.12, False)], ids=["spots 2.8 cm apart", "12 cm apart"])
+def test_a_tall_object_whose_goal_stands_beside_a_lower_ones_goal_waits_for_it(monkeypatch, gap, low_first):
+    # Table 3, 10 objects, no graph, episode 0: a mustard bottle placed first at its goal, 6.5 cm
+    # from a flat screwdriver's, left no placement of the screwdriver there that the planner
+    # could find (the hand met the bottle); the screwdriver ended 8.8 cm off.
+    agent, scene = agent_in(monkeypatch, TallBesideLow, GraspThenPush(), "PLACE", place_xy=(0.0, 0.0), gap=gap)
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE", *scene.goals[seg.index].world_xy, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    first = ["screwdriver", "bottle"] if low_first else ["bottle", "screwdriver"]
+    assert [(k, w) for k, w, _ in scene.log] == [("GRASP", first[0]), ("PLACE", first[0]),
+                                                ("GRASP", first[1]), ("PLACE", first[1])], scene.log
+    assert agent.stop_reason.startswith("done")

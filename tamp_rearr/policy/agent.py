@@ -326,8 +326,9 @@ class SelectiveRearrangementAgent:
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
         # (Every segment's: a neighbour moved aside to make room may be a goal object at its goal.)
         keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
-        # An object that stepped aside for other goal objects' spots waits until they are home.
-        waiting = {i for i in order if self._waits_for(keys[i], nxt, memory)}
+        # An object that stepped aside for other goal objects' spots waits until they are home,
+        # and a tall one whose goal stands beside a lower one's waits until that one is home.
+        waiting = {i for i in order if self._waits_for(keys[i], nxt, memory) or self._tall_waits(i, nxt, memory)}
         order = [i for i in order if i not in waiting] + [i for i in order if i in waiting]
         for i in order:
             memory.history(keys[i]).last_xy = segments[i].world_xy
@@ -889,6 +890,36 @@ class SelectiveRearrangementAgent:
         home = _home_goals(nxt)
         return any(g not in home and memory.attempts.get(f"goal:{g}", 0) < MAX_ATTEMPTS_PER_OBJECT
                    and f"goal:{g}" not in memory.deferred for g in pending)
+
+    def _tall_waits(self, index, nxt, memory) -> bool:
+        """Whether a goal object would stand, at its goal, in the hand's way to a lower goal
+        object's goal still to be filled: the goal spots within MAKE_ROOM_REACH of each other,
+        this one tall enough to meet the hand's body over the other (as `_neighbour_in_the_way`
+        counts it). Placed first, a mustard bottle 6.5 cm from a flat screwdriver's goal left
+        no placement of the screwdriver there that the planner could find (the hand met the
+        bottle at every yaw); the screwdriver ended 8.8 cm off (Table 3, 10 objects, no graph,
+        episode 0). The oracle's look-ahead orders them the same way. Waiting only puts it
+        behind the others: with nothing else to do, it goes."""
+        from scipy.ndimage import distance_transform_edt
+
+        goal = nxt.goal_of.get(index)
+        spots = {g.index: g for g in nxt.goal_segments}
+        spot = spots.get(goal)
+        if spot is None or not spot.mask.any():
+            return False
+        home, present = _home_goals(nxt), {g for g in nxt.goal_of.values() if g is not None}
+        reach = None
+        for other in spots.values():
+            k = f"goal:{other.index}"
+            if other.index == goal or other.index in home or other.index not in present or not other.mask.any() or \
+                    spot.max_height < other.max_height / 2 + HAND_BODY_ABOVE_TCP or \
+                    memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or k in memory.deferred:
+                continue
+            if reach is None:
+                reach = distance_transform_edt(~spot.mask) * self.grid.resolution
+            if float(reach[other.mask].min()) <= MAKE_ROOM_REACH:
+                return True
+        return False
 
     def _buffer_spot(self, net_hm, seg, grasp, avoid=(), turn: float = 0.0, keep_off=None):
         """Where to set the object down aside: the TCP (x, y) nearest the grasp at which the
