@@ -544,3 +544,20 @@ def test_the_box_taken_off_first_leaves_the_screwdriver_free_to_grasp(propped):
     assert out.held == "pudding_box", out.reason
     assert robot.discard().executed
     assert world.resting_on("flat_screwdriver") == []
+
+
+def test_a_placement_whose_approach_meets_a_tall_neighbour_says_a_neighbour_is_in_the_way(cell):
+    # The agent asks for room only when told a neighbour is in the way; a pose above the spot
+    # that only the clearance margin ruled out used to be reported as "IK infeasible".
+    world, models, robot = cell
+    reset(world, robot, {"foam_brick": PlanarPose(0.50, 0.10, 0.0, 0.0),
+                         "mustard_bottle": PlanarPose(0.40, -0.15, 0.0, 0.0)})
+    out = grasp_object(robot, models, world, "foam_brick")
+    assert out.held == "foam_brick", out.reason
+    jaw = np.array([-np.sin(out.grasp_yaw), np.cos(out.grasp_yaw)])  # the hand is widest along the jaw
+    x, y = np.array([0.40, -0.15]) + 0.05 * jaw
+    out = robot.place(float(x), float(y), out.grasp_yaw)
+    assert not out.executed and "neighbour is in the way" in out.reason, out.reason
+    assert robot.held == "foam_brick"
+    world.advance(0.3)
+    assert world.tilt("mustard_bottle") < 0.05

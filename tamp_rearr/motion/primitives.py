@@ -498,7 +498,7 @@ class PandaPrimitives:
         above = (x, y, z + self.cfg.approach_height)
         pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, grip, out)
         if not pre.success:
-            out.reason = f"place unreachable: {pre.reason}"
+            out.reason = self._place_refusal(scene, above, yaw, grip, out, f"place unreachable: {pre.reason}")
             return self._finish(out)
         # An object that hangs far below where it was held at the pick-up (a screwdriver held
         # off its handle's weight pivots 50 degrees in the jaw, its tip 13 cm below the TCP) is
@@ -513,7 +513,9 @@ class PandaPrimitives:
             above = (x, y, z + self.cfg.approach_height)
             pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, grip, out)
             if not pre.success:
-                out.reason = f"place unreachable for the object hanging {hang * 100:.0f} cm low: {pre.reason}"
+                out.reason = self._place_refusal(
+                    scene, above, yaw, grip, out, f"place unreachable for the object hanging {hang * 100:.0f} cm low: "
+                                                  f"{pre.reason}")
                 return self._finish(out)
         # If the object has turned in the hand (a thin cylinder pivots), it reaches lower than at
         # the pick-up: stop the descent where the held object (in the planning scene, as it
@@ -557,6 +559,16 @@ class PandaPrimitives:
         self.go_observe(out)
         out.reason = "released"
         return self._finish(out)
+
+    def _place_refusal(self, scene, above, yaw, grip, out, unreachable: str) -> str:
+        """Why no pre-place pose was found: a neighbour, if the pose is reachable without the
+        clearance margin (the policy then asks for room), else `unreachable`. A lemon's goal
+        6.6 cm from a standing mustard bottle was refused as "IK infeasible" six times over,
+        so the bottle was never asked to make room (Table 3, 10 objects, no graph, episode 0
+        at e3eeb47)."""
+        if self._ik(scene, above, yaw, self.world.arm_positions(), None, grip, out).success:
+            return "a neighbour is in the way of the place (no pose above it clears the neighbours)"
+        return unreachable
 
     def discard(self) -> MotionOutcome:
         """Carry the held object above the bin and let go."""
