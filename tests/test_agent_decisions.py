@@ -1309,3 +1309,17 @@ def test_a_tall_object_whose_goal_stands_beside_a_lower_ones_goal_waits_for_it(m
     assert [(k, w) for k, w, _ in scene.log] == [("GRASP", first[0]), ("PLACE", first[0]),
                                                 ("GRASP", first[1]), ("PLACE", first[1])], scene.log
     assert agent.stop_reason.startswith("done")
+
+
+def test_an_object_resting_on_another_is_asked_to_come_off_it_at_most_twice(monkeypatch):
+    # Once was too few: a pudding box set aside came back onto the screwdriver while the
+    # screwdriver's grasps were blocked, and the screwdriver was then lifted with the box on it.
+    agent, scene = agent_in(monkeypatch, ProppedOnTheSequencedOne, GraspThenPush(), "BIN", place_xy=(0.0, 0.0))
+    memory = agent_module.AgentMemory()
+    segments = {0: scene.screwdriver, 1: scene.box}
+    keys = {0: "below", 1: "on top"}
+    for _ in range(agent_module.MAX_LIFT_OFF_ASKS):
+        assert agent._resting_on_it([scene.box.world_xy], segments, 0, keys, "below", memory) == 1
+        memory.lift_off_asks[("below", "on top")] = memory.lift_off_asks.get(("below", "on top"), 0) + 1
+    assert agent._resting_on_it([scene.box.world_xy], segments, 0, keys, "below", memory) is None
+    assert agent._resting_on_it([scene.screwdriver.world_xy], segments, 0, keys, "below", memory) is None  # its own

@@ -144,6 +144,12 @@ MAKE_ROOM_WHY = {ROOM_FOR_HAND: "move a neighbour in the hand's way aside: no gr
 # m: an object the motion layer says rests on the one to be grasped is the segment under the
 # point it names, else the nearest segment within this of it.
 ON_TOP_REACH = 0.03
+# Times one object may be asked to come off another before that one is lifted anyway. Once was
+# not enough: a pudding box set aside from a screwdriver came back to its goal, on the
+# screwdriver, while the screwdriver's grasps were blocked by a bottle; the screwdriver was then
+# lifted with the box on it, and the box fell flat (Table 3, 20 objects, accessibility graph,
+# episode 0 at e3eeb47).
+MAX_LIFT_OFF_ASKS = 2
 
 
 @dataclass
@@ -208,8 +214,9 @@ class AgentMemory:
     aside_for: dict = field(default_factory=dict)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
     # Keys of objects lifted even with something resting on them: what rests on them was
-    # asked to come off once already, or the image shows nothing there to take off.
+    # asked to come off MAX_LIFT_OFF_ASKS times already, or the image shows nothing there.
     may_disturb: set = field(default_factory=set)
+    lift_off_asks: dict = field(default_factory=dict)  # (key below, key on top) -> times asked
 
     def history(self, key: str) -> ObjectHistory:
         return self.histories.setdefault(key, ObjectHistory())
@@ -509,6 +516,8 @@ class SelectiveRearrangementAgent:
                 # and placed at its goal, back on the screwdriver).
                 first = self._resting_on_it(record.decision["rests_on_it"], segments, seg_index, keys, key, memory)
                 if first is not None:
+                    asked = (key, keys[first])
+                    memory.lift_off_asks[asked] = memory.lift_off_asks.get(asked, 0) + 1
                     self._make_room(keys[first], key, seg.world_xy, memory, RESTS_ON_IT)
                     memory.attempts[key] -= 1  # nothing was done to it
                     return None
@@ -786,10 +795,10 @@ class SelectiveRearrangementAgent:
     def _resting_on_it(self, points, segments, own, keys, key, memory) -> int | None:
         """The segment of an object the motion layer says rests on segment `own` (`points`: the
         (x, y) of each one's outline centre): under the point, else the nearest within
-        ON_TOP_REACH; not one asked to make room for this object before, or out of attempts."""
+        ON_TOP_REACH; not one asked MAX_LIFT_OFF_ASKS times to come off it, or out of attempts."""
 
         def may_go_first(i) -> bool:
-            return i != own and keys[i] not in memory.room_asked.get(key, ()) and \
+            return i != own and memory.lift_off_asks.get((key, keys[i]), 0) < MAX_LIFT_OFF_ASKS and \
                 memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT
 
         for x, y in points:
