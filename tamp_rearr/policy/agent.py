@@ -498,7 +498,8 @@ class SelectiveRearrangementAgent:
                 memory.attempts[key] -= 1
                 memory.deferred.add(key)
                 return None
-            if self._risky_refinement(grasp, seg, key, nxt, memory):
+            if room_for is None and self._risky_refinement(grasp, seg, key, nxt, memory):
+                # (Not one asked to make room: settling it would drop the request.)
                 memory.attempts[key] -= 1
                 memory.goal_placements[key] = MAX_GOAL_PLACEMENTS  # settled: left where it is
                 return None
