@@ -1118,38 +1118,54 @@ def test_a_goal_spot_taken_only_by_a_goal_object_at_its_own_goal_is_placed_on_no
     assert scene.done and agent.stop_reason.startswith("done")
 
 
-class ProppedOnTheSequencedOne(StillImages):
-    """Two non-targets: a box propped on the screwdriver that sequencing picks first. A grasp
-    of the screwdriver with the box on it is refused (as the motion layer does), naming where
-    the box is, unless the action says to lift it anyway; `box_graspable=False`: no grasp of
-    the box can be planned."""
+class _ProppedBox(StillImages):
+    """A box propped on a screwdriver that sequencing picks first. A grasp of the screwdriver
+    with the box on it is refused (as the motion layer does), naming where the box is, unless
+    the action says to lift it anyway. Log entries: (kind, what, executed, disturb)."""
 
-    def __init__(self, grid, box_graspable=True):
+    def __init__(self, grid):
+        self.grid = grid
         self.screwdriver = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
         self.box = _segment(grid, 1, 0.40, -0.05, (40.0, 40.0, 200.0))
-        self.box_graspable = box_graspable
-        self.log, self.holding, self.gone = [], None, set()
+        self.log, self.holding = [], None
 
     @property
     def budget_left(self):
         return 30 - sum(1 for e in self.log if e[2])
 
-    def execute(self, action, decision):
+    def _grasp(self, action, decision, screwdriver_there: bool, box_on_it: bool):
+        """(what the jaw would take, whether the grasp executes); a refusal goes into `decision`."""
         near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03  # noqa: E731
+        what = "screwdriver" if screwdriver_there and near(self.screwdriver) else "box" if near(self.box) else None
+        if what == "screwdriver" and box_on_it and not action.disturb:
+            decision["rests_on_it"] = [list(self.box.world_xy)]
+            return what, False
+        return what, True
+
+    def _logged(self, action, what, executed, decision):
+        self.log.append((action.kind, what, executed, action.kind == "GRASP" and action.disturb))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+
+class ProppedOnTheSequencedOne(_ProppedBox):
+    """Two non-targets, the box propped on the screwdriver; `box_graspable=False`: no grasp of
+    the box can be planned."""
+
+    def __init__(self, grid, box_graspable=True):
+        super().__init__(grid)
+        self.box_graspable = box_graspable
+        self.gone = set()
+
+    def execute(self, action, decision):
         what, executed, decision = self.holding, True, dict(decision)
         if action.kind == "GRASP":
-            what = "screwdriver" if near(self.screwdriver) else "box" if near(self.box) else None
-            if what == "screwdriver" and "box" not in self.gone and not action.disturb:
-                executed = False
-                decision["rests_on_it"] = [list(self.box.world_xy)]
-            elif what == "box" and not self.box_graspable:
-                executed = False
+            what, executed = self._grasp(action, decision, True, "box" not in self.gone)
+            executed = executed and not (what == "box" and not self.box_graspable)
             self.holding = what if executed else None
         elif action.kind == "DISCARD":
             self.gone.add(self.holding)
             self.holding = None
-        self.log.append((action.kind, what, executed, action.kind == "GRASP" and action.disturb))
-        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+        return self._logged(action, what, executed, decision)
 
     def next_object(self, *args, **kwargs):
         segments = [s for s, n in ((self.screwdriver, "screwdriver"), (self.box, "box")) if n not in self.gone]
@@ -1185,31 +1201,20 @@ def test_an_object_under_one_that_cannot_be_taken_off_is_lifted_anyway(monkeypat
 
 
 
-class ProppedGoalObject(StillImages):
-    """A box propped on a screwdriver that sequencing picks first, as ProppedOnTheSequencedOne;
-    here the box is a goal object with its goal at `goal_xy`, and the screwdriver goes to the
-    bin. Set down where it stood, the box rests on the screwdriver again."""
+class ProppedGoalObject(_ProppedBox):
+    """The box propped on the screwdriver is a goal object with its goal at `goal_xy`, and the
+    screwdriver goes to the bin. Set down where it stood, the box rests on the screwdriver
+    again."""
 
     def __init__(self, grid, goal_xy=(0.40, -0.05)):
-        self.grid = grid
-        self.screwdriver = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
-        self.box = _segment(grid, 1, 0.40, -0.05, (40.0, 40.0, 200.0))
+        super().__init__(grid)
         self.box_goal = _segment(grid, 0, *goal_xy, (40.0, 40.0, 200.0))
-        self.on_screwdriver, self.binned = True, False
-        self.log, self.holding, self.placed = [], None, []
-
-    @property
-    def budget_left(self):
-        return 30 - sum(1 for e in self.log if e[2])
+        self.on_screwdriver, self.binned, self.placed = True, False, []
 
     def execute(self, action, decision):
-        near = lambda seg: np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03  # noqa: E731
         what, executed, decision = self.holding, True, dict(decision)
         if action.kind == "GRASP":
-            what = "screwdriver" if not self.binned and near(self.screwdriver) else "box" if near(self.box) else None
-            if what == "screwdriver" and self.on_screwdriver and not action.disturb:
-                executed = False
-                decision["rests_on_it"] = [list(self.box.world_xy)]
+            what, executed = self._grasp(action, decision, not self.binned, self.on_screwdriver)
             self.holding = what if executed else None
         elif action.kind == "PLACE" and self.holding == "box":
             self.placed.append((action.x, action.y))
@@ -1219,8 +1224,7 @@ class ProppedGoalObject(StillImages):
         elif action.kind == "DISCARD":
             self.binned |= self.holding == "screwdriver"
             self.holding = None
-        self.log.append((action.kind, what, executed, action.kind == "GRASP" and action.disturb))
-        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+        return self._logged(action, what, executed, decision)
 
     def home(self):
         return np.hypot(*np.subtract(self.box.world_xy, self.box_goal.world_xy)) < 0.01

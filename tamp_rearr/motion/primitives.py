@@ -310,29 +310,23 @@ class PandaPrimitives:
         outcome.held = self.held
         return outcome
 
-    def _object_at(self, x: float, y: float) -> str | None:
+    def _object_at(self, x: float, y: float, z: float | None = None) -> str | None:
         """The object whose outline seen from above holds (x, y), the topmost if several
-        (simulator truth, used only to leave the grasped object out of the hand's clearance
-        check). The outline is its footprint prism in its full pose, so a toppled object's
-        outline is right too."""
-        best, top = None, -1.0
-        for name in self._present():
-            outline, height = self._outline(name)
-            if _contains(outline, x, y) and height > top:
-                best, top = name, height
-        return best
-
-    def _grasped_at(self, x: float, y: float, z: float) -> str | None:
-        """The object a grasp with the TCP at (x, y, z) would close on: of those whose outline
-        holds (x, y), the topmost one whose height range holds z, else the topmost (simulator
-        truth, for the support check)."""
-        best, top = None, -1.0
+        (simulator truth: to leave the grasped object out of the hand's clearance check, and
+        for the support check). With `z` (a grasp's TCP height): the topmost of those whose
+        height range holds z, the one the jaw would close on, if there is one. The outline is
+        the footprint prism in its full pose, so a toppled object's outline is right too."""
+        best, top, at_z = None, -1.0, None
         for name in self._present():
             corners = self._prism_corners(name)
-            if _contains(convex_hull(corners[:, :2]), x, y) and corners[:, 2].min() <= z <= corners[:, 2].max() \
-                    and corners[:, 2].max() > top:
-                best, top = name, float(corners[:, 2].max())
-        return best if best is not None else self._object_at(x, y)
+            low, high = float(corners[:, 2].min()), float(corners[:, 2].max())
+            if not _contains(convex_hull(corners[:, :2]), x, y):
+                continue
+            if high > top:
+                best, top = name, high
+            if z is not None and low <= z <= high and (at_z is None or high > at_z[1]):
+                at_z = (name, high)
+        return at_z[0] if at_z is not None else best
 
     def _outline_centre(self, name: str) -> np.ndarray:
         """(x, y) of the centre of the object's outline seen from above."""
@@ -427,7 +421,7 @@ class PandaPrimitives:
             out.reason = "already holding an object"
             return self._finish(out)
         z = max(z, MIN_GRASP_Z)
-        target = self._grasped_at(x, y, z)
+        target = self._object_at(x, y, z)
         on_top = [] if disturb or target is None else self.world.resting_on(target)
         if on_top:
             one = len(on_top) == 1

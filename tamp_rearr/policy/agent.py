@@ -510,8 +510,9 @@ class SelectiveRearrangementAgent:
             if record.success:
                 break
             if not record.executed and record.decision.get("rests_on_it"):
-                # Refused: something rests on it. That goes first; if it was asked to once
-                # already (or the image shows nothing there to take), this one is lifted anyway.
+                # Refused: something rests on it. That goes first; if it was asked to
+                # MAX_LIFT_OFF_ASKS times already (or the image shows nothing there to take),
+                # this one is lifted anyway.
                 # It goes aside, as a neighbour in the hand's way does: its goal may be where it
                 # is, on this object (a pudding box propped on a screwdriver's end was taken off
                 # and placed at its goal, back on the screwdriver).
