@@ -458,3 +458,42 @@ def test_a_boxed_in_screwdriver_is_offered_end_grasps_on_its_heavy_handle_before
     assert ends, "boxed in about its middle: end grasps are offered"
     assert np.sign(ends[0].x - middle) == handle_side  # the handle's side first
     assert any(np.sign(p.x - middle) == -handle_side for p in ends)  # the shaft's still offered, after
+
+
+def _boxed_in(hm, x, y, height, inner=0.07, thickness=0.035, length=0.20):
+    """Four standing boxes `height` tall walling (x, y) in, `inner` from it: beyond the open
+    fingers' reach (6.5 cm), within the hand's (10.4 cm along the jaw's closing line)."""
+    d = inner + thickness / 2
+    _add_box(hm, x + d, y, thickness, length, height)
+    _add_box(hm, x - d, y, thickness, length, height)
+    _add_box(hm, x, y + d, length, thickness, height)
+    _add_box(hm, x, y - d, length, thickness, height)
+
+
+def test_a_low_object_among_taller_neighbours_is_grasped_higher_where_the_hand_then_clears_them():
+    # Table 3, 10 objects, position graph, episode 1 at e3eeb47: a cup 6.6 cm tall beside a
+    # pudding box standing 8.9 cm had every 3-cm-deep grasp refused, the hand against the box.
+    from tamp_rearr.policy.heuristic_actions import GRASP_DEPTH, SHALLOW_GRASP_DEPTH, neighbour_in_the_way
+
+    hm, seg = ring_scene(0.070, 0.066)
+    _boxed_in(hm, 0.5, 0.0, 0.089)
+    props = grasp_proposals(hm, seg)
+    first = props[0]
+    assert "raised" in first.why and not neighbour_in_the_way(hm, seg.mask, first)
+    assert 0.066 - GRASP_DEPTH < first.z <= 0.066 - SHALLOW_GRASP_DEPTH + 1e-6
+    # At the usual depth every grasp is in the way, and those are still offered, last.
+    usual = [p for p in props if "raised" not in p.why]
+    assert usual and all(neighbour_in_the_way(hm, seg.mask, p) for p in usual)
+    assert props[-len(usual):] == usual
+
+
+@pytest.mark.parametrize("case", ["neighbours too tall", "object too tall"])
+def test_no_grasp_is_raised_where_raising_does_not_clear_or_the_object_would_pivot(case):
+    if case == "neighbours too tall":  # raised as far as it may go, the hand still meets them
+        hm, seg = ring_scene(0.070, 0.066)
+        _boxed_in(hm, 0.5, 0.0, 0.15)
+    else:  # a standing bottle held by its top pivots in the jaw: never raised
+        hm, seg = box_scene(0.05, 0.07, 0.17, yaw=0.0)
+        _boxed_in(hm, 0.5, 0.0, 0.21)
+    props = grasp_proposals(hm, seg)
+    assert props and not any("raised" in p.why for p in props)

@@ -126,6 +126,16 @@ MAX_EXTRA_YAWS = 2
 ELONGATED = 2.0
 END_SLIDES = (0.55, -0.55, 0.7, -0.7, 0.85, -0.85)
 END_INSET = 0.005
+# Where no grasp at the usual depth is clear, the pads may close higher, as shallow as
+# SHALLOW_GRASP_DEPTH below the top (a rim grasp's depth), raised in RAISE_STEP steps until the
+# hand's underside and the fingertips clear what stands beside: a cup 6.6 cm tall beside a pudding
+# box standing 8.9 cm had its 3-cm-deep grasps refused at every yaw, the hand against the box,
+# while grasps 1.1 cm below its top could be planned (Table 3, 10 objects, position graph,
+# episode 1 at e3eeb47; replayed). Only for objects no taller than TOPPLE_HEIGHT, and not for a
+# dome: a tall one held by its top pivots in the jaw, a fruit held above its middle slips out.
+SHALLOW_GRASP_DEPTH = 0.012
+RAISE_STEP = 0.003
+MAX_RAISED = 3
 
 
 @dataclass(frozen=True)
@@ -230,30 +240,52 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
     out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta)
            and not closes_on_another(hm, others, p)]
     clear = [p for p in out if not _grasp_meets(hm, others, p, fixtures)]
-    extra = []
+    extra, turned = [], []
     if not clear and span_minor <= JAW_LIMIT:
         turns = sorted((k * np.pi / EXTRA_YAWS for k in range(1, EXTRA_YAWS)), key=lambda t: min(t, np.pi - t))
         for t in turns:
-            turned = np.degrees(t if t <= np.pi / 2 else t - np.pi)
-            p = pads_reach(hm, mask, Proposal("GRASP", cx, cy, z, float(angle + t),
-                                              f"minor axis turned {turned:+.0f} deg, clear"))
+            deg = np.degrees(t if t <= np.pi / 2 else t - np.pi)
+            p = pads_reach(hm, mask, Proposal("GRASP", cx, cy, z, float(angle + t), f"minor axis turned {deg:+.0f} deg"))
             if any(_jaw_angle(p.theta - q.theta) < np.radians(3.0) and np.hypot(p.x - q.x, p.y - q.y) < 1e-6
                    for q in out):
                 continue  # already proposed (and blocked)
-            if span_across(p.theta) <= JAW_LIMIT - 0.01 and not fingers_land_on(hm, mask, p) \
-                    and _closes_along_the_edges(seen, p.theta) and not _grasp_meets(hm, others, p, fixtures) \
-                    and not closes_on_another(hm, others, p):
-                extra.append(p)
-                if len(extra) == MAX_EXTRA_YAWS:
-                    break
+            if span_across(p.theta) > JAW_LIMIT or fingers_land_on(hm, mask, p) or \
+                    not _closes_along_the_edges(seen, p.theta):
+                continue
+            turned.append(p)  # (the raised grasps below start from these too)
+            if len(extra) < MAX_EXTRA_YAWS and span_across(p.theta) <= JAW_LIMIT - 0.01 and \
+                    not _grasp_meets(hm, others, p, fixtures) and not closes_on_another(hm, others, p):
+                extra.append(replace(p, why=f"{p.why}, clear"))
+    raised = []
+    if not clear and not extra and top <= TOPPLE_HEIGHT and dome_grasp_z(hm, mask, top, hollow) is None:
+        # (A turn of the jaw whose fingers miss a neighbour the hand crosses may clear it raised.)
+        raised = _raised_grasps(hm, mask, out + turned, top, others, fixtures)
     ends = []
-    if not clear and not extra and span_minor <= JAW_LIMIT and span_major >= ELONGATED * span_minor:
+    if not clear and not extra and not raised and span_minor <= JAW_LIMIT and span_major >= ELONGATED * span_minor:
         ends = [p for p in _end_grasps(hm, mask, pts, (cx, cy), z, angle, span_major, seen)
                 if not closes_on_another(hm, others, p)]
         extra = [p for p in ends if not _grasp_meets(hm, others, p, fixtures)]
     # Clear of neighbours first; the blocked ones stay, last (the heightmap can be wrong: a tall
     # neighbour's shadow is filled from its top).
-    return clear + extra + [p for p in out if p not in clear] + [p for p in ends if p not in extra]
+    return clear + extra + raised + [p for p in out if p not in clear] + [p for p in ends if p not in extra]
+
+
+def _raised_grasps(hm, mask, proposals, top: float, others, fixtures) -> list[Proposal]:
+    """For each of `proposals` (all in a neighbour's way), the same grasp at the lowest height,
+    RAISE_STEP above the next, at which it clears the neighbours: up to SHALLOW_GRASP_DEPTH below
+    the object's `top`, and no higher than its pads still reach the part between them
+    (`pads_reach`); MAX_RAISED at most."""
+    out = []
+    for p in proposals:
+        highest = min(top - SHALLOW_GRASP_DEPTH, pads_reach(hm, mask, replace(p, z=top)).z)
+        for z in np.arange(p.z + RAISE_STEP, highest + 1e-9, RAISE_STEP):
+            q = replace(p, z=float(z), why=f"{p.why}, raised {100 * (z - p.z):.1f} cm")
+            if not _grasp_meets(hm, others, q, fixtures) and not closes_on_another(hm, others, q):
+                out.append(q)
+                break
+        if len(out) == MAX_RAISED:
+            break
+    return out
 
 
 def _end_grasps(hm, mask, pts, centre, z, angle, span_major, seen) -> list[Proposal]:
