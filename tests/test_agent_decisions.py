@@ -1327,3 +1327,25 @@ def test_an_object_resting_on_another_is_asked_to_come_off_it_at_most_twice(monk
         memory.lift_off_asks[("below", "on top")] = memory.lift_off_asks.get(("below", "on top"), 0) + 1
     assert agent._resting_on_it([scene.box.world_xy], segments, 0, keys, "below", memory) is None
     assert agent._resting_on_it([scene.screwdriver.world_xy], segments, 0, keys, "below", memory) is None  # its own
+
+
+class TallAndOffItsGoal(LandsOffItsGoal):
+    """A bottle standing 19 cm tall that lands 3 cm off its goal however it is placed."""
+
+    def __init__(self, grid):
+        super().__init__(grid)
+        self.mug = replace(self.mug, max_height=0.19)
+
+    def execute(self, action, decision):
+        record = super().execute(action, decision)
+        self.mug = replace(self.mug, max_height=0.19)
+        return record
+
+
+def test_a_tall_goal_object_just_off_its_goal_is_not_taken_again_even_by_its_middle(monkeypatch):
+    # Table 3, 10 objects, no graph, episode 0, replayed at 2a24fc3: a mustard bottle placed at
+    # its goal and taken again to refine that toppled as it was set down and ended 5.1 cm off.
+    agent, scene = agent_in(monkeypatch, TallAndOffItsGoal, GraspsOffCentre(0.0), "PLACE", place_xy=(0.55, 0.10))
+    agent.run(scene)
+    assert [kind for kind, _ in scene.log] == ["GRASP", "PLACE"]
+    assert agent.stop_reason.startswith("done")

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tamp_rearr.config import TOPPLE_HEIGHT
 from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, make_similarity, next_object
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
 from tamp_rearr.perception.matching import point_on
@@ -67,6 +68,9 @@ SETTLE_TOLERANCE = 0.05  # m
 # (2.06 cm in truth, within the 5 cm that counts) was taken again 5.7 cm from its middle, hung
 # 42 degrees in the jaw, toppled as it was set down and ended 8.4 cm off (Table 3, 10 objects,
 # position graph, episode 0 at e30363a). Left where it was, it would have counted as home.
+# Nor is one standing taller than TOPPLE_HEIGHT taken again there: a mustard bottle placed at
+# its goal and taken again to refine that toppled as it was set down, and ended 5.1 cm off
+# (Table 3, 10 objects, no graph, episode 0, replayed at 2a24fc3).
 REFINE_OFFSET = 0.035  # m
 REFINE_OFF_CENTRE = 0.03  # m
 # A goal object seen within SETTLE_TOLERANCE of its goal is grasped, never pushed (a push carries
@@ -783,9 +787,12 @@ class SelectiveRearrangementAgent:
     def _risky_refinement(grasp, seg, key, nxt, memory) -> bool:
         """Whether `grasp` would take up a goal object placed at its goal before and seen within
         REFINE_OFFSET of it, far from its middle (more than REFINE_OFF_CENTRE from its seen
-        centre): more likely to make its placement worse than better."""
+        centre) or standing taller than TOPPLE_HEIGHT: more likely to make its placement worse
+        than better."""
         offset = _goal_offset(seg, nxt)
-        return memory.goal_placements.get(key, 0) >= 1 and offset is not None and offset <= REFINE_OFFSET and \
+        if memory.goal_placements.get(key, 0) < 1 or offset is None or offset > REFINE_OFFSET:
+            return False
+        return seg.max_height > TOPPLE_HEIGHT or \
             float(np.hypot(grasp.x - seg.world_xy[0], grasp.y - seg.world_xy[1])) > REFINE_OFF_CENTRE
 
     @staticmethod
