@@ -1349,3 +1349,37 @@ def test_a_tall_goal_object_just_off_its_goal_is_not_taken_again_even_by_its_mid
     agent.run(scene)
     assert [kind for kind, _ in scene.log] == ["GRASP", "PLACE"]
     assert agent.stop_reason.startswith("done")
+
+
+class PushesTheScrewdriver:
+    """Pushes the screwdriver (segment 0), grasps anything else."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        kind = "PUSH" if seg.index == 0 and force != "GRASP" else "GRASP"
+        return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": kind}
+
+
+class PushedWithTheBoxOnIt(ProppedOnTheSequencedOne):
+    """ProppedOnTheSequencedOne where a push of the screwdriver with the box on it is refused
+    (as the motion layer does), naming where the box is, unless the action says to push anyway."""
+
+    def execute(self, action, decision):
+        if action.kind != "PUSH":
+            return super().execute(action, decision)
+        decision = dict(decision)
+        refused = "box" not in self.gone and not action.disturb
+        if refused:
+            decision["rests_on_it"] = [list(self.box.world_xy)]
+        return self._logged(action, "screwdriver", not refused, decision)
+
+
+def test_an_object_resting_on_one_the_agent_would_push_is_taken_off_it_first(monkeypatch):
+    # A push slides its object out from under what rests on it as a lift does (the pudding box
+    # propped on the flat screwdriver's end): refused, and the box goes first.
+    agent, scene = agent_in(monkeypatch, PushedWithTheBoxOnIt, PushesTheScrewdriver(), "BIN", place_xy=(0.0, 0.0))
+    agent.run(scene)
+    assert scene.log[:4] == [("PUSH", "screwdriver", False, False), ("GRASP", "box", True, False),
+                             ("DISCARD", "box", True, False), ("PUSH", "screwdriver", True, False)], scene.log
+    assert agent.trace[1].record.decision["why"].startswith("take it off")

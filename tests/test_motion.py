@@ -536,6 +536,23 @@ def test_a_grasp_that_would_drop_an_object_resting_on_it_is_refused_naming_where
     assert np.degrees(world.tilt("pudding_box")) > 60
 
 
+def test_a_push_that_would_slide_an_object_from_under_another_is_refused_naming_where_that_one_is(propped):
+    world, models, robot = propped
+    _prop_up(world, robot)
+    sd = world.planar_pose("flat_screwdriver")
+    theta = sd.yaw + np.pi / 2  # across the screwdriver, from 6 cm behind its middle
+    x, y = sd.x - 0.06 * np.cos(theta), sd.y - 0.06 * np.sin(theta)
+    before = {n: world.planar_pose(n) for n in models}
+    out = robot.push(x, y, theta)
+    assert not out.executed and "pudding_box rests on what the push meets (flat_screwdriver)" in out.reason
+    (bx, by), = out.rests_on_it
+    box = world.planar_pose("pudding_box")
+    assert np.hypot(bx - box.x, by - box.y) < 0.02
+    assert all(np.hypot(world.planar_pose(n).x - p.x, world.planar_pose(n).y - p.y) < 1e-4 for n, p in before.items())
+    out = robot.push(x, y, theta, disturb=True)  # told to push anyway, it goes on to plan the push
+    assert "rests on" not in out.reason, out.reason
+
+
 def test_the_box_taken_off_first_leaves_the_screwdriver_free_to_grasp(propped):
     world, models, robot = propped
     _prop_up(world, robot)

@@ -704,9 +704,11 @@ class PandaPrimitives:
         self.held = None
         self.grasp_tcp_height = None
 
-    def push(self, x: float, y: float, theta: float) -> MotionOutcome:
+    def push(self, x: float, y: float, theta: float, disturb: bool = False) -> MotionOutcome:
         """A straight push of `push_length` from (x, y) along theta with closed fingers, the
-        jaw across the push direction, at `push_height`."""
+        jaw across the push direction, at `push_height`. Refused, with nothing moved, when
+        other objects rest on what the stroke's line meets (it would slide out from under
+        them, as a lifted one would), unless `disturb`."""
         out = MotionOutcome("PUSH", False, "", self.world.finger_width())
         if self.held is not None:
             out.reason = "holding an object"
@@ -714,6 +716,15 @@ class PandaPrimitives:
         c = self.cfg
         z = c.push_height
         end = (x + c.push_length * np.cos(theta), y + c.push_length * np.sin(theta))
+        if not disturb:
+            under = self._objects_along((x, y), end, 0.0)
+            on_top = sorted({o for n in under for o in self.world.resting_on(n)})
+            if on_top:
+                one = len(on_top) == 1
+                out.reason = (f"{', '.join(on_top)} {'rests' if one else 'rest'} on what the push meets "
+                              f"({', '.join(under)}): pushing it would drop {'it' if one else 'them'}")
+                out.rests_on_it = [tuple(float(v) for v in self._outline_centre(n)) for n in on_top]
+                return self._finish(out)
         scene = self._scene()
         hand_scene = self._scene(exclude=self._pushed_along((x, y), end))
         above = (x, y, z + c.approach_height)

@@ -514,21 +514,9 @@ class SelectiveRearrangementAgent:
             if record.success:
                 break
             if not record.executed and record.decision.get("rests_on_it"):
-                # Refused: something rests on it. That goes first; if it was asked to
-                # MAX_LIFT_OFF_ASKS times already (or the image shows nothing there to take),
-                # this one is lifted anyway.
-                # It goes aside, as a neighbour in the hand's way does: its goal may be where it
-                # is, on this object (a pudding box propped on a screwdriver's end was taken off
-                # and placed at its goal, back on the screwdriver).
-                first = self._resting_on_it(record.decision["rests_on_it"], segments, seg_index, keys, key, memory)
-                if first is not None:
-                    asked = (key, keys[first])
-                    memory.lift_off_asks[asked] = memory.lift_off_asks.get(asked, 0) + 1
-                    self._make_room(keys[first], key, seg.world_xy, memory, RESTS_ON_IT)
-                    memory.attempts[key] -= 1  # nothing was done to it
+                if self._take_off_first(record, segments, seg_index, keys, key, seg, memory):
                     return None
-                memory.may_disturb.add(key)
-                continue
+                continue  # lifted anyway
             if record.executed:
                 history.grasp_failures += 1
             else:
@@ -560,14 +548,39 @@ class SelectiveRearrangementAgent:
         decision = {**base, "place": place.summary(), **({"yields_to": sorted(yields_to)} if yields_to else {})}
         return HeldPlan(actions, decision, key, place, yields_to, room_for)
 
+    def _take_off_first(self, record, segments, own, keys, key, seg, memory) -> bool:
+        """A grasp or push of `key` (segment `own`) refused because something rests on what it
+        would move: that goes first (True: this decision ends); if it was asked to
+        MAX_LIFT_OFF_ASKS times already, or the image shows nothing there to take, `key` may
+        now be moved anyway (False). It goes aside, as a neighbour in the hand's way does: its
+        goal may be where it is, on this object (a pudding box propped on a screwdriver's end
+        was taken off and placed at its goal, back on the screwdriver)."""
+        first = self._resting_on_it(record.decision["rests_on_it"], segments, own, keys, key, memory)
+        if first is None:
+            memory.may_disturb.add(key)
+            return False
+        asked = (key, keys[first])
+        memory.lift_off_asks[asked] = memory.lift_off_asks.get(asked, 0) + 1
+        self._make_room(keys[first], key, seg.world_xy, memory, RESTS_ON_IT)
+        memory.attempts[key] -= 1  # nothing was done to it
+        return True
+
     def _push(self, env, push, why, base, memory, key, seen, protected=None):
         """Push; a push whose plan fails before anything moves gives way to the selector's
         next push on the same image (`seen`: the heightmaps and the segment it decided on;
-        `protected`: the cells of the objects at their goal, which pushes keep out of)."""
+        `protected`: the cells of the objects at their goal, which pushes keep out of). One
+        refused because something rests on what it would move asks for that to go first."""
         history = memory.history(key)
         for _ in range(MAX_PLANS_PER_DECISION):
-            record = self._execute(env, Action("PUSH", push.x, push.y, 0.0, push.theta),
-                                   {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
+            action = Action("PUSH", push.x, push.y, 0.0, push.theta, disturb=key in memory.may_disturb)
+            record = self._execute(env, action, {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
+            if not record.executed and record.decision.get("rests_on_it"):
+                nxt = self._nxt
+                segments = {s.index: s for s in nxt.current_segments}
+                keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
+                if self._take_off_first(record, segments, seen[2].index, keys, key, seen[2], memory):
+                    return None
+                continue  # pushed anyway
             if record.executed or env.budget_left <= 0:
                 history.pushes += record.executed
                 break

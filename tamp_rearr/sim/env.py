@@ -60,8 +60,9 @@ class Action:
     z: float = 0.0
     theta: float = 0.0
     then: tuple | None = None
-    # GRASP: lift it even when other objects rest on it (by default the motion layer refuses,
-    # naming where they are in the step's decision as `rests_on_it`).
+    # GRASP: lift it even when other objects rest on it; PUSH: push what the stroke meets even
+    # when others rest on it (by default the motion layer refuses, naming where they are in
+    # the step's decision as `rests_on_it`).
     disturb: bool = False
 
     def __post_init__(self):
@@ -140,7 +141,7 @@ class SimEnv:
             out = r.grasp(action.x, action.y, action.z, action.theta, action.then, action.disturb)
             success = out.held is not None
         elif action.kind == "PUSH":
-            out = r.push(action.x, action.y, action.theta)
+            out = r.push(action.x, action.y, action.theta, action.disturb)
             success = False
         elif action.kind == "PLACE":
             out = r.place(action.x, action.y, action.theta)
