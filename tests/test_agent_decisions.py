@@ -759,9 +759,11 @@ def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room
 
 
 class LandsOffItsGoal(StillImages):
-    """A target that lands 3 cm off its goal's centre however it is placed (a mug set down by
-    its rim, its handle turned): more than the sequencing's at-goal tolerance, within the
-    paper's completion tolerance."""
+    """A target that lands `off` (3 cm) off its goal's centre however it is placed (a mug set
+    down by its rim, its handle turned): more than the sequencing's at-goal tolerance, within
+    the paper's completion tolerance."""
+
+    off = 0.03
 
     def __init__(self, grid):
         self.grid = grid
@@ -778,7 +780,7 @@ class LandsOffItsGoal(StillImages):
             self.holding = True
         elif action.kind == "PLACE":
             self.holding = False
-            self.mug = _segment(self.grid, 0, action.x - 0.03, action.y, (200.0, 200.0, 200.0))
+            self.mug = _segment(self.grid, 0, action.x - self.off, action.y, (200.0, 200.0, 200.0))
         self.log.append((action.kind, True))
         return SimpleNamespace(executed=True, success=True, decision=decision)
 
@@ -794,6 +796,20 @@ def test_a_goal_object_placed_twice_near_its_goal_is_left_there(monkeypatch):
     agent.run(scene)
     assert [kind for kind, _ in scene.log] == ["GRASP", "PLACE"] * agent_module.MAX_GOAL_PLACEMENTS
     assert agent.stop_reason.startswith("done")
+
+
+class LandsFartherOffItsGoal(LandsOffItsGoal):
+    off = 0.045  # within the 5 cm that counts as seen, but with no margin for what seeing gets wrong
+
+
+def test_a_goal_object_seen_just_within_the_completion_tolerance_is_not_left_there(monkeypatch):
+    # Left there when seen within 5 cm after two placements, a banana ended 6.1 cm off its goal
+    # (Table 3, 10 objects, position graph, episode 1 at 35b8c58) and the episode was lost.
+    agent, scene = agent_in(monkeypatch, LandsFartherOffItsGoal, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    agent.run(scene)
+    placements = sum(kind == "PLACE" for kind, _ in scene.log)
+    assert placements > agent_module.MAX_GOAL_PLACEMENTS
+    assert not agent.stop_reason.startswith("done")
 
 
 

@@ -56,12 +56,16 @@ from tamp_rearr.sim.env import Action
 from tamp_rearr.sim.footprint import place as place_footprint
 
 MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left alone
-# A goal object placed at its goal this many times and seen within SETTLE_TOLERANCE of it (the
-# paper's completion tolerance) is left there, as the oracle does: a mug placed by its rim was
-# seen 2-3 cm off its goal's centre (its handle turned) after every placement, and was picked
-# up and put back at the same spot six times (16-20 selective episode 3 at 6ddbc8b).
+# A goal object placed at its goal this many times and seen within SETTLE_OFFSET of it is left
+# there, as the oracle does: a mug placed by its rim was seen 2-3 cm off its goal's centre (its
+# handle turned) after every placement, and was picked up and put back at the same spot six
+# times (16-20 selective episode 3 at 6ddbc8b). SETTLE_OFFSET keeps a margin under the 5 cm
+# that counts, for what the seen centres get wrong: left there when seen within 5 cm, a banana
+# ended 6.1 cm off its goal and a flat screwdriver 5.0 cm (Table 3, 10 objects, position graph
+# episode 1 at 35b8c58; no graph, episode 0 at 3733d4c), and both episodes were lost.
 MAX_GOAL_PLACEMENTS = 2
-SETTLE_TOLERANCE = 0.05  # m
+SETTLE_OFFSET = 0.035  # m
+SETTLE_TOLERANCE = 0.05  # m (the paper's completion tolerance)
 # A goal object already placed at its goal and seen within REFINE_OFFSET of it is placed again
 # only by a grasp within REFINE_OFF_CENTRE of its seen centre. Held far from its middle, an
 # object pivots in the jaw and lands on its end: a banana seen just over 2 cm off its goal
@@ -811,8 +815,10 @@ class SelectiveRearrangementAgent:
     @staticmethod
     def _settled(key, seg, nxt, memory) -> bool:
         """A goal object placed at its goal MAX_GOAL_PLACEMENTS times, seen within
-        SETTLE_TOLERANCE of its goal object's centre: left where it is."""
-        return memory.goal_placements.get(key, 0) >= MAX_GOAL_PLACEMENTS and _near_goal(seg, nxt)
+        SETTLE_OFFSET of its goal object's centre: left where it is."""
+        offset = _goal_offset(seg, nxt)
+        return memory.goal_placements.get(key, 0) >= MAX_GOAL_PLACEMENTS and offset is not None and \
+            offset <= SETTLE_OFFSET
 
     def _resting_on_it(self, points, segments, own, keys, key, memory) -> int | None:
         """The segment of an object the motion layer says rests on segment `own` (`points`: the
