@@ -802,6 +802,28 @@ class LandsFartherOffItsGoal(LandsOffItsGoal):
     off = 0.045  # within the 5 cm that counts as seen, but with no margin for what seeing gets wrong
 
 
+class LandsHalfSeen(LandsOffItsGoal):
+    """Lands 3 cm off its goal with only half of it seen (cut off by the edge of view)."""
+
+    def execute(self, action, decision):
+        record = super().execute(action, decision)
+        if action.kind == "PLACE":
+            mask = self.mug.mask.copy()
+            rows = np.nonzero(mask.any(axis=1))[0]
+            mask[rows[: len(rows) // 2]] = False
+            self.mug = replace(self.mug, mask=mask, area=int(mask.sum()))
+        return record
+
+
+def test_a_goal_object_only_half_seen_near_its_goal_is_not_left_there(monkeypatch):
+    # Table 2, 3-7 objects, episode 14 at 4e023be: a flat screwdriver tipped onto its side at the
+    # near edge, half of it seen, was taken for 3.3 cm off its goal and left there 7.6 cm off.
+    agent, scene = agent_in(monkeypatch, LandsHalfSeen, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    agent.run(scene)
+    assert sum(kind == "PLACE" for kind, _ in scene.log) > agent_module.MAX_GOAL_PLACEMENTS
+    assert not agent.stop_reason.startswith("done")
+
+
 def test_a_goal_object_seen_just_within_the_completion_tolerance_is_not_left_there(monkeypatch):
     # Left there when seen within 5 cm after two placements, a banana ended 6.1 cm off its goal
     # (Table 3, 10 objects, position graph, episode 1 at 35b8c58) and the episode was lost.

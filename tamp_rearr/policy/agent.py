@@ -63,8 +63,14 @@ MAX_ATTEMPTS_PER_OBJECT = 6  # grasps and pushes on one object before it is left
 # that counts, for what the seen centres get wrong: left there when seen within 5 cm, a banana
 # ended 6.1 cm off its goal and a flat screwdriver 5.0 cm (Table 3, 10 objects, position graph
 # episode 1 at 35b8c58; no graph, episode 0 at 3733d4c), and both episodes were lost.
+# Nor is one left there whose seen outline covers less than SETTLE_AREA of its goal object's:
+# cut off by the edge of view, or lying on its side, its seen centre says little about where
+# it is. A flat screwdriver tipped onto its side at the near edge, half of it seen, was taken
+# for 3.3 cm off its goal and left there 7.6 cm off (Table 2, 3-7 objects, episode 14 at 4e023be;
+# replayed).
 MAX_GOAL_PLACEMENTS = 2
 SETTLE_OFFSET = 0.035  # m
+SETTLE_AREA = 0.75
 SETTLE_TOLERANCE = 0.05  # m (the paper's completion tolerance)
 # A goal object already placed at its goal and seen within REFINE_OFFSET of it is placed again
 # only by a grasp within REFINE_OFF_CENTRE of its seen centre. Held far from its middle, an
@@ -815,10 +821,13 @@ class SelectiveRearrangementAgent:
     @staticmethod
     def _settled(key, seg, nxt, memory) -> bool:
         """A goal object placed at its goal MAX_GOAL_PLACEMENTS times, seen within
-        SETTLE_OFFSET of its goal object's centre: left where it is."""
+        SETTLE_OFFSET of its goal object's centre and covering at least SETTLE_AREA of its
+        outline: left where it is."""
         offset = _goal_offset(seg, nxt)
-        return memory.goal_placements.get(key, 0) >= MAX_GOAL_PLACEMENTS and offset is not None and \
-            offset <= SETTLE_OFFSET
+        if memory.goal_placements.get(key, 0) < MAX_GOAL_PLACEMENTS or offset is None or offset > SETTLE_OFFSET:
+            return False
+        goal = next(g for g in nxt.goal_segments if g.index == nxt.goal_of[seg.index])
+        return seg.area >= SETTLE_AREA * goal.area
 
     def _resting_on_it(self, points, segments, own, keys, key, memory) -> int | None:
         """The segment of an object the motion layer says rests on segment `own` (`points`: the
