@@ -328,6 +328,15 @@ class PandaPrimitives:
                 at_z = (name, high)
         return at_z[0] if at_z is not None else best
 
+    def _refused_for(self, on_top: list, below: str, doing: str, out: MotionOutcome) -> MotionOutcome:
+        """`out` refused, with nothing moved, because `on_top` rest on `below`: the reason, and
+        where each of them is (`rests_on_it`, its outline's centre) for the policy to take off first."""
+        one = len(on_top) == 1
+        out.reason = f"{', '.join(on_top)} {'rests' if one else 'rest'} on {below}: {doing} it would drop " \
+                     f"{'it' if one else 'them'}"
+        out.rests_on_it = [tuple(float(v) for v in self._outline_centre(n)) for n in on_top]
+        return self._finish(out)
+
     def _outline_centre(self, name: str) -> np.ndarray:
         """(x, y) of the centre of the object's outline seen from above."""
         return self._outline(name)[0].mean(axis=0)
@@ -424,11 +433,7 @@ class PandaPrimitives:
         target = self._object_at(x, y, z)
         on_top = [] if disturb or target is None else self.world.resting_on(target)
         if on_top:
-            one = len(on_top) == 1
-            out.reason = (f"{', '.join(on_top)} {'rests' if one else 'rest'} on {target}: lifting it would drop "
-                          f"{'it' if one else 'them'}")
-            out.rests_on_it = [tuple(float(v) for v in self._outline_centre(n)) for n in on_top]
-            return self._finish(out)
+            return self._refused_for(on_top, target, "lifting", out)
         yaw, why = self.choose_grasp_yaw(x, y, z, theta, then)
         if yaw is None:
             out.reason = f"no reachable grasp: {why}"
@@ -720,11 +725,7 @@ class PandaPrimitives:
             under = self._objects_along((x, y), end, 0.0)
             on_top = sorted({o for n in under for o in self.world.resting_on(n)})
             if on_top:
-                one = len(on_top) == 1
-                out.reason = (f"{', '.join(on_top)} {'rests' if one else 'rest'} on what the push meets "
-                              f"({', '.join(under)}): pushing it would drop {'it' if one else 'them'}")
-                out.rests_on_it = [tuple(float(v) for v in self._outline_centre(n)) for n in on_top]
-                return self._finish(out)
+                return self._refused_for(on_top, f"what the push meets ({', '.join(under)})", "pushing", out)
         scene = self._scene()
         hand_scene = self._scene(exclude=self._pushed_along((x, y), end))
         above = (x, y, z + c.approach_height)
