@@ -343,10 +343,9 @@ class SelectiveRearrangementAgent:
 
     # -- one decision -----------------------------------------------------------------------
     def _act(self, env, obs, nxt, memory):
-        segments = {s.index: s for s in nxt.current_segments}
+        # (Every segment's key: a neighbour moved aside to make room may be a goal object at its goal.)
+        segments, keys = self._keyed_segments(nxt)
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
-        # (Every segment's: a neighbour moved aside to make room may be a goal object at its goal.)
-        keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
         # An object that stepped aside for other goal objects' spots waits until they are home,
         # and a tall one whose goal stands beside a lower one's waits until that one is home.
         waiting = {i for i in order if self._waits_for(keys[i], nxt, memory) or self._tall_waits(i, nxt, memory)}
@@ -558,6 +557,11 @@ class SelectiveRearrangementAgent:
         decision = {**base, "place": place.summary(), **({"yields_to": sorted(yields_to)} if yields_to else {})}
         return HeldPlan(actions, decision, key, place, yields_to, room_for)
 
+    def _keyed_segments(self, nxt) -> tuple[dict, dict]:
+        """The look's segments by index, and each one's object key."""
+        segments = {s.index: s for s in nxt.current_segments}
+        return segments, {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
+
     def _take_off_first(self, record, segments, own, keys, key, seg, memory) -> bool:
         """A grasp or push of `key` (segment `own`) refused because something rests on what it
         would move: that goes first (True: this decision ends); if it was asked to
@@ -585,9 +589,7 @@ class SelectiveRearrangementAgent:
             action = Action("PUSH", push.x, push.y, 0.0, push.theta, disturb=key in memory.may_disturb)
             record = self._execute(env, action, {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
             if not record.executed and record.decision.get("rests_on_it"):
-                nxt = self._nxt
-                segments = {s.index: s for s in nxt.current_segments}
-                keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
+                segments, keys = self._keyed_segments(self._nxt)
                 if self._take_off_first(record, segments, seen[2].index, keys, key, seen[2], memory):
                     return None
                 continue  # pushed anyway
@@ -823,11 +825,11 @@ class SelectiveRearrangementAgent:
         """A goal object placed at its goal MAX_GOAL_PLACEMENTS times, seen within
         SETTLE_OFFSET of its goal object's centre and covering at least SETTLE_AREA of its
         outline: left where it is."""
-        offset = _goal_offset(seg, nxt)
-        if memory.goal_placements.get(key, 0) < MAX_GOAL_PLACEMENTS or offset is None or offset > SETTLE_OFFSET:
+        goal = _matched_goal(seg, nxt)
+        if memory.goal_placements.get(key, 0) < MAX_GOAL_PLACEMENTS or goal is None:
             return False
-        goal = next(g for g in nxt.goal_segments if g.index == nxt.goal_of[seg.index])
-        return seg.area >= SETTLE_AREA * goal.area
+        return float(np.hypot(*np.subtract(seg.world_xy, goal.world_xy))) <= SETTLE_OFFSET and \
+            seg.area >= SETTLE_AREA * goal.area
 
     def _resting_on_it(self, points, segments, own, keys, key, memory) -> int | None:
         """The segment of an object the motion layer says rests on segment `own` (`points`: the
@@ -884,10 +886,9 @@ class SelectiveRearrangementAgent:
         goal = _goal_index(held.object_key)
         spot = None if nxt is None else next((g for g in nxt.goal_segments if g.index == goal), None)
         own = held.decision.get("chosen_segment")
-        segments = {} if nxt is None else {s.index: s for s in nxt.current_segments}
+        segments, keys = ({}, {}) if nxt is None else self._keyed_segments(nxt)
         if spot is None or own not in segments:
             return
-        keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
         neighbour = self._neighbour_in_the_way(held.object_key, spot.mask, segments[own].max_height, own, segments,
                                                keys, memory, near=ROOM_REACH)
         if neighbour is not None:
@@ -1073,11 +1074,16 @@ def _home_goals(nxt) -> set:
     return {nxt.goal_of.get(i) for i in nxt.at_goal}
 
 
+def _matched_goal(seg, nxt):
+    """The goal image's segment matched to `seg` (None: no match)."""
+    goal = nxt.goal_of.get(seg.index)
+    return None if goal is None else next((g for g in nxt.goal_segments if g.index == goal), None)
+
+
 def _goal_offset(seg, nxt) -> float | None:
     """How far (m) the segment's centre lies from its matched goal object's centre (None: no match)."""
-    goal = nxt.goal_of.get(seg.index)
-    centre = next((g.world_xy for g in nxt.goal_segments if g.index == goal), None) if goal is not None else None
-    return None if centre is None else float(np.hypot(*np.subtract(seg.world_xy, centre)))
+    goal = _matched_goal(seg, nxt)
+    return None if goal is None else float(np.hypot(*np.subtract(seg.world_xy, goal.world_xy)))
 
 
 def _near_goal(seg, nxt) -> bool:
