@@ -111,3 +111,21 @@ def test_a_checkpoint_of_another_run_is_not_resumed(tmp_path):
     assert str(ckpt) in str(info.value) and "lr: 0.01 there, 0.003 here" in str(info.value)
     assert not (tmp_path / "cache").exists()  # refused before any data was made
     assert TrainConfig(out="runs/x.pt").checkpoint_path() != TrainConfig(out="runs/y.pt").checkpoint_path()
+
+
+@needs_weights
+def test_shipped_weights_know_a_goal_reached_that_has_a_blocked_object():
+    """A scene exactly like its goal, with an object reached only through another, is the goal:
+    SimGNN's own head scored such pairs as low as 0.54 (session 27), and 0.91 the
+    first one here; the |h1 - h2| head 1.0. One edge
+    more (GED 1) is further from it."""
+    sim = make_similarity("simgnn")
+    for goal, extra in ((scene(2, 0, [("robot", "t1"), ("t1", "t0")]), ("robot", "t0")),
+                        (scene(3, 0, [("robot", "t0"), ("robot", "t1"), ("t0", "t2")]), ("robot", "t2")),
+                        (scene(4, 0, [("robot", "t1"), ("robot", "t2"), ("robot", "t3"), ("t0", "t2")]), ("robot", "t0"))):
+        exact = sim(goal.copy(), goal)
+        assert exact > 0.95
+        one_more = goal.copy()
+        one_more.add_edge(*extra)
+        assert identity_ged(one_more, goal) == 1
+        assert exact > sim(one_more, goal) + 0.05

@@ -7,7 +7,16 @@ Architecture (as the paper's section 3.3 uses it):
   h = sum_n a_n u_n;
 - a neural tensor network of 16 slices on the two graph embeddings;
 - a 16-bin histogram of the pairwise node-embedding similarities sigmoid(u_i . v_j);
-- fully connected layers (32 -> 16 -> 8 -> 4 -> 1) and a sigmoid.
+- the element-wise difference |h1 - h2| of the two graph embeddings (ours, not SimGNN's);
+- fully connected layers (64 -> 64 -> 32 -> 16 -> 1) and a sigmoid.
+
+The last two depart from SimGNN's head (NTN and histogram only, 32 -> 16 -> 8 -> 4 -> 1).
+Neither the tensor network nor the histogram says "these two graphs are the same": identical
+graphs with an object-object edge scored as low as 0.54 instead of 1.0, and a fifth to a
+third of the error at 5 objects came from identical pairs. |h1 - h2| is zero exactly there,
+and the wider head can use it. Trained the same way on the 3-7-object pairs alone (20 epochs, 3e-3), validation MSE
+went from 3.80e-3 (SimGNN's head) to 2.46e-3 (the wider head) to 1.59e-3 (with |h1 - h2|),
+and identical pairs scored 1.000 (docs/results.md, session 27).
 
 Node features (what scene-graph vertices carry, `FEATURES` values): is-robot, is-not-in-the-
 goal, and a one-hot of the goal identity K (goal objects are numbered 0..MAX_GOALS-1 within
@@ -123,8 +132,8 @@ class SimGNN(nn.Module):
         self.pool = AttentionPooling(filters[-1])
         self.ntn = TensorNetwork(filters[-1], slices)
         self.bins = bins
-        self.head = nn.Sequential(nn.Linear(slices + bins, 16), nn.ReLU(), nn.Linear(16, 8), nn.ReLU(),
-                                  nn.Linear(8, 4), nn.ReLU(), nn.Linear(4, 1))
+        self.head = nn.Sequential(nn.Linear(slices + bins + filters[-1], 64), nn.ReLU(), nn.Linear(64, 32),
+                                  nn.ReLU(), nn.Linear(32, 16), nn.ReLU(), nn.Linear(16, 1))
 
     def embed(self, x, a, mask):
         for layer in self.gcn:
@@ -145,7 +154,7 @@ class SimGNN(nn.Module):
         """g1, g2: (X, A, M) batches from `batch_graphs`. Returns (B,) similarities."""
         u1, u2 = self.embed(*g1), self.embed(*g2)
         h1, h2 = self.pool(u1, g1[2]), self.pool(u2, g2[2])
-        features = torch.cat([self.ntn(h1, h2), self.histogram(u1, g1[2], u2, g2[2])], dim=1)
+        features = torch.cat([self.ntn(h1, h2), self.histogram(u1, g1[2], u2, g2[2]), torch.abs(h1 - h2)], dim=1)
         return torch.sigmoid(self.head(features)).squeeze(-1)
 
 

@@ -160,7 +160,7 @@ def train(cfg: TrainConfig, log=print) -> dict:
     card = {
         "name": "simgnn", "file": out.name,
         "architecture": "SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, "
-                        "FC 32-16-8-4-1, sigmoid (tamp_rearr/graphs/simgnn.py)",
+                        "|h1 - h2| of the graph embeddings, FC 64-64-32-16-1, sigmoid (tamp_rearr/graphs/simgnn.py)",
         "node_features": "is-robot, is-not-in-goal, one-hot goal identity (24), degree / 4",
         "loss_weights": "each size class weighs the same" if cfg.balance_sizes else "none",
         "parameters": int(sum(p.numel() for p in model.parameters())),
