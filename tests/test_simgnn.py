@@ -116,13 +116,15 @@ def test_a_checkpoint_of_another_run_is_not_resumed(tmp_path):
 @needs_weights
 def test_shipped_weights_know_a_goal_reached_that_has_a_blocked_object():
     """A scene exactly like its goal, with an object reached only through another, is the goal:
-    SimGNN's own head scored such pairs as low as 0.54 (session 27), and 0.91 the
-    first one here; the |h1 - h2| head 1.0. One edge
-    more (GED 1) is further from it."""
+    SimGNN's own head scored such pairs as low as 0.54 (session 27), and the first one here
+    0.91; the |h1 - h2| head 1.0. One edge more (GED 1) is further from it."""
     sim = make_similarity("simgnn")
-    for goal, extra in ((scene(2, 0, [("robot", "t1"), ("t1", "t0")]), ("robot", "t0")),
-                        (scene(3, 0, [("robot", "t0"), ("robot", "t1"), ("t0", "t2")]), ("robot", "t2")),
-                        (scene(4, 0, [("robot", "t1"), ("robot", "t2"), ("robot", "t3"), ("t0", "t2")]), ("robot", "t0"))):
+    goals_and_an_edge_more = (
+        (scene(2, 0, [("robot", "t1"), ("t1", "t0")]), ("robot", "t0")),
+        (scene(3, 0, [("robot", "t0"), ("robot", "t1"), ("t0", "t2")]), ("robot", "t2")),
+        (scene(4, 0, [("robot", "t1"), ("robot", "t2"), ("robot", "t3"), ("t0", "t2")]), ("robot", "t0")),
+    )
+    for goal, extra in goals_and_an_edge_more:
         exact = sim(goal.copy(), goal)
         assert exact > 0.95
         one_more = goal.copy()

@@ -14,9 +14,9 @@ The last two depart from SimGNN's head (NTN and histogram only, 32 -> 16 -> 8 ->
 Neither the tensor network nor the histogram says "these two graphs are the same": identical
 graphs with an object-object edge scored as low as 0.54 instead of 1.0, and a fifth to a
 third of the error at 5 objects came from identical pairs. |h1 - h2| is zero exactly there,
-and the wider head can use it. Trained the same way on the 3-7-object pairs alone (20 epochs, 3e-3), validation MSE
-went from 3.80e-3 (SimGNN's head) to 2.46e-3 (the wider head) to 1.59e-3 (with |h1 - h2|),
-and identical pairs scored 1.000 (docs/results.md, session 27).
+and the wider head can use it. Trained the same way on the 3-7-object pairs alone (20
+epochs, 3e-3), validation MSE went from 3.80e-3 (SimGNN's head) to 2.46e-3 (the wider head)
+to 1.59e-3 (with |h1 - h2|), and identical pairs scored 1.000 (docs/results.md, session 27).
 
 Node features (what scene-graph vertices carry, `FEATURES` values): is-robot, is-not-in-the-
 goal, and a one-hot of the goal identity K (goal objects are numbered 0..MAX_GOALS-1 within
@@ -154,7 +154,8 @@ class SimGNN(nn.Module):
         """g1, g2: (X, A, M) batches from `batch_graphs`. Returns (B,) similarities."""
         u1, u2 = self.embed(*g1), self.embed(*g2)
         h1, h2 = self.pool(u1, g1[2]), self.pool(u2, g2[2])
-        features = torch.cat([self.ntn(h1, h2), self.histogram(u1, g1[2], u2, g2[2]), torch.abs(h1 - h2)], dim=1)
+        features = torch.cat([self.ntn(h1, h2), self.histogram(u1, g1[2], u2, g2[2]), torch.abs(h1 - h2)],
+                             dim=1)
         return torch.sigmoid(self.head(features)).squeeze(-1)
 
 

@@ -828,8 +828,7 @@ class SelectiveRearrangementAgent:
         goal = _matched_goal(seg, nxt)
         if memory.goal_placements.get(key, 0) < MAX_GOAL_PLACEMENTS or goal is None:
             return False
-        return float(np.hypot(*np.subtract(seg.world_xy, goal.world_xy))) <= SETTLE_OFFSET and \
-            seg.area >= SETTLE_AREA * goal.area
+        return _offset_to(seg, goal) <= SETTLE_OFFSET and seg.area >= SETTLE_AREA * goal.area
 
     def _resting_on_it(self, points, segments, own, keys, key, memory) -> int | None:
         """The segment of an object the motion layer says rests on segment `own` (`points`: the
@@ -1083,7 +1082,12 @@ def _matched_goal(seg, nxt):
 def _goal_offset(seg, nxt) -> float | None:
     """How far (m) the segment's centre lies from its matched goal object's centre (None: no match)."""
     goal = _matched_goal(seg, nxt)
-    return None if goal is None else float(np.hypot(*np.subtract(seg.world_xy, goal.world_xy)))
+    return None if goal is None else _offset_to(seg, goal)
+
+
+def _offset_to(seg, goal) -> float:
+    """How far (m) the segment's centre lies from the goal segment's centre."""
+    return float(np.hypot(*np.subtract(seg.world_xy, goal.world_xy)))
 
 
 def _near_goal(seg, nxt) -> bool:
