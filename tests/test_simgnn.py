@@ -131,3 +131,24 @@ def test_shipped_weights_know_a_goal_reached_that_has_a_blocked_object():
         one_more.add_edge(*extra)
         assert identity_ged(one_more, goal) == 1
         assert exact > sim(one_more, goal) + 0.05
+
+
+def test_training_batches_cover_every_pair_once_and_pad_only_to_their_size_class():
+    """A batch holds one size class, so a 3-object pair is not padded to a 20-object graph's
+    size; an epoch still sees every pair exactly once."""
+    from tamp_rearr.graphs.simgnn import node_features
+    from tamp_rearr.train.simgnn import _batches
+
+    pairs = []
+    for i, n_objects in enumerate([3, 5, 9, 12, 15, 20] * 7):
+        g = scene(min(n_objects - 1, 8), 1, [("robot", "t0")])
+        g.add_nodes_from((f"pad{k}", {"label": "none"}) for k in range(n_objects - len(g) + 1))
+        x, a = node_features(g)
+        pairs.append((x, a, x, a, i / 100.0, n_objects, i))
+    seen = []
+    for g1, g2, y, w in _batches(pairs, 4, np.random.default_rng(0)):
+        sizes = {pairs[round(v * 100)][5] for v in y.tolist()}
+        assert len({0 if s <= 7 else 1 if s <= 13 else 2 for s in sizes}) == 1
+        assert g1[0].shape[1] == max(s + 1 for s in sizes)  # padded to the batch's own largest graph
+        seen.extend(round(v * 100) for v in y.tolist())
+    assert sorted(seen) == list(range(len(pairs)))

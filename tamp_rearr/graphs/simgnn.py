@@ -7,23 +7,31 @@ Architecture (as the paper's section 3.3 uses it):
   h = sum_n a_n u_n;
 - a neural tensor network of 16 slices on the two graph embeddings;
 - a 16-bin histogram of the pairwise node-embedding similarities sigmoid(u_i . v_j);
-- the element-wise difference |h1 - h2| of the two graph embeddings (ours, not SimGNN's);
-- fully connected layers (64 -> 64 -> 32 -> 16 -> 1) and a sigmoid.
+- a second 16-bin histogram of the same similarities over the pairs of vertices that share
+  an identity (the robot, goal object k), in counts (ours, not SimGNN's);
+- the element-wise difference |h1 - h2| of the two graph embeddings (ours);
+- fully connected layers (80 -> 64 -> 32 -> 16 -> 1) and a sigmoid.
 
-The last two depart from SimGNN's head (NTN and histogram only, 32 -> 16 -> 8 -> 4 -> 1).
+The last three depart from SimGNN's head (NTN and histogram only, 32 -> 16 -> 8 -> 4 -> 1).
 Neither the tensor network nor the histogram says "these two graphs are the same": identical
 graphs with an object-object edge scored as low as 0.54 instead of 1.0, and a fifth to a
 third of the error at 5 objects came from identical pairs. |h1 - h2| is zero exactly there,
 and the wider head can use it. Trained the same way on the 3-7-object pairs alone (20
 epochs, 3e-3), validation MSE went from 3.80e-3 (SimGNN's head) to 2.46e-3 (the wider head)
 to 1.59e-3 (with |h1 - h2|), and identical pairs scored 1.000 (docs/results.md, session 27).
+The matched histogram is for scenes where most objects are in the goal: both graphs then
+hold the same vertices and GED is all in the edges, which vertex k has in one graph and not
+in the other. SimGNN's histogram mixes k's comparison with its own goal-k vertex into those
+with every other vertex, and pooling loses it; the error at 10 objects grew with the number
+of goal objects (session 28).
 
 Node features (what scene-graph vertices carry, `FEATURES` values): is-robot, is-not-in-the-
 goal, and a one-hot of the goal identity K (goal objects are numbered 0..MAX_GOALS-1 within
 an episode), so that a current vertex and a goal vertex of the same identity look alike;
-`batch_arrays` appends the vertex's degree / DEGREE_SCALE (the model's input is
+`batch_arrays` appends the vertex's degree / DEGREE_SCALE and how many of its neighbours carry
+each of those features (the robot, not-in-the-goal, goal k; the model's input is
 `INPUT_FEATURES` wide): the edge count is half of what GED counts, and the GCN's normalised
-sums hide it. Graphs are padded to a common size in a batch; masks keep the padding out of
+sums hide both it and which vertices the edges join. Graphs are padded to a common size in a batch; masks keep the padding out of
 every sum.
 """
 
@@ -37,8 +45,12 @@ from torch import nn
 MAX_GOALS = 24
 FEATURES = 2 + MAX_GOALS  # per vertex, as `node_features` (and the training cache) store them
 DEGREE_SCALE = 4.0
-INPUT_FEATURES = FEATURES + 1  # and the degree
+INPUT_FEATURES = 2 * FEATURES + 1  # and the degree, and the neighbours' features summed
 BINS = 16
+# The features that name a vertex's identity, which two graphs share: is-robot and goal k (not
+# "not in the goal", which many vertices carry).
+IDENTITY = [0] + list(range(2, FEATURES))
+MATCHED_SCALE = 10.0  # matched pairs are at most MAX_GOALS + 1; counts / 10 keep the head's inputs near 1
 
 
 def node_features(graph: nx.Graph) -> tuple[np.ndarray, np.ndarray]:
@@ -79,6 +91,7 @@ def batch_arrays(encoded: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tenso
         a = np.asarray(a, dtype=np.float32)
         X[b, :k, :FEATURES] = torch.from_numpy(np.asarray(x, dtype=np.float32))
         X[b, :k, FEATURES] = torch.from_numpy(a.sum(axis=1) / DEGREE_SCALE)
+        X[b, :k, FEATURES + 1:] = torch.from_numpy(a @ np.asarray(x, dtype=np.float32))
         a_hat = a + np.eye(k, dtype=np.float32)
         d = 1.0 / np.sqrt(a_hat.sum(axis=1))
         A[b, :k, :k] = torch.from_numpy(a_hat * d[:, None] * d[None, :])
@@ -132,7 +145,7 @@ class SimGNN(nn.Module):
         self.pool = AttentionPooling(filters[-1])
         self.ntn = TensorNetwork(filters[-1], slices)
         self.bins = bins
-        self.head = nn.Sequential(nn.Linear(slices + bins + filters[-1], 64), nn.ReLU(), nn.Linear(64, 32),
+        self.head = nn.Sequential(nn.Linear(slices + 2 * bins + filters[-1], 64), nn.ReLU(), nn.Linear(64, 32),
                                   nn.ReLU(), nn.Linear(32, 16), nn.ReLU(), nn.Linear(16, 1))
 
     def embed(self, x, a, mask):
@@ -140,22 +153,29 @@ class SimGNN(nn.Module):
             x = layer(x, a, mask)
         return x
 
-    def histogram(self, u1, m1, u2, m2):
-        sim = torch.sigmoid(u1 @ u2.transpose(1, 2))  # (B, N1, N2)
-        valid = (m1[:, :, None] * m2[:, None, :]) > 0
-        # A soft histogram (triangular kernels) so it is differentiable and counts each pair once.
+    def soft_counts(self, sim, pairs):
+        """A soft histogram of `sim` (triangular kernels, so it is differentiable and counts
+        each pair once) over the node pairs that `pairs` (0 or 1) keeps: (B, bins)."""
         centres = (torch.arange(self.bins, dtype=sim.dtype) + 0.5) / self.bins
         weights = torch.clamp(1.0 - torch.abs(sim[..., None] - centres) * self.bins, min=0.0)
-        weights = weights * valid[..., None]
-        hist = weights.sum(dim=(1, 2))
-        return hist / hist.sum(dim=1, keepdim=True).clamp(min=1e-9)
+        return (weights * pairs[..., None]).sum(dim=(1, 2))
+
+    def histograms(self, g1, u1, g2, u2):
+        """SimGNN's histogram over all node pairs (shares), and the matched one over the pairs
+        of one identity (counts / MATCHED_SCALE). Padding is in neither."""
+        sim = torch.sigmoid(u1 @ u2.transpose(1, 2))  # (B, N1, N2)
+        valid = g1[2][:, :, None] * g2[2][:, None, :]
+        hist = self.soft_counts(sim, valid)
+        hist = hist / hist.sum(dim=1, keepdim=True).clamp(min=1e-9)
+        ids1, ids2 = g1[0][..., IDENTITY], g2[0][..., IDENTITY]
+        same = torch.einsum("bif,bjf->bij", ids1, ids2)  # 1 where both are the robot or goal k
+        return hist, self.soft_counts(sim, same) / MATCHED_SCALE
 
     def forward(self, g1, g2):
         """g1, g2: (X, A, M) batches from `batch_graphs`. Returns (B,) similarities."""
         u1, u2 = self.embed(*g1), self.embed(*g2)
         h1, h2 = self.pool(u1, g1[2]), self.pool(u2, g2[2])
-        features = torch.cat([self.ntn(h1, h2), self.histogram(u1, g1[2], u2, g2[2]), torch.abs(h1 - h2)],
-                             dim=1)
+        features = torch.cat([self.ntn(h1, h2), *self.histograms(g1, u1, g2, u2), torch.abs(h1 - h2)], dim=1)
         return torch.sigmoid(self.head(features)).squeeze(-1)
 
 

@@ -48,23 +48,47 @@ class TrainConfig:
         return Path(self.checkpoint or f"runs/{Path(self.out).stem}_v{DATA_VERSION}_checkpoint.pt")
 
 
+# What the model card says the model is (graphs/simgnn.py).
+ARCHITECTURE = ("SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, 16-bin "
+                "histogram of the pairs of one identity (counts), |h1 - h2| of the graph embeddings, FC 80-64-32-16-1, "
+                "sigmoid (tamp_rearr/graphs/simgnn.py)")
+NODE_FEATURES = ("is-robot, is-not-in-goal, one-hot goal identity (24), degree / 4, and the same 26 features summed "
+                 "over the vertex's neighbours")
+
 # What a resumed run must share with the run that wrote its checkpoint (the learning-rate
 # schedule follows lr and epochs; the data and the weights follow the rest).
 RUN_FIELDS = ("train_episodes", "val_episodes", "epochs", "batch_size", "lr", "seed", "lr_floor", "balance_sizes")
 
 
+def size_classes(pairs) -> np.ndarray:
+    """Each pair's size class: its index in SIZES, by the scene's initial object count."""
+    return np.array([next(i for i, (lo, hi) in enumerate(SIZES) if p[5] <= hi) for p in pairs], dtype=int)
+
+
 def size_weights(pairs) -> np.ndarray:
     """Per-pair loss weights (mean 1) that give each size class of SIZES the same total."""
-    cls = np.array([next(i for i, (lo, hi) in enumerate(SIZES) if p[5] <= hi) for p in pairs])
+    cls = size_classes(pairs)
     counts = np.bincount(cls, minlength=len(SIZES)).astype(float)
     present = counts > 0
     return len(pairs) / (present.sum() * counts[cls])
 
 
 def _batches(pairs, batch_size, rng=None, weights=None):
-    order = np.arange(len(pairs)) if rng is None else rng.permutation(len(pairs))
-    for i in range(0, len(order), batch_size):
-        idx = order[i:i + batch_size]
+    """Batches of pairs, each padded to its largest graph. A batch holds pairs of one size
+    class: the pairwise histogram grows with the square of the padded size, and a batch drawn
+    from all sizes nearly always held a 20-object graph, so every 3-object pair was padded to
+    21 nodes. With an rng (training) the pairs are shuffled within each class, and the
+    batches' order is shuffled."""
+    cls = size_classes(pairs)
+    groups = []
+    for c in np.unique(cls):
+        members = np.flatnonzero(cls == c)
+        if rng is not None:
+            members = rng.permutation(members)
+        groups.extend(members[i:i + batch_size] for i in range(0, len(members), batch_size))
+    order = range(len(groups)) if rng is None else rng.permutation(len(groups))
+    for k in order:
+        idx = groups[k]
         chunk = [pairs[j] for j in idx]
         g1 = batch_arrays([(p[0], p[1]) for p in chunk])
         g2 = batch_arrays([(p[2], p[3]) for p in chunk])
@@ -159,9 +183,8 @@ def train(cfg: TrainConfig, log=print) -> dict:
     torch.save(model.state_dict(), out)
     card = {
         "name": "simgnn", "file": out.name,
-        "architecture": "SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, "
-                        "|h1 - h2| of the graph embeddings, FC 64-64-32-16-1, sigmoid (tamp_rearr/graphs/simgnn.py)",
-        "node_features": "is-robot, is-not-in-goal, one-hot goal identity (24), degree / 4",
+        "architecture": ARCHITECTURE,
+        "node_features": NODE_FEATURES,
         "loss_weights": "each size class weighs the same" if cfg.balance_sizes else "none",
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "training_data": {"pairs": len(train_pairs), "episodes": cfg.train_episodes, "val_pairs": len(val_pairs),
