@@ -31,8 +31,8 @@ an episode), so that a current vertex and a goal vertex of the same identity loo
 `batch_arrays` appends the vertex's degree / DEGREE_SCALE and how many of its neighbours carry
 each of those features (the robot, not-in-the-goal, goal k; the model's input is
 `INPUT_FEATURES` wide): the edge count is half of what GED counts, and the GCN's normalised
-sums hide both it and which vertices the edges join. Graphs are padded to a common size in a batch; masks keep the padding out of
-every sum.
+sums hide both it and which vertices the edges join. Graphs are padded to a common size in a
+batch; masks keep the padding out of every sum.
 """
 
 from __future__ import annotations
