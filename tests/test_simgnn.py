@@ -111,6 +111,15 @@ def test_a_checkpoint_of_another_run_is_not_resumed(tmp_path):
     assert str(ckpt) in str(info.value) and "lr: 0.01 there, 0.003 here" in str(info.value)
     assert not (tmp_path / "cache").exists()  # refused before any data was made
     assert TrainConfig(out="runs/x.pt").checkpoint_path() != TrainConfig(out="runs/y.pt").checkpoint_path()
+    # The same run's settings, but written by an earlier SimGNN (other layer sizes): refused, not a torch trace.
+    cfg = TrainConfig(checkpoint=str(ckpt), cache_dir=str(tmp_path / "cache"), out=str(tmp_path / "simgnn.pt"))
+    old = {k: v for k, v in SimGNN().state_dict().items()}
+    old["head.0.weight"] = torch.zeros(64, 64)
+    torch.save({"config": {"lr": cfg.lr, "epochs": cfg.epochs}, "model": old}, ckpt)
+    with pytest.raises(TrainingError, match="another version of SimGNN") as info:
+        train(cfg, log=lambda line: None)
+    assert str(ckpt) in str(info.value)
+    assert not (tmp_path / "cache").exists()
 
 
 @needs_weights

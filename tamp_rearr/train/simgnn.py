@@ -122,6 +122,11 @@ def train(cfg: TrainConfig, log=print) -> dict:
         if differ:
             raise TrainingError(f"{ckpt}: a checkpoint of another training run ({'; '.join(differ)}); delete it "
                                 "to start afresh, or train with another --out")
+        try:  # a checkpoint of an earlier version of the model has other layer sizes
+            SimGNN().load_state_dict(state["model"])
+        except (KeyError, RuntimeError) as exc:
+            raise TrainingError(f"{ckpt}: a checkpoint of another version of SimGNN ({str(exc).splitlines()[0]}); "
+                                "delete it to start afresh, or train with another --out") from None
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
