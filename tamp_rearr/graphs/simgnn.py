@@ -51,6 +51,12 @@ BINS = 16
 # "not in the goal", which many vertices carry).
 IDENTITY = [0] + list(range(2, FEATURES))
 MATCHED_SCALE = 10.0  # matched pairs are at most MAX_GOALS + 1; counts / 10 keep the head's inputs near 1
+# What the model card (train/simgnn.py) says the model is: kept beside the model it describes.
+ARCHITECTURE = ("SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, 16-bin "
+                "histogram of the pairs of one identity (counts), |h1 - h2| of the graph embeddings, FC 80-64-32-16-1, "
+                "sigmoid (tamp_rearr/graphs/simgnn.py)")
+NODE_FEATURES = (f"is-robot, is-not-in-goal, one-hot goal identity ({MAX_GOALS}), degree / {DEGREE_SCALE:g}, and the "
+                 f"same {FEATURES} features summed over the vertex's neighbours")
 
 
 def node_features(graph: nx.Graph) -> tuple[np.ndarray, np.ndarray]:
@@ -89,9 +95,10 @@ def batch_arrays(encoded: list) -> tuple[torch.Tensor, torch.Tensor, torch.Tenso
     for b, (x, a) in enumerate(encoded):
         k = len(x)
         a = np.asarray(a, dtype=np.float32)
-        X[b, :k, :FEATURES] = torch.from_numpy(np.asarray(x, dtype=np.float32))
+        x = np.asarray(x, dtype=np.float32)
+        X[b, :k, :FEATURES] = torch.from_numpy(x)
         X[b, :k, FEATURES] = torch.from_numpy(a.sum(axis=1) / DEGREE_SCALE)
-        X[b, :k, FEATURES + 1:] = torch.from_numpy(a @ np.asarray(x, dtype=np.float32))
+        X[b, :k, FEATURES + 1:] = torch.from_numpy(a @ x)
         a_hat = a + np.eye(k, dtype=np.float32)
         d = 1.0 / np.sqrt(a_hat.sum(axis=1))
         A[b, :k, :k] = torch.from_numpy(a_hat * d[:, None] * d[None, :])

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from tamp_rearr.errors import TrainingError
-from tamp_rearr.graphs.simgnn import SimGNN, batch_arrays
+from tamp_rearr.graphs.simgnn import ARCHITECTURE, NODE_FEATURES, SimGNN, batch_arrays
 from tamp_rearr.train.simgnn_data import DATA_VERSION, SIZES, STATES
 
 
@@ -47,13 +47,6 @@ class TrainConfig:
     def checkpoint_path(self) -> Path:
         return Path(self.checkpoint or f"runs/{Path(self.out).stem}_v{DATA_VERSION}_checkpoint.pt")
 
-
-# What the model card says the model is (graphs/simgnn.py).
-ARCHITECTURE = ("SimGNN: GCN 128-64-32, attention pooling, NTN 16 slices, 16-bin pairwise histogram, 16-bin "
-                "histogram of the pairs of one identity (counts), |h1 - h2| of the graph embeddings, FC 80-64-32-16-1, "
-                "sigmoid (tamp_rearr/graphs/simgnn.py)")
-NODE_FEATURES = ("is-robot, is-not-in-goal, one-hot goal identity (24), degree / 4, and the same 26 features summed "
-                 "over the vertex's neighbours")
 
 # What a resumed run must share with the run that wrote its checkpoint (the learning-rate
 # schedule follows lr and epochs; the data and the weights follow the rest).
