@@ -106,6 +106,16 @@ def test_training_checkpoints_exports_and_resumes(small_scenario, tmp_path):
     assert all((tmp_path / "run" / "replay" / f"{t.index:06d}.npz").is_file() for t in second.replay)
     assert all(np.isfinite(t.label) for t in second.replay)
     load_qnet(tmp_path / "models" / "qnet.pt")
+    # The checkpoint alone (its replay inputs lost): training resumes with an empty replay.
+    import shutil
+
+    shutil.rmtree(tmp_path / "run" / "replay")
+    lines.clear()
+    cfg.iterations = 6
+    third = QTrainer(cfg, log=lines.append)
+    assert third.iteration == 5 and third.replay == [] and any("left out of the replay" in line for line in lines)
+    third.run()
+    assert third.iteration == 6 and len(third.replay) == 1
 
 
 TRAINED_OBJECTS = SMALL.replace("qnet_small", "qnet_trained").replace("gelatin_box", "rubiks_cube")

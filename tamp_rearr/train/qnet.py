@@ -26,7 +26,8 @@ actions in a row without reward; then the next scene. Objects grasped leave the 
 dropped in the bin); objects pushed out of the workspace are taken away (sim/hand_env.py).
 
 Checkpoints every `checkpoint_every` iterations in `out_dir` (network, optimiser, replay
-labels, log) with each transition's input kept as a file; a rerun resumes. Each checkpoint
+labels, log) with each transition's input kept as a file; a rerun resumes (from the checkpoint
+alone, with the replay memory empty, where the input files are gone). Each checkpoint
 also exports `models/qnet.pt`, `models/qnet.json` and the training curve `models/qnet.png`.
 """
 
@@ -174,10 +175,22 @@ class QTrainer:
         self.net.load_state_dict(state["model"])
         self.optim.load_state_dict(state["optim"])
         self.iteration, self.scene, self.history = state["iteration"], state["scene"], state["history"]
-        self.replay = [Transition(**t) for t in state["replay"]]
-        for t in self.replay:
-            with np.load(self.out / "replay" / f"{t.index:06d}.npz") as f:
+        # A transition whose input file is gone (the run folder copied without its replay/, or
+        # a checkpoint carried to another machine alone) leaves the replay: the network, the
+        # optimiser and the log go on, and the memory fills again from new actions.
+        kept, missing = [], 0
+        for t in (Transition(**t) for t in state["replay"]):
+            path = self.out / "replay" / f"{t.index:06d}.npz"
+            if not path.is_file():
+                missing += 1
+                continue
+            with np.load(path) as f:
                 self.inputs[t.index] = f["x"]
+            kept.append(t)
+        self.replay = kept
+        if missing:
+            self.log(f"{missing} of {missing + len(kept)} replay transitions have no input in "
+                     f"{self.out / 'replay'}: left out of the replay memory")
         old = state.get("config", {}).get("discount", self.cfg.discount)
         if old != self.cfg.discount:  # relabel: y = r + new * future, the stored future kept
             for t in self.replay:
@@ -275,8 +288,9 @@ class QTrainer:
         lost_before = len(self.env.lost)
         record = self.env.execute(Action("PUSH", x, y, 0.0, float(push_angles()[r])))
         if len(self.env.lost) > lost_before:
-            # The depth changed because an object left the workspace: no reward (from iteration
-            # 1400 on; before, such pushes earned 0.5 and the network learned to make them).
+            # The depth changed because an object left the workspace: no reward (the run of the
+            # first shipped weights paid 0.5 for these until iteration 1400, and the network
+            # learned to make them).
             return 0.0, False, record.reason + "; pushed an object out of the workspace"
         return (0.5 if record.success else 0.0), record.success, record.reason
 
@@ -307,12 +321,7 @@ class QTrainer:
             push_q, grasp_q = q_maps(self.net, x)
             cleared = not grasp_mask.any()
             if pending is not None:
-                future = 0.0 if cleared else best_valid_q(push_q, grasp_q, push_mask, grasp_mask)
-                pending.label = pending.reward + cfg.discount * future
-                loss, q = train_on(self.net, self.optim, pending_x, pending)
-                pending.surprise = abs(q - pending.label)
-                self._remember(pending_x, pending)
-                self.history[-1]["loss"] = loss
+                self._label(pending, pending_x, push_q, grasp_q, push_mask, grasp_mask)
                 pending = None
             if cleared or actions >= cfg.actions_per_object * objects or failures >= cfg.failures_in_row:
                 objects, actions, failures = self._new_scene(), 0, 0
@@ -335,9 +344,23 @@ class QTrainer:
                 self.log(progress_line(self.history, self.iteration, cfg.iterations,
                                        (time.perf_counter() - t0) / 10))
                 t0 = time.perf_counter()
+            if self.iteration == cfg.iterations:  # the last action's label needs the state it left
+                push_mask, grasp_mask = action_masks(hm.height, self.grid.resolution)
+                self._label(pending, pending_x, *q_maps(self.net, x), push_mask, grasp_mask)
+                pending = None
             if self.iteration % cfg.checkpoint_every == 0 or self.iteration == cfg.iterations:
                 self.save()
         return summary(self.history)
+
+    def _label(self, t: Transition, x, push_q, grasp_q, push_mask, grasp_mask) -> None:
+        """y = r + discount * max Q of the state the action left (0 at a cleared table); one
+        training step on it, then into the replay memory."""
+        future = 0.0 if not grasp_mask.any() else best_valid_q(push_q, grasp_q, push_mask, grasp_mask)
+        t.label = t.reward + self.cfg.discount * future
+        loss, q = train_on(self.net, self.optim, x, t)
+        t.surprise = abs(q - t.label)
+        self._remember(x, t)
+        self.history[-1]["loss"] = loss
 
 
 def running_rate(rows: list[dict], kind: str, window: int = 100, greedy_only: bool = False) -> list[tuple]:
@@ -386,8 +409,8 @@ def export(net: QNet, history: list[dict], cfg: QTrainConfig, models_dir: Path, 
                      "robot": "gantry-mounted Panda hand (assets/gantry_hand.py) with the Panda's fingers and gains",
                      "scenes": cfg.scenario, "objects": "training split only",
                      "reward": "grasp 1.0 (jaw open > grasp_width_threshold after the lift), push 0.5 (depth "
-                               "changed, push_changed_pixels), else 0; from iteration 1400 on, 0 for a push that "
-                               "sends an object out of the workspace",
+                               "changed, push_changed_pixels), else 0; 0 for a push that sends an object out of the "
+                               "workspace",
                      "discount": cfg.discount, "loss": "Huber on the executed cell and rotation",
                      "replay": f"prioritised by surprise (power {cfg.surprise_power}), balanced successes / failures, "
                                f"{cfg.replay_samples} samples per iteration, random mirror flips",
