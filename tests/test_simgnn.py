@@ -147,6 +147,7 @@ def test_training_batches_cover_every_pair_once_and_pad_only_to_their_size_class
     size; an epoch still sees every pair exactly once."""
     from tamp_rearr.graphs.simgnn import node_features
     from tamp_rearr.train.simgnn import _batches
+    from tamp_rearr.train.simgnn_data import SIZES
 
     pairs = []
     for i, n_objects in enumerate([3, 5, 9, 12, 15, 20] * 7):
@@ -157,7 +158,7 @@ def test_training_batches_cover_every_pair_once_and_pad_only_to_their_size_class
     seen = []
     for g1, g2, y, w in _batches(pairs, 4, np.random.default_rng(0)):
         sizes = {pairs[round(v * 100)][5] for v in y.tolist()}
-        assert len({0 if s <= 7 else 1 if s <= 13 else 2 for s in sizes}) == 1
+        assert len({next(k for k, (lo, hi) in enumerate(SIZES) if lo <= s <= hi) for s in sizes}) == 1
         assert g1[0].shape[1] == max(s + 1 for s in sizes)  # padded to the batch's own largest graph
         seen.extend(round(v * 100) for v in y.tolist())
     assert sorted(seen) == list(range(len(pairs)))
