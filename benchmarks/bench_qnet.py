@@ -9,9 +9,15 @@ jaw stays open after the lift / grasps executed), pushes per object cleared, act
 and pushes) per object cleared, objects cleared and lost (pushed off the workspace), and
 the selector's time per decision.
 
-    python benchmarks/bench_qnet.py --robot panda --episodes 20 --sizes 10 20
+    python benchmarks/bench_qnet.py --robot panda --episodes 20 --sizes 10 20 --records runs/qnet_arm
     python benchmarks/bench_qnet.py --robot hand --episodes 20      # the cheap gantry hand
     python benchmarks/bench_qnet.py --agreement 40                  # hand vs arm, same actions
+
+`--records DIR` keeps each finished episode as DIR/<robot>_<selector>_<objects>_seed<seed>/
+episode_NNNN.json: a rerun skips those and prints the table over all of them, so a run of many
+hours can stop and go on (`--report` prints the table from the records alone). `--weights`
+takes the Q-network from another file than models/qnet.pt; each record names the weights'
+digest, and records of other weights are refused.
 
 `--agreement N` executes N actions (grasps and pushes, alternately, chosen by the shipped
 Q-network on the sequenced object) from identical scenes once with the gantry hand and once
@@ -85,16 +91,44 @@ def make_env(robot: str, sc):
     return SimEnv(sc)
 
 
-def selector_for(name: str, agent):
+def selector_for(name: str, agent, weights: Path | None = None):
     from tamp_rearr.policy.action_selection import QMapActions
-    from tamp_rearr.policy.qnet import QNet
+    from tamp_rearr.policy.qnet import QNet, load_qnet
 
     if name == "untrained":
         import torch
 
         torch.manual_seed(0)
         return QMapActions(QNet().eval(), agent.net_grid)
+    if name == "qnet" and weights is not None:
+        return QMapActions(load_qnet(weights), agent.net_grid, agent.actions.stroke)
     return agent.actions
+
+
+def weights_digest(selector: str, weights: Path | None) -> str | None:
+    """What a record's Q-network was: the sha256 prefix of its weights file (None: no network
+    or the untrained one, which is seeded)."""
+    import hashlib
+
+    if selector != "qnet":
+        return None
+    path = weights or Path(__file__).resolve().parents[1] / "models" / "qnet.pt"
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+
+
+def cell_dir(records: Path, robot: str, selector: str, n: int, seed: int) -> Path:
+    return records / f"{robot}_{selector}_{n}_seed{seed}"
+
+
+def read_records(folder: Path, digest: str | None) -> dict[int, dict]:
+    rows = {}
+    for f in sorted(folder.glob("episode_*.json")):
+        row = json.loads(f.read_text())
+        if row.get("weights") != digest:
+            raise SystemExit(f"{f}: recorded with Q-network weights {row.get('weights')}, not {digest}; "
+                             f"use another --records folder for other weights")
+        rows[row["index"]] = row
+    return rows
 
 
 def lost_objects(env) -> int:
@@ -104,18 +138,32 @@ def lost_objects(env) -> int:
     return len({e.split(" ")[0] for s in env.log for e in s.events if "fell off" in e or "left the workspace" in e})
 
 
-def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first: int) -> dict:
+def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first: int,
+             records: Path | None = None, weights: Path | None = None, report_only: bool = False) -> dict:
+    digest = weights_digest(selector, weights)
+    folder = cell_dir(records, robot, selector, n, seed) if records is not None else None
+    done = read_records(folder, digest) if folder is not None else {}
+    todo = [i for i in range(first, first + episodes) if i not in done]
+    if todo and not report_only:
+        run_episodes(robot, selector, n, todo, seed, weights, digest, folder, done)
+    rows = [done[i] for i in range(first, first + episodes) if i in done]
+    return summarise(robot, selector, n, rows)
+
+
+def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, done) -> None:
     from tamp_rearr.policy.agent import SelectiveRearrangementAgent
 
     sc = scenario(n, "heuristic" if selector == "heuristic" else "qnet", seed)
     agent = SelectiveRearrangementAgent(sc)
-    timed = TimedSelector(selector_for(selector, agent))
+    timed = TimedSelector(selector_for(selector, agent, weights))
     agent.actions = timed
     env = make_env(robot, sc)
     task = ClearTheTable(env)  # renders the empty table first: before any episode is posed
-    rows = []
-    for index in range(first, first + episodes):
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    for index in indices:
         env.reset(index)
+        timed.times = []
         start = time.perf_counter()
         try:
             agent.run(task)
@@ -126,11 +174,29 @@ def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first:
         grasps = [s for s in log if s.action["kind"] == "GRASP" and s.executed]
         pushes = [s for s in log if s.action["kind"] == "PUSH" and s.executed]
         cleared = sum(1 for s in log if s.action["kind"] == "DISCARD" and s.success)
-        rows.append({"index": index, "objects": len(env.episode.spec.objects), "grasps": len(grasps),
-                     "grasp_successes": sum(s.success for s in grasps), "pushes": len(pushes), "cleared": cleared,
-                     "lost": lost_objects(env), "stop": getattr(agent, "stop_reason", None), "error": error,
-                     "wall_s": time.perf_counter() - start})
-        print(json.dumps({"robot": robot, "selector": selector, **rows[-1]}), flush=True)
+        row = {"index": index, "objects": len(env.episode.spec.objects), "grasps": len(grasps),
+               "grasp_successes": sum(s.success for s in grasps), "pushes": len(pushes), "cleared": cleared,
+               "lost": lost_objects(env), "stop": getattr(agent, "stop_reason", None), "error": error,
+               "wall_s": time.perf_counter() - start, "decision_s": timed.times, "weights": digest,
+               "code_version": code_version()}
+        done[index] = row
+        if folder is not None:  # written whole, then renamed: a killed run leaves no half record
+            tmp = folder / f"episode_{index:04d}.tmp"
+            tmp.write_text(json.dumps(row))
+            tmp.replace(folder / f"episode_{index:04d}.json")
+        print(json.dumps({"robot": robot, "selector": selector, **{k: v for k, v in row.items() if k != "decision_s"}}),
+              flush=True)
+
+
+def code_version() -> str:
+    from tamp_rearr.eval.bench import code_version as version
+
+    return version()
+
+
+def summarise(robot: str, selector: str, n: int, rows: list[dict]) -> dict:
+    if not rows:
+        return {"robot": robot, "selector": selector, "objects": n, "episodes": 0}
     g = sum(r["grasps"] for r in rows)
     cleared = sum(r["cleared"] for r in rows)
     return {"robot": robot, "selector": selector, "objects": n, "episodes": len(rows),
@@ -140,8 +206,10 @@ def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first:
             "cleared_fraction": cleared / sum(r["objects"] for r in rows),
             "lost_fraction": sum(r["lost"] for r in rows) / sum(r["objects"] for r in rows),
             "errors": sum(r["error"] is not None for r in rows),
-            "decision_ms": 1000 * float(np.median(timed.times)) if timed.times else None,
-            "wall_s_per_episode": float(np.mean([r["wall_s"] for r in rows]))}
+            "decision_ms": 1000 * float(np.median(times)) if (times := [t for r in rows for t in r["decision_s"]])
+            else None,
+            "wall_s_per_episode": float(np.mean([r["wall_s"] for r in rows])),
+            "code_versions": sorted({r.get("code_version", "unknown") for r in rows})}
 
 
 def agreement(count: int, n: int, seed: int) -> dict:
@@ -210,6 +278,9 @@ def main():
     parser.add_argument("--first", type=int, default=0, help="first episode index")
     parser.add_argument("--agreement", type=int, default=0, help="compare hand and arm on this many actions instead")
     parser.add_argument("--json", default=None, help="also write the results here")
+    parser.add_argument("--records", default=None, help="keep each episode here; a rerun skips those done")
+    parser.add_argument("--report", action="store_true", help="print the table from --records only, running nothing")
+    parser.add_argument("--weights", default=None, help="Q-network weights for the qnet selector (models/qnet.pt)")
     args = parser.parse_args()
     import torch
 
@@ -224,12 +295,19 @@ def main():
             print(f"| {k} | {r['compared']} | {pct(r['same_outcome'])} | {pct(r['same_outcome_planned'])} | "
                   f"{pct(r['arm_success'])} | {pct(r['hand_success'])} | {r['arm_unplannable']} |")
     else:
-        out = [run_cell(args.robot, s.strip(), n, args.episodes, args.seed, args.first)
+        if args.report and not args.records:
+            parser.error("--report reads --records: name the folder")
+        records = Path(args.records) if args.records else None
+        weights = Path(args.weights) if args.weights else None
+        out = [run_cell(args.robot, s.strip(), n, args.episodes, args.seed, args.first, records, weights, args.report)
                for n in args.sizes for s in args.selectors.split(",")]
         print(f"\n| robot | objects | selector | episodes | grasp success % | pushes / object | actions / object | "
               f"cleared % | lost % | decision ms | s / episode |")
         print("|---|---|---|---|---|---|---|---|---|---|---|")
         for r in out:
+            if not r["episodes"]:
+                print(f"| {r['robot']} | {r['objects']} | {r['selector']} | 0 | - | - | - | - | - | - | - |")
+                continue
             print(f"| {r['robot']} | {r['objects']} | {r['selector']} | {r['episodes']} | {pct(r['grasp_success'])} | "
                   f"{num(r['pushes_per_object'])} | {num(r['actions_per_object'])} | {pct(r['cleared_fraction'])} | "
                   f"{pct(r['lost_fraction'])} | {num(r['decision_ms'], '{:.0f}')} | {r['wall_s_per_episode']:.0f} |")

@@ -1,0 +1,47 @@
+"""The Q-map benchmark's records: a long full-arm run keeps its episodes, reports from them,
+and never mixes episodes of other Q-network weights into one table."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_qnet", ROOT / "benchmarks" / "bench_qnet.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def record(folder: Path, index: int, weights, grasps=4, held=3, pushes=1, cleared=4):
+    folder.mkdir(parents=True, exist_ok=True)
+    row = {"index": index, "objects": 5, "grasps": grasps, "grasp_successes": held, "pushes": pushes,
+           "cleared": cleared, "lost": 0, "stop": "done", "error": None, "wall_s": 10.0,
+           "decision_s": [0.5, 0.7], "weights": weights, "code_version": "abc1234"}
+    (folder / f"episode_{index:04d}.json").write_text(json.dumps(row))
+
+
+def test_the_report_is_made_from_the_recorded_episodes_alone(bench, tmp_path):
+    folder = bench.cell_dir(tmp_path, "panda", "heuristic", 5, 11)
+    record(folder, 0, None)
+    record(folder, 1, None, grasps=6, held=6, pushes=0, cleared=5)
+    record(folder, 7, None)  # outside the episodes asked for: not counted
+    out = bench.run_cell("panda", "heuristic", 5, 3, 11, 0, records=tmp_path, report_only=True)
+    assert out["episodes"] == 2
+    assert out["grasp_success"] == pytest.approx(9 / 10)
+    assert out["actions_per_object"] == pytest.approx(11 / 9)
+    assert out["decision_ms"] == pytest.approx(600)
+
+
+def test_records_of_other_weights_are_refused_naming_the_file(bench, tmp_path):
+    weights = tmp_path / "qnet.pt"
+    weights.write_bytes(b"one set of weights")
+    folder = bench.cell_dir(tmp_path, "panda", "qnet", 5, 11)
+    record(folder, 0, "0123456789ab")
+    with pytest.raises(SystemExit, match=r"episode_0000\.json.*0123456789ab"):
+        bench.run_cell("panda", "qnet", 5, 1, 11, 0, records=tmp_path, weights=weights, report_only=True)
