@@ -126,7 +126,7 @@ def _bench(args) -> int:
         print("tamp-rearr: error: no benchmark cell matches --tables/--policies/--only", file=sys.stderr)
         return 2
     report = run_bench(cells, args.seeds, args.episodes, Path(args.out), workers=args.workers,
-                       ray_address=args.ray_address)
+                       ray_address=args.ray_address, report_only=args.report)
     print((Path(args.out) / "bench.md").read_text())
     print(f"bench: {Path(args.out) / 'bench.json'} ({len(report['cells'])} cells)")
     return 0
@@ -180,6 +180,8 @@ def main(argv=None) -> int:
     b.add_argument("--workers", type=int, default=2, help="worker processes on this machine")
     b.add_argument("--ray-address", default=None, help="run the episodes as Ray tasks on this cluster")
     b.add_argument("--out", default="runs/bench", help="benchmark folder (a rerun resumes in it)")
+    b.add_argument("--report", action="store_true",
+                   help="run nothing: write and print the tables from the episodes finished in --out")
     b.set_defaults(func=_bench)
     args = parser.parse_args(argv)
     try:

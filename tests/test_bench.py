@@ -160,3 +160,26 @@ def test_table3_counts_a_grasp_and_its_placement_as_one_step_beside_every_action
     assert report["cells"][0]["pooled"]["planning_steps"] == 6
     assert report["cells"][0]["pooled"]["grasp_push_steps"] == 4
     assert "| 6.0 | 4.0 | 15.61 |" in markdown(report)
+
+
+def test_report_writes_the_tables_from_finished_episodes_and_runs_nothing(tmp_path, capsys):
+    # Records committed elsewhere (docs/bench/...) or a run in progress: their table, rerunnable
+    # by anyone, without an episode being run.
+    from tamp_rearr.cli import main
+
+    cell = Cell("table3", "table3_10objects", "agent", "none")
+    folder = episode_folder(tmp_path, cell, 0, 1)
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps(
+        {"index": 1, "completed": True, "planning_steps": 22, "grasps": 11, "grasp_successes": 11, "pushes": 1,
+         "objects": 10, "outcomes": []}))
+    args = ["bench", "--tables", "table3", "--only", "table3_10objects", "--seeds", "1", "--episodes", "3",
+            "--out", str(tmp_path), "--report"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "| table3_10objects, graph none (agent) | 1 | 100.00 | 22.0 | 12.0 | 35.13 |" in out
+    assert "| table3_10objects, graph position (agent) | 0 |" in out
+    assert not episode_folder(tmp_path, cell, 0, 0).exists()  # nothing was run
+    assert (tmp_path / "bench.md").is_file()
+    assert main([*args[:-3], "--out", str(tmp_path / "missing"), "--report"]) == 2
+    assert "no benchmark folder" in capsys.readouterr().err

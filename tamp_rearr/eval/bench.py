@@ -174,8 +174,17 @@ def _executed_pushes(folder: Path) -> int | None:
 
 
 def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: int = 2,
-              ray_address: str | None = None, scenarios_dir: Path = SCENARIOS, progress: bool = True) -> dict:
+              ray_address: str | None = None, scenarios_dir: Path = SCENARIOS, progress: bool = True,
+              report_only: bool = False) -> dict:
+    """`report_only`: run nothing; the tables and plots from the episodes finished in `out` (a
+    run in progress, or records copied elsewhere, such as docs/bench/)."""
     out = Path(out)
+    if report_only:
+        if not out.is_dir():
+            from tamp_rearr.errors import TampRearrError
+
+            raise TampRearrError(f"--report: no benchmark folder {out}")
+        return write_report(cells, seeds, episodes, out)
     out.mkdir(parents=True, exist_ok=True)
     # Episode-major order: every cell gets its i-th episode before any gets its (i+1)-th, so a
     # benchmark stopped early still has a comparable count in every cell.
@@ -199,6 +208,10 @@ def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: 
                 for _ in pool.imap_unordered(run_job, todo):
                     bar.update(1)
     bar.close()
+    return write_report(cells, seeds, episodes, out)
+
+
+def write_report(cells, seeds, episodes, out: Path) -> dict:
     report = aggregate(cells, seeds, episodes, out)
     (out / "bench.json").write_text(json.dumps(report, indent=1))
     (out / "bench.md").write_text(markdown(report))
