@@ -152,3 +152,37 @@ def test_the_shipped_q_network_grasps_each_object_of_a_simple_scene(tmp_path):
         if env.holding:
             env.execute(Action("DISCARD"))
     assert held >= 2, f"{held} of 3 grasps held"
+
+
+FRUIT = SMALL.replace("qnet_small", "qnet_fruit").replace("tomato_soup_can, gelatin_box, foam_brick", "apple") \
+    .replace("initial_objects: [3, 3]", "initial_objects: [1, 1]").replace("selective: true", "selective: false")
+
+
+def test_training_grasps_at_the_height_the_deployed_selector_grasps_at(tmp_path):
+    """The Q-values learned must be those of the grasps the agent makes: a training grasp of
+    a round fruit is raised above its middle by the same rule as the Q-map selector's."""
+    from tamp_rearr.perception.heightmap import make_heightmap
+    from tamp_rearr.perception.segmentation import OracleSegmenter
+    from tamp_rearr.policy.heuristic_actions import Proposal, q_grasp_z
+    from tamp_rearr.policy.qnet import grasp_height
+    from tamp_rearr.train.qnet import QTrainConfig, QTrainer
+
+    path = tmp_path / "fruit.yaml"
+    path.write_text(FRUIT)
+    trainer = QTrainer(QTrainConfig(iterations=1, scenario=str(path), out_dir=str(tmp_path / "run"),
+                                    models_dir=str(tmp_path / "models")), log=lambda line: None)
+    trainer._new_scene()
+    hm, _ = trainer._observe()
+    p = trainer.env.world.planar_pose("apple")  # the test may look
+    row, col = (int(v) for v in trainer.grid.to_cell(p.x, p.y))
+    raw = grasp_height(hm.height, row, col, trainer.grid.resolution)
+    executed = []
+    trainer.env.execute = lambda action, decision=None: executed.append(action) or type(
+        "R", (), {"success": False, "reason": "recorded"})()
+    trainer._execute("GRASP", 0, row, col, hm.height)
+    x, y = trainer.grid.to_world(row, col)
+    fine = make_heightmap(trainer._obs, trainer.fine_grid)
+    apple = OracleSegmenter().segment(fine)[0]
+    deployed = q_grasp_z(fine, apple.mask, Proposal("GRASP", float(x), float(y), raw, float(grasp_angles()[0]), ""))
+    assert executed[0].z == pytest.approx(deployed)
+    assert deployed > raw + 0.005  # raised above the fruit's middle, not pinched at its widest

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
-from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, dome_grasp_z,
-                                                 grasp_proposals, pads_reach, push_proposals)
+from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, grasp_proposals,
+                                                 push_proposals, q_grasp_z)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -146,10 +146,8 @@ class QMapActions:
             choice = select_action(p, g, None, net_hm.height, self.net_grid)
             if choice.kind != "GRASP":
                 break
-            # A fruit pinched at its widest part turns over in the jaw: the heuristic's dome rule.
-            choice.z = max(choice.z, dome_grasp_z(hm, seg.mask) or choice.z)
-            # But low enough for the pads to reach the part between them (a screwdriver's shaft).
-            choice.z = pads_reach(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")).z
+            # Above a fruit's middle, low enough for the pads to reach a shaft (as in training).
+            choice.z = q_grasp_z(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, ""))
             # Nor a grasp whose pads would close on a neighbour too (the heuristic's rule): the
             # next best elsewhere, or at another rotation, or a push.
             if not closes_on_another(hm, others, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")):

@@ -362,6 +362,17 @@ def pads_reach(hm, mask, p: Proposal) -> Proposal:
     return replace(p, z=z) if z < p.z else p
 
 
+def q_grasp_z(hm, mask, p: Proposal) -> float:
+    """The TCP height at which a Q-map grasp `p` (its z from `qnet.grasp_height`) is made, on
+    the 2 mm heightmap with the grasped object's `mask`: raised for a round fruit, pinched at
+    its widest part it turns over in the jaw (the heuristic's dome rule); lowered where the
+    pads would not reach the part between them (a screwdriver's shaft). The Q-map selector
+    and the Q-network's training both grasp at it, so the Q-values learned are those of the
+    grasps made."""
+    z = max(p.z, dome_grasp_z(hm, mask) or p.z)
+    return pads_reach(hm, mask, replace(p, z=z)).z
+
+
 def closes_on_another(hm, other, p: Proposal) -> bool:
     """Whether grasp `p`'s pads would close on something besides the object: at least
     MIN_CAUGHT_CELLS seen cells of `other` (`_others`) between the open fingers (within

@@ -12,7 +12,10 @@ about two seconds instead of the arm's fifteen. One iteration, as in VPG:
    with probability `demonstrated_fraction`, the image-geometry heuristic's grasp of a random
    object put on the network's cells and rotations (a demonstrator: random grasps in clutter
    succeed ~10 % of the time, too rarely to learn from in the few thousand actions this
-   machine affords), else a random primitive, cell and rotation; execute it;
+   machine affords), else a random primitive, cell and rotation; execute it, a grasp at the
+   height the deployed Q-map selector would use (`heuristic_actions.q_grasp_z`: above a
+   fruit's middle, low enough for the pads to reach a shaft), so that what is learned is
+   the value of the grasps the agent makes;
 4. reward by the paper's signals: 1.0 for a grasp whose jaw stays open after the lift, 0.5
    for a push that changes enough of the depth image, 0 otherwise, and 0 for a push that
    sends an object out of the workspace (the depth changes, but nothing was gained);
@@ -151,7 +154,9 @@ class QTrainer:
         torch.manual_seed(cfg.seed)
         self.scenario = load_scenario(cfg.scenario)
         self.env = HandEnv(self.scenario)
-        self.grid = coarse_grid(HeightmapGrid.for_world(self.scenario.world))
+        self.fine_grid = HeightmapGrid.for_world(self.scenario.world)  # the agent's 2 mm grid
+        self.grid = coarse_grid(self.fine_grid)
+        self._obs = None  # the last observation (the state the next action starts from)
         self.net = QNet(cfg.trunk)
         self.optim = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.out = Path(cfg.out_dir)
@@ -233,8 +238,28 @@ class QTrainer:
         from tamp_rearr.perception.heightmap import make_heightmap
         from tamp_rearr.policy.nets import heightmap_channels
 
-        hm = make_heightmap(self.env.observe(), self.grid)
+        self._obs = self.env.observe()
+        hm = make_heightmap(self._obs, self.grid)
         return hm, heightmap_channels(hm.color, hm.height)
+
+    def _grasp_z(self, x: float, y: float, z: float, theta: float) -> float:
+        """The height the deployed Q-map selector would grasp at (`heuristic_actions.q_grasp_z`),
+        with the object under (x, y) segmented from the render's labels (training may look); the
+        heightmap's own where nothing is there."""
+        from tamp_rearr.perception.heightmap import make_heightmap
+        from tamp_rearr.perception.segmentation import OracleSegmenter
+        from tamp_rearr.policy.heuristic_actions import Proposal, q_grasp_z
+
+        fine = make_heightmap(self._obs, self.fine_grid)
+        row, col = (int(v) for v in self.fine_grid.to_cell(x, y))
+        if not self.fine_grid.inside(row, col):
+            return z
+        # The object under the network's 4 mm cell: the segment with most 2 mm cells around it.
+        near = lambda s: int(s.mask[max(row - 1, 0):row + 2, max(col - 1, 0):col + 2].sum())  # noqa: E731
+        under = max(OracleSegmenter().segment(fine), key=near, default=None)
+        if under is None or near(under) == 0:
+            return z
+        return q_grasp_z(fine, under.mask, Proposal("GRASP", x, y, z, theta, ""))
 
     # -- acting ------------------------------------------------------------------------------
     def _choose(self, push_q, grasp_q, push_mask, grasp_mask, eps: float, hm):
@@ -280,8 +305,9 @@ class QTrainer:
 
         x, y = (float(v) for v in self.grid.to_world(row, col))
         if kind == "GRASP":
-            z = grasp_height(height, row, col, self.grid.resolution)
-            record = self.env.execute(Action("GRASP", x, y, z, float(grasp_angles()[r])))
+            theta = float(grasp_angles()[r])
+            z = self._grasp_z(x, y, grasp_height(height, row, col, self.grid.resolution), theta)
+            record = self.env.execute(Action("GRASP", x, y, z, theta))
             if self.env.holding:
                 self.env.execute(Action("DISCARD"))
             return (1.0 if record.success else 0.0), record.success, record.reason
@@ -411,6 +437,8 @@ def export(net: QNet, history: list[dict], cfg: QTrainConfig, models_dir: Path, 
                      "reward": "grasp 1.0 (jaw open > grasp_width_threshold after the lift), push 0.5 (depth "
                                "changed, push_changed_pixels), else 0; 0 for a push that sends an object out of the "
                                "workspace",
+                     "grasp_height": "qnet.grasp_height, then heuristic_actions.q_grasp_z on the 2 mm "
+                                     "heightmap (as the Q-map selector grasps)",
                      "discount": cfg.discount, "loss": "Huber on the executed cell and rotation",
                      "replay": f"prioritised by surprise (power {cfg.surprise_power}), balanced successes / failures, "
                                f"{cfg.replay_samples} samples per iteration, random mirror flips",
