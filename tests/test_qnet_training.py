@@ -67,6 +67,36 @@ def test_a_push_into_an_object_changes_the_depth_image(hand_env):
     assert (after.x - p.x) * np.cos(theta) + (after.y - p.y) * np.sin(theta) > 0.01  # moved along the push
 
 
+TALL = SMALL.replace("qnet_small", "qnet_tall").replace("tomato_soup_can, gelatin_box, foam_brick",
+                                                       "mustard_bottle, foam_brick") \
+    .replace("initial_objects: [3, 3]", "initial_objects: [2, 2]")
+
+
+def test_the_gantry_hand_comes_down_above_a_tall_neighbour_not_into_it(tmp_path):
+    """The hand is set (kinematically) above what stands near the action before the simulated
+    descent: a grasp beside a standing bottle taller than the hover height leaves it standing."""
+    from tamp_rearr.sim.hand_env import HandEnv
+    from tamp_rearr.types import PlanarPose
+
+    path = tmp_path / "tall.yaml"
+    path.write_text(TALL)
+    env = HandEnv(load_scenario(path))
+    env.reset(0)
+    world, models = env.world, env.generator.models
+    world.set_pose("mustard_bottle", PlanarPose(0.45, 0.0, 0.0, 0.0))
+    world.set_pose("foam_brick", PlanarPose(0.45, 0.12, 0.0, 0.0))
+    world.advance(0.3)
+    brick = world.planar_pose("foam_brick")
+    top = brick.z + models["foam_brick"].height
+    # The hover height (grasp + approach) is below the bottle's top, 12 cm away.
+    assert top - 0.02 + env.scenario.motion.approach_height < models["mustard_bottle"].height
+    for action in (Action("GRASP", brick.x, brick.y, top - 0.02, 0.0), Action("DISCARD"),  # the hand across to it
+                   Action("PUSH", 0.45, 0.12, 0.0, np.pi / 2)):  # a push away from it, starting near it
+        env.execute(action)
+        # Set down at the hover height, the hand would knock it over (measured: 90 degrees).
+        assert world.tilt("mustard_bottle") < 0.2, action.kind
+
+
 @pytest.mark.parametrize("kind", ["GRASP", "PUSH"])
 def test_a_mirrored_action_is_the_mirror_of_the_action(kind):
     angles = grasp_angles() if kind == "GRASP" else push_angles()

@@ -17,10 +17,17 @@ import numpy as np
 from tamp_rearr.assets.panda import FINGERS_OPEN
 from tamp_rearr.config import MotionConfig
 from tamp_rearr.motion.primitives import (CLOSE_TIME, CONTROL_DT, FINGER_PUSHBACK_LIMIT, FINGERS_CLOSED,
-                                          MIN_GRASP_Z, OPEN_TIME, move_fingers, object_between_fingers)
+                                          MIN_GRASP_Z, OPEN_TIME, PINCH_GAP, move_fingers,
+                                          object_between_fingers)
 
 FAST = 0.5  # m/s through free space above the approach height
 SLOW = 0.15  # m/s for the approach, the lift and the push stroke (the arm's tracking pace)
+# The hand is set down (kinematically) this far above everything within HAND_REACH of the
+# action's (x, y), where that is below safe_height: the descent from safe_height through
+# empty air was a fifth of a training action's simulated time. HAND_REACH: the hand's half
+# length (10.4 cm) and a margin; the clearance counts the fingertips 1 cm below the TCP.
+HAND_REACH = 0.125  # m
+JUMP_CLEARANCE = 0.03  # m
 
 
 @dataclass
@@ -45,6 +52,12 @@ class HandPrimitives:
         """Set the hand at a pose in free space, at rest (nothing held, nothing touched)."""
         self.world.hold_arm(np.array([x, y, z, yaw]), finger)
         self.world.advance(0.02)
+
+    def _jump_above(self, x, y, hover, yaw, finger) -> None:
+        """Set the hand above (x, y), at `hover` or higher where something within HAND_REACH
+        stands taller, never above safe_height: where the simulated descent starts."""
+        clear = self.world.top_near(x, y, HAND_REACH) + JUMP_CLEARANCE
+        self._jump(x, y, min(self.cfg.safe_height, max(hover, clear)), yaw, finger)
 
     def _move(self, target, finger: float, speed: float, stop=None) -> tuple[bool, float]:
         """Straight line of the TCP to `target` (x, y, z; yaw kept) at `speed`, PD-tracked;
@@ -78,7 +91,7 @@ class HandPrimitives:
         c = self.cfg
         z = max(z, MIN_GRASP_Z)
         sim = 0.0
-        self._jump(x, y, c.safe_height, theta, FINGERS_OPEN)
+        self._jump_above(x, y, z + c.approach_height, theta, FINGERS_OPEN)
         _, dt = self._move((x, y, z + c.approach_height), FINGERS_OPEN, FAST, stop=self._landed_on_top)
         sim += dt
         reached, dt = self._move((x, y, z), FINGERS_OPEN, SLOW, stop=self._landed_on_top)
@@ -101,8 +114,16 @@ class HandPrimitives:
         the bin; the trip there teaches nothing), the jaw opens, the hand goes to rest."""
         if held is not None:
             self.world.park([held])
-        move_fingers(self.world, FINGERS_OPEN, OPEN_TIME)
-        self.rest()
+        if self._touching_fingers():  # pinched, not held: it drops as the jaw opens in the air
+            move_fingers(self.world, FINGERS_OPEN, OPEN_TIME)
+            self.rest()
+        else:  # nothing in the jaw: opened as the hand is set at rest (no time to simulate)
+            self._jump(*self.world.rest_pose, FINGERS_OPEN)
+
+    def _touching_fingers(self) -> bool:
+        tcp = self.world.tcp_pose().translation()
+        return any(self.world.finger_gap(n) < PINCH_GAP for n in self.world.in_scene()
+                   if np.linalg.norm(self.world.pose(n).translation()[:2] - tcp[:2]) < 0.12)
 
     def push(self, x: float, y: float, theta: float) -> HandOutcome:
         """A straight push of `push_length` from (x, y) along theta with closed fingers at
@@ -110,7 +131,7 @@ class HandPrimitives:
         c = self.cfg
         z = c.push_height
         end = (x + c.push_length * np.cos(theta), y + c.push_length * np.sin(theta))
-        self._jump(x, y, c.safe_height, theta, FINGERS_CLOSED)
+        self._jump_above(x, y, z + c.approach_height, theta, FINGERS_CLOSED)
         sim = 0.0
         reached, dt = self._move((x, y, z), FINGERS_CLOSED, FAST, stop=self._landed_on_top)
         sim += dt

@@ -415,6 +415,17 @@ class World:
                 on_top.append(other)
         return on_top
 
+    def top_near(self, x: float, y: float, radius: float) -> float:
+        """The highest point (m) of the objects on the table whose bounding spheres come within
+        `radius` of the vertical line through (x, y); 0 where none does. Conservative: a
+        sphere's top is at or above its object's."""
+        names = self.in_scene()
+        if not names:
+            return 0.0
+        c, r, _ = self._spheres_in_world([(self.objects[n].body, *self._object_spheres[n]) for n in names])
+        near = np.hypot(c[:, 0] - x, c[:, 1] - y) - r < radius
+        return float(np.max(c[near, 2] + r[near])) if near.any() else 0.0
+
     @staticmethod
     def _props(query, below, above, gap: float) -> bool:
         """Whether geometry `below` holds up geometry `above`: within `gap`, the normal from
