@@ -95,13 +95,15 @@ def selector_for(name: str, agent, weights: Path | None = None):
     from tamp_rearr.policy.action_selection import QMapActions
     from tamp_rearr.policy.qnet import QNet, load_qnet
 
+    # The same push stroke and fixtures as the agent's own selector (the scenario's).
+    stroke, fixtures = agent.actions.stroke, agent.actions.fixtures
     if name == "untrained":
         import torch
 
         torch.manual_seed(0)
-        return QMapActions(QNet().eval(), agent.net_grid)
+        return QMapActions(QNet().eval(), agent.net_grid, stroke, fixtures)
     if name == "qnet" and weights is not None:
-        return QMapActions(load_qnet(weights), agent.net_grid, agent.actions.stroke)
+        return QMapActions(load_qnet(weights), agent.net_grid, stroke, fixtures)
     return agent.actions
 
 

@@ -236,3 +236,54 @@ def test_no_push_carries_an_object_out_of_the_workspace():
     assert inside[east, h // 2, 5] and not inside[east, h // 2, w - 5]
     assert inside[north, 5, w // 2] and not inside[north, h - 5, w // 2]
     assert inside[:, h // 2, w // 2].all()  # from the centre every direction is fine
+
+
+def _two_push_scene(neighbour: bool):
+    """A 4 cm box at (0.45, 0); its best Q-map push along +x from 5 cm behind it, the next along
+    -y from 4 cm beside it; with `neighbour`, an 8 cm tall block 10 cm to the side of the +x
+    stroke, under the hand's length (which lies across the stroke) but clear of the -y push."""
+    from types import SimpleNamespace
+
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import QMapActions
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.45) <= 0.02) & (np.abs(gy) <= 0.02)
+    block = (np.abs(gx - 0.45) <= 0.015) & (np.abs(gy - 0.10) <= 0.015) & neighbour
+    height = np.where(box, 0.05, np.where(block, 0.08, 0.0)).astype(np.float32)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    h, w = GRID.shape
+    coarse = np.where(downsample_mask(box, 2, GRID.shape), 0.05,
+                      np.where(downsample_mask(block, 2, GRID.shape), 0.08, 0.0)).astype(np.float32)
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), coarse, np.zeros((h, w), np.int32))
+    east, south = 0, int(np.argmin(np.abs(push_angles() - 1.5 * np.pi)))
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    push[(east, *GRID.to_cell(0.40, 0.0))] = 2.0
+    push[(south, *GRID.to_cell(0.45, 0.04))] = 1.0
+    selector = QMapActions(_FixedMaps(push, np.zeros_like(push)), GRID)
+    return selector, fine_hm, net_hm, SimpleNamespace(mask=box), (east, south)
+
+
+def test_the_q_map_selector_does_not_offer_again_a_push_that_could_not_be_planned():
+    # Offered again at once, a refused push ended the agent's decision, and the next look at the
+    # unchanged scene offered it once more.
+    from tamp_rearr.policy.action_selection import ObjectHistory
+
+    selector, fine_hm, net_hm, seg, (east, south) = _two_push_scene(neighbour=False)
+    history = ObjectHistory()
+    first, why = selector.decide(fine_hm, net_hm, seg, history, force="PUSH")
+    assert why["q"]["rotation"] == east
+    history.failed_pushes.append((first.x, first.y, first.theta))
+    second, why = selector.decide(fine_hm, net_hm, seg, history, force="PUSH")
+    assert why["q"]["rotation"] == south and np.hypot(second.x - 0.45, second.y - 0.04) < 0.005
+
+
+def test_the_q_map_selector_passes_over_a_push_whose_hand_would_sweep_a_neighbour():
+    from tamp_rearr.policy.action_selection import ObjectHistory
+
+    for neighbour, expected in ((False, 0), (True, 1)):
+        selector, fine_hm, net_hm, seg, rotations = _two_push_scene(neighbour)
+        _, why = selector.decide(fine_hm, net_hm, seg, ObjectHistory(), force="PUSH")
+        assert why["q"]["rotation"] == rotations[expected], neighbour

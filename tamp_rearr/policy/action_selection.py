@@ -6,10 +6,11 @@ Two selectors with one interface (`perception.actions` in a scenario):
   current 4 mm heightmap, the GRASP maps masked to the sequenced object, the PUSH maps to free
   cells within reach of it (a push elsewhere would not serve the object sequencing chose),
   highest Q over both; no push whose stroke would carry an object out of the workspace.
-  Grasps that already failed on this object are masked out around their cell (2 cm) and
-  rotation (+-1), so a repeated observation does not repeat a failed action. A grasp whose
-  pads would close on a neighbour too (`heuristic_actions.closes_on_another`) gives way to the
-  next best.
+  Grasps that already failed on this object, and pushes that could not be planned in the
+  scene as it is, are masked out around their cell (2 cm) and rotation (+-1), so a repeated
+  observation does not repeat a failed action. A grasp whose pads would close on a neighbour
+  too (`heuristic_actions.closes_on_another`), or a push whose hand, above the fingers, would
+  sweep a neighbour (the motion planner refuses those), gives way to the next best.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.
@@ -37,9 +38,12 @@ FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves a
 # moves is ahead of the fingers): in the first benchmark 15 % of the objects left the
 # workspace by pushes, which training rewarded as successful pushes (the depth changed).
 PUSH_EDGE_MARGIN = 0.05
-# Q-map grasps turned down in one decision because their pads would close on a neighbour too
-# (each takes out its cell's 2 cm and its rotation) before the grasp maps are given up for a push.
-MAX_CAUGHT_REJECTIONS = 24
+# Q-map actions turned down in one decision (grasps whose pads would close on a neighbour too,
+# pushes whose hand would sweep one; each takes out its cell's 2 cm and its rotation) before the
+# selector falls back to the best push left. In the hand-against-arm benchmark, 12 of 15 Q-map
+# pushes were refused by the planner for the hand's sweep, and a refused Q-map push was offered
+# again at once, which ended the decision.
+MAX_REJECTIONS = 32
 
 
 @dataclass
@@ -87,10 +91,11 @@ class HeuristicActions:
 class QMapActions:
     name = "qnet"
 
-    def __init__(self, net, net_grid, stroke: PushStroke = PushStroke()):
+    def __init__(self, net, net_grid, stroke: PushStroke = PushStroke(), fixtures=()):
         self.net = net
         self.net_grid = net_grid
         self.stroke = stroke  # the PUSH primitive's length: pushes that would leave the view are masked
+        self.fixtures = tuple(fixtures)  # WorldConfig.fixtures_from_above: what a push's hand must clear
         self._cache = None  # (id of the heightmap, maps): the occupant redirect reuses them
         # Fixed per grid: the world (x, y) of every cell, and the pushes whose stroke stays inside.
         self._cell_xy = net_grid.to_world(*np.indices(net_grid.shape))
@@ -109,8 +114,7 @@ class QMapActions:
         would reach one, nor a neighbour taller than TOPPLE_HEIGHT."""
         from scipy.ndimage import binary_dilation
 
-        from tamp_rearr.policy.qnet import (action_masks, grasp_angles, pushes_kept_inside, pushes_reaching,
-                                            select_action)
+        from tamp_rearr.policy.qnet import action_masks, grasp_angles, push_angles, pushes_kept_inside, pushes_reaching
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
@@ -136,34 +140,58 @@ class QMapActions:
         if protected is not None:
             keep_out |= downsample_mask(protected & ~seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
         push_ok &= ~pushes_reaching(keep_out, res, self.stroke.length + PUSH_NEAR_OBJECT / 2)
+        step = 2 * np.pi / len(push_angles())
+        for x, y, theta in history.failed_pushes:  # not planned in this scene: not offered again
+            near = np.hypot(gx - x, gy - y) <= FAILED_RADIUS
+            k = int(np.round((theta % (2 * np.pi)) / step))
+            for j in (k - 1, k, k + 1):
+                push_ok[j % len(push_angles())] &= ~near
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)
         p = np.where(push_ok, push_q, -np.inf)
-        others = _others(hm, seg.mask)
-        caught = {"selector": self.name, "proposal": "every grasp would close on a neighbour too"}
-        for _ in range(MAX_CAUGHT_REJECTIONS):
-            choice = select_action(p, g, None, net_hm.height, self.net_grid)
-            if choice.kind != "GRASP":
-                break
-            # Above a fruit's middle, low enough for the pads to reach a shaft (as in training).
-            choice.z = q_grasp_z(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, ""))
-            # Nor a grasp whose pads would close on a neighbour too (the heuristic's rule): the
-            # next best elsewhere, or at another rotation, or a push.
-            if not closes_on_another(hm, others, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")):
-                break
-            near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
-            g[choice.rotation] = np.where(near, -np.inf, g[choice.rotation])
-            if not np.isfinite(g).any() and not np.isfinite(p).any():
-                return None, caught
-        else:  # every grasp tried closed on a neighbour: the best push
-            if not np.isfinite(p).any():
-                return None, caught
-            choice = select_action(p, np.full_like(g, -np.inf), None, net_hm.height, self.net_grid)
+        choice = self._first_clear(hm, net_hm, seg, g, p)
+        if choice is None:
+            return None, {"selector": self.name,
+                          "proposal": "every grasp would close on a neighbour too, every push's hand sweep one"}
         choice.push_map, choice.grasp_map = push_q, grasp_q
         why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
         proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
+
+    def _first_clear(self, hm, net_hm, seg, g, p):
+        """The highest-Q action of the masked maps `g`, `p` (changed in place) whose grasp would
+        not close on a neighbour too and whose push's hand would not sweep one (the
+        heuristic's rules); after MAX_REJECTIONS, the best push left. None: nothing left."""
+        from scipy.ndimage import label
+
+        from tamp_rearr.policy.heuristic_actions import MIN_NEIGHBOUR_HEIGHT, _push_hand_sweeps
+        from tamp_rearr.policy.qnet import select_action
+
+        gx, gy = self._cell_xy
+        others, blobs = _others(hm, seg.mask), None
+        for _ in range(MAX_REJECTIONS):
+            if not np.isfinite(g).any() and not np.isfinite(p).any():
+                return None
+            choice = select_action(p, g, None, net_hm.height, self.net_grid)
+            if choice.kind == "GRASP":
+                # Above a fruit's middle, low enough for the pads to reach a shaft (as in training).
+                choice.z = q_grasp_z(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, ""))
+                if not closes_on_another(hm, others, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")):
+                    return choice
+                maps = g
+            else:
+                if blobs is None:
+                    blobs, _ = label(others & (hm.height > MIN_NEIGHBOUR_HEIGHT))
+                if not _push_hand_sweeps(hm, others, blobs, Proposal("PUSH", choice.x, choice.y, 0.0, choice.theta, ""),
+                                         self.fixtures, self.stroke):
+                    return choice
+                maps = p
+            near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
+            maps[choice.rotation] = np.where(near, -np.inf, maps[choice.rotation])
+        if not np.isfinite(p).any():
+            return None
+        return select_action(p, np.full_like(g, -np.inf), None, net_hm.height, self.net_grid)
 
 
 def make_action_selector(kind: str, models_dir: Path, net_grid, fixtures=(), motion: MotionConfig | None = None):
@@ -175,5 +203,5 @@ def make_action_selector(kind: str, models_dir: Path, net_grid, fixtures=(), mot
     if kind == "qnet":
         from tamp_rearr.policy.qnet import load_qnet
 
-        return QMapActions(load_qnet(Path(models_dir) / "qnet.pt"), net_grid, stroke)
+        return QMapActions(load_qnet(Path(models_dir) / "qnet.pt"), net_grid, stroke, fixtures)
     raise ValueError(f"unknown action selector {kind!r}; expected heuristic or qnet")
