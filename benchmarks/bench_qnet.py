@@ -153,6 +153,7 @@ def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first:
 
 
 def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, done) -> None:
+    from tamp_rearr.eval.bench import code_version
     from tamp_rearr.policy.agent import SelectiveRearrangementAgent
 
     sc = scenario(n, "heuristic" if selector == "heuristic" else "qnet", seed)
@@ -188,12 +189,6 @@ def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, don
             tmp.replace(folder / f"episode_{index:04d}.json")
         print(json.dumps({"robot": robot, "selector": selector, **{k: v for k, v in row.items() if k != "decision_s"}}),
               flush=True)
-
-
-def code_version() -> str:
-    from tamp_rearr.eval.bench import code_version as version
-
-    return version()
 
 
 def summarise(robot: str, selector: str, n: int, rows: list[dict]) -> dict:

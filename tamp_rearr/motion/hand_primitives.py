@@ -17,8 +17,8 @@ import numpy as np
 from tamp_rearr.assets.panda import FINGERS_OPEN
 from tamp_rearr.config import MotionConfig
 from tamp_rearr.motion.primitives import (CLOSE_TIME, CONTROL_DT, FINGER_PUSHBACK_LIMIT, FINGERS_CLOSED,
-                                          MIN_GRASP_Z, OPEN_TIME, PINCH_GAP, move_fingers,
-                                          object_between_fingers)
+                                          MIN_GRASP_Z, OPEN_TIME, move_fingers, object_between_fingers,
+                                          object_touching_fingers)
 
 FAST = 0.5  # m/s through free space above the approach height
 SLOW = 0.15  # m/s for the approach, the lift and the push stroke (the arm's tracking pace)
@@ -114,16 +114,11 @@ class HandPrimitives:
         the bin; the trip there teaches nothing), the jaw opens, the hand goes to rest."""
         if held is not None:
             self.world.park([held])
-        if self._touching_fingers():  # pinched, not held: it drops as the jaw opens in the air
+        if object_touching_fingers(self.world):  # pinched, not held: it drops as the jaw opens in the air
             move_fingers(self.world, FINGERS_OPEN, OPEN_TIME)
             self.rest()
         else:  # nothing in the jaw: opened as the hand is set at rest (no time to simulate)
             self._jump(*self.world.rest_pose, FINGERS_OPEN)
-
-    def _touching_fingers(self) -> bool:
-        tcp = self.world.tcp_pose().translation()
-        return any(self.world.finger_gap(n) < PINCH_GAP for n in self.world.in_scene()
-                   if np.linalg.norm(self.world.pose(n).translation()[:2] - tcp[:2]) < 0.12)
 
     def push(self, x: float, y: float, theta: float) -> HandOutcome:
         """A straight push of `push_length` from (x, y) along theta with closed fingers at

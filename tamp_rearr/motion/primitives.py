@@ -97,6 +97,12 @@ def object_between_fingers(world, width_threshold: float) -> str | None:
     against the fingers, and failed (Table 3, 20 objects, position graph, episode 2)."""
     if world.finger_width() < width_threshold:
         return None
+    return object_touching_fingers(world)
+
+
+def object_touching_fingers(world) -> str | None:
+    """The object nearest the fingers among those near the TCP, if it is within PINCH_GAP of
+    them (simulator truth), however wide the jaw."""
     tcp = world.tcp_pose().translation()
     # Within 12 cm: a bowl taken by its rim has its centre 7-8 cm from the jaw.
     near = [n for n in world.in_scene() if np.linalg.norm(world.pose(n).translation()[:2] - tcp[:2]) < 0.12]

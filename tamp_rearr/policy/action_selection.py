@@ -114,7 +114,7 @@ class QMapActions:
         would reach one, nor a neighbour taller than TOPPLE_HEIGHT."""
         from scipy.ndimage import binary_dilation
 
-        from tamp_rearr.policy.qnet import action_masks, grasp_angles, push_angles, pushes_kept_inside, pushes_reaching
+        from tamp_rearr.policy.qnet import action_masks, push_angles, pushes_kept_inside, pushes_reaching
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
@@ -122,12 +122,8 @@ class QMapActions:
         push_ok, occupied = action_masks(net_hm.height, res)
         push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res)))) if mask.any() else mask
         grasp_ok = np.broadcast_to(mask & occupied, grasp_q.shape).copy()
-        gx, gy = self._cell_xy
         for x, y, r in history.failed_grasps:
-            near = np.hypot(gx - x, gy - y) <= FAILED_RADIUS
-            turns = range(len(grasp_angles())) if r is None else [(r + k) % len(grasp_angles()) for k in (-1, 0, 1)]
-            for k in turns:
-                grasp_ok[k] &= ~near
+            self._mask_around(grasp_ok, x, y, r)
         if force == "PUSH":
             grasp_ok[:] = False
         if force == "GRASP":
@@ -142,10 +138,7 @@ class QMapActions:
         push_ok &= ~pushes_reaching(keep_out, res, self.stroke.length + PUSH_NEAR_OBJECT / 2)
         step = 2 * np.pi / len(push_angles())
         for x, y, theta in history.failed_pushes:  # not planned in this scene: not offered again
-            near = np.hypot(gx - x, gy - y) <= FAILED_RADIUS
-            k = int(np.round((theta % (2 * np.pi)) / step))
-            for j in (k - 1, k, k + 1):
-                push_ok[j % len(push_angles())] &= ~near
+            self._mask_around(push_ok, x, y, int(np.round((theta % (2 * np.pi)) / step)))
         if not grasp_ok.any() and not push_ok.any():
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)
@@ -158,6 +151,15 @@ class QMapActions:
         why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
         proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
+
+    def _mask_around(self, ok, x: float, y: float, rotation: int | None) -> None:
+        """Clear `ok` (rotations x cells) within FAILED_RADIUS of (x, y) at `rotation` and its
+        two neighbours (None: at every rotation)."""
+        gx, gy = self._cell_xy
+        near = np.hypot(gx - x, gy - y) <= FAILED_RADIUS
+        n = len(ok)
+        for k in range(n) if rotation is None else [(rotation + j) % n for j in (-1, 0, 1)]:
+            ok[k] &= ~near
 
     def _first_clear(self, hm, net_hm, seg, g, p):
         """The highest-Q action of the masked maps `g`, `p` (changed in place) whose grasp would
