@@ -87,6 +87,26 @@ def _run(args) -> int:
     return 0
 
 
+def _from_step(args) -> int:
+    from tamp_rearr.eval.runner import run_from_step
+
+    meshcat = None
+    if args.meshcat:
+        from tamp_rearr.viz.meshcat_server import start_meshcat
+
+        meshcat = start_meshcat()
+        print(f"Meshcat is at {meshcat.web_url()}", flush=True)
+    row = run_from_step(Path(args.episode), args.step, Path(args.out) if args.out else None, args.policy,
+                        meshcat, record=args.record)
+    out = Path(args.out) if args.out else Path(args.episode) / f"from_step_{args.step:04d}"
+    print(f"from step {args.step} of {args.episode} ({row['policy']}): "
+          f"{'completed' if row['completed'] else 'not completed'}, {row['planning_steps']} actions in all, "
+          f"position error {_fmt(row['position_error_cm'])} cm; stopped: {row['stop_reason']}"
+          + (f"; ERROR {row['error'].splitlines()[-1]}" if row.get("error") else ""))
+    print(f"episode: {out}")
+    return 0
+
+
 def _train(args) -> int:
     log = lambda line: print(line, flush=True)  # noqa: E731
     if args.model == "simgnn":
@@ -153,6 +173,16 @@ def main(argv=None) -> int:
     run.add_argument("--record", action="store_true",
                      help="save each episode as a self-contained Meshcat replay (episode_NNNN/replay.html)")
     run.set_defaults(func=_run)
+    fs = sub.add_parser("from-step", help="rebuild a logged episode just before one of its steps and let a "
+                                          "policy go on from there")
+    fs.add_argument("episode", help="an episode folder (episode_NNNN, from run or bench)")
+    fs.add_argument("step", type=int, help="the step to go on from: the scene is as it was before it")
+    fs.add_argument("--out", default=None, help="output folder (default EPISODE/from_step_NNNN)")
+    fs.add_argument("--policy", choices=["oracle", "agent"], default=None,
+                    help="the policy that goes on (default: the one that ran the episode)")
+    fs.add_argument("--meshcat", action="store_true", help="serve Drake's Meshcat on localhost and animate it")
+    fs.add_argument("--record", action="store_true", help="save it as a self-contained Meshcat replay")
+    fs.set_defaults(func=_from_step)
     tr = sub.add_parser("train", help="train a learned module (simgnn, placer, qnet)")
     tr.add_argument("model", help="which module: simgnn, placer or qnet")
     tr.add_argument("--episodes", type=int, default=None,

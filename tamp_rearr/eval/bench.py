@@ -163,14 +163,14 @@ def _finished(out, cell, seed, index):
 
 
 def _executed_pushes(folder: Path) -> int | None:
-    import gzip
+    from tamp_rearr.errors import TampRearrError
+    from tamp_rearr.eval.runner import read_step_log
 
-    for name, opener in (("steps.jsonl", open), ("steps.jsonl.gz", gzip.open)):
-        if (folder / name).is_file():
-            with opener(folder / name, "rt") as f:
-                steps = [json.loads(line) for line in f if line.strip()]
-            return sum(1 for st in steps if st.get("executed") and (st.get("action") or {}).get("kind") == "PUSH")
-    return None
+    try:
+        steps = read_step_log(folder)
+    except TampRearrError:  # no step log
+        return None
+    return sum(1 for st in steps if st.get("executed") and (st.get("action") or {}).get("kind") == "PUSH")
 
 
 def run_bench(cells: list[Cell], seeds: int, episodes: int, out: Path, workers: int = 2,

@@ -1,9 +1,14 @@
 """Run a scenario's episodes with a policy; write results and step logs as they happen.
 
 Per episode: `episode_NNNN/steps.jsonl` (one StepRecord a line, appended after every
-action, so an interrupted run loses nothing it did), `result.json` (written last: its
-presence marks the episode finished, and a rerun skips it) and `preview.png`. For the whole
-run: `results.json` with every finished episode and the summary.
+action, so an interrupted run loses nothing it did; each line also carries the simulator's
+state after its step), `scenario.json` (the episode's index and scenario), `result.json`
+(written last: its presence marks the episode finished, and a rerun skips it) and
+`preview.png`. For the whole run: `results.json` with every finished episode and the summary.
+
+`run_from_step` rebuilds a logged episode as it stood before any of its steps and lets a
+policy go on from there: reading why an episode was lost no longer costs simulating every
+step before the one that matters.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ import numpy as np
 
 from tamp_rearr.config import Scenario
 from tamp_rearr.sim.episode import preview_image
+
+SCENARIO_FILE = "scenario.json"  # in each episode folder: the episode's index and its scenario
 
 
 def make_policy(name: str, scenario: Scenario):
@@ -100,14 +107,79 @@ def run_scenario(scenario: Scenario, episodes: int, out: Path, policy_name: str 
     return summary
 
 
-def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record: bool = False) -> dict:
+def run_from_step(source: Path, step: int, out: Path | None = None, policy_name: str | None = None,
+                  meshcat=None, record: bool = False, env=None) -> dict:
+    """Go on with a logged episode from just before its step `step`: the episode is rebuilt
+    from `source` (an episode folder: its scenario and its step log, each line with the state
+    the simulator was in after it), put into the state after step `step - 1`, and the policy
+    (default: the one that ran it) takes over from there, with a fresh memory. The steps
+    before are copied into the new log, so `out` (default `source/from_step_NNNN`) holds the
+    whole episode, and result.json its outcome. Nothing in `source` is changed."""
+    from tamp_rearr.config import scenario_from_dict
+    from tamp_rearr.errors import TampRearrError
+    from tamp_rearr.sim.env import SimEnv
+
+    source = Path(source)
+    info_file = source / SCENARIO_FILE
+    if not info_file.is_file():
+        raise TampRearrError(f"{info_file}: not there; {source} is not an episode folder written by this "
+                             "version (episode folders name their scenario since the step logs carry states)")
+    info = json.loads(info_file.read_text())
+    scenario = scenario_from_dict(info["scenario"], str(info_file))
+    steps = read_step_log(source)
+    if not 0 <= step <= len(steps):
+        raise TampRearrError(f"{source}: step {step} is not in its log (steps 0 to {len(steps) - 1}; "
+                             f"{len(steps)} goes on after the last)")
+    if step > 0 and "state" not in steps[step - 1]:
+        raise TampRearrError(f"{source}: step {step - 1} of the log has no state to restore "
+                             "(written before step logs carried the simulator's state)")
+    if policy_name is None:
+        result_file = source / "result.json"
+        policy_name = json.loads(result_file.read_text())["policy"] if result_file.is_file() else scenario.policy
+    policy = make_policy(policy_name, scenario)
+    if env is None:
+        if record and meshcat is None:
+            from tamp_rearr.viz.meshcat_server import start_meshcat
+
+            meshcat = start_meshcat()
+        env = SimEnv(scenario, meshcat=meshcat)
+    out = Path(out) if out is not None else source / f"from_step_{step:04d}"
+    return _run_episode(env, policy, info["index"], out, policy_name, record, prefix=steps[:step])
+
+
+def read_step_log(folder: Path) -> list[dict]:
+    """An episode folder's step log (steps.jsonl, or steps.jsonl.gz as docs/bench keeps them)."""
+    import gzip
+
+    from tamp_rearr.errors import TampRearrError
+
+    for name, opener in (("steps.jsonl", open), ("steps.jsonl.gz", gzip.open)):
+        if (Path(folder) / name).is_file():
+            with opener(Path(folder) / name, "rt") as f:
+                return [json.loads(line) for line in f if line.strip()]
+    raise TampRearrError(f"{folder}: no steps.jsonl or steps.jsonl.gz")
+
+
+def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record: bool = False,
+                 prefix: list | None = None) -> dict:
+    """One episode into `folder`. `prefix`: the first lines of an earlier step log of the same
+    episode, to go on from where they leave it (`run_from_step`)."""
     import cv2
+
+    from tamp_rearr.config import scenario_to_dict
 
     folder.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    env.reset(index)
+    if prefix is None:
+        env.reset(index)
+    else:
+        env.restore(index, prefix)
     cv2.imwrite(str(folder / "preview.png"), cv2.cvtColor(preview_image(env.episode), cv2.COLOR_RGB2BGR))
+    # What it takes to rebuild the episode, and any step of it (`run_from_step`).
+    (folder / SCENARIO_FILE).write_text(json.dumps({"index": index, "scenario": scenario_to_dict(env.scenario)}))
     log_file = (folder / "steps.jsonl").open("w")
+    for line in prefix or []:
+        log_file.write(json.dumps(line) + "\n")
     recorder = None
     if record:
         from tamp_rearr.viz.replay import ReplayRecorder
@@ -116,7 +188,8 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         recorder.start()
 
     def on_step(step):
-        log_file.write(json.dumps(step.to_json()) + "\n")
+        # Each line carries the simulator's state after its step, to restore the episode there.
+        log_file.write(json.dumps({**step.to_json(), "state": env.snapshot()}) + "\n")
         log_file.flush()
         if recorder is not None:
             recorder.on_step(step, env.last_trajectories)
@@ -151,6 +224,7 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         # Why the policy stopped (the agent: done, gave up, or out of steps), for reading misses.
         "stop_reason": "raised an error" if error else getattr(policy, "stop_reason", None),
         "events": [e for s in env.log for e in s.events],
+        **({"from_step": len(prefix)} if prefix is not None else {}),
     }
     (folder / "result.json").write_text(json.dumps(row, indent=1))
     return row

@@ -3,6 +3,8 @@
 `SimEnv` implements it with the Drake world; a real robot would implement the same methods.
 Policies see images and action outcomes only. `privileged_state()` (object poses, targets,
 goals) exists for the oracle policy alone and is named so that any other use stands out.
+`snapshot()` and `restore()` (simulator truth too) serve the runner, which logs the state
+after every step so that an episode can be rebuilt at any step; no policy calls them.
 
 Every executed action is logged as a `StepRecord`; faults (a failed grasp, an infeasible
 plan, a push that moves nothing, an object knocked off the table, a dropped object) are
@@ -12,7 +14,7 @@ outcomes in that log, never exceptions.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -110,6 +112,32 @@ class SimEnv:
         self.robot.discards = 0  # the bin is empty again
         self.log = []
         return self.episode.initial
+
+    def snapshot(self) -> dict:
+        """The simulator's state between actions (simulator truth, for restoring an episode at
+        a step; no policy reads it): the world's, and what the robot holds and has binned."""
+        r = self.robot
+        return {"world": self.world.snapshot(), "held": r.held, "discards": r.discards,
+                "grasp_tcp_height": r.grasp_tcp_height}
+
+    def restore(self, index: int, steps: list[dict]) -> Observation:
+        """Episode `index` as it stood after the logged `steps` (its step log's first lines, as
+        JSON; the last one carries the `state` that the runner logs after every step): the
+        objects, the arm and what it holds where they were then, the log and the step budget
+        as they were. The policy that goes on from here starts with a fresh memory."""
+        if not steps:
+            return self.reset(index)
+        state = steps[-1].get("state")
+        if state is None:
+            raise ValueError(f"step {steps[-1].get('step')} of the log has no state to restore "
+                             "(logged before steps carried their state)")
+        self.reset(index)
+        self.world.restore(state["world"])
+        self.robot.held, self.robot.discards = state["held"], state["discards"]
+        self.robot.grasp_tcp_height = state["grasp_tcp_height"]
+        known = {f.name for f in fields(StepRecord)}
+        self.log = [StepRecord(**{k: v for k, v in s.items() if k in known}) for s in steps]
+        return self.observe()
 
     def goal_observation(self) -> Observation:
         return self.episode.goal

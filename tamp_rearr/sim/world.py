@@ -339,8 +339,12 @@ class World:
     def command(self, q_arm, v_arm, finger: float) -> None:
         """Set the PD targets (arm joint positions and velocities, both fingers at `finger`) and
         feed the gravity torques of the current configuration forward."""
-        self.diagram.get_input_port(0).FixValue(
-            self.context, np.r_[q_arm, finger, finger, v_arm, 0.0, 0.0])
+        self._command_state(np.r_[q_arm, finger, finger, v_arm, 0.0, 0.0])
+
+    def _command_state(self, desired) -> None:
+        """The PD targets as the plant's desired-state vector, and the gravity torques of the
+        current configuration fed forward."""
+        self.diagram.get_input_port(0).FixValue(self.context, desired)
         tau_g = self.plant.CalcGravityGeneralizedForces(self.plant_context)
         self.diagram.get_input_port(1).FixValue(self.context, -tau_g[self._panda_dofs])
 
@@ -609,6 +613,48 @@ class World:
 
     def max_speed(self, names) -> float:
         return max((self._speed(n) for n in names), default=0.0)
+
+    # -- snapshots -----------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """The world's state between actions, as JSON: the robot's joint positions and PD
+        command, and the pose of every object in the scene (parked ones are left out). Taken
+        when everything has come to rest, so velocities are not kept; `restore` sets them to
+        zero. Positions are rounded to a micrometre, orientations to 1e-7."""
+        command = self.diagram.get_input_port(0).Eval(self.context)
+        objects = {}
+        for name in sorted(self.in_scene()):
+            X = self.pose(name)
+            q = X.rotation().ToQuaternion()
+            objects[name] = [round(float(v), 6) for v in X.translation()] + \
+                [round(float(v), 7) for v in (q.w(), q.x(), q.y(), q.z())]
+        return {"time": round(float(self.context.get_time()), 6),
+                "robot": [round(float(v), 7) for v in self.plant.GetPositions(self.plant_context, self.panda)],
+                "command": [round(float(v), 7) for v in command],
+                "objects": objects}
+
+    def restore(self, snapshot: dict) -> None:
+        """Put the world back into a `snapshot`'s state, at rest: the objects it names where
+        they were, every other object parked, the robot where it was and commanded as it was
+        (a closed jaw keeps squeezing what it held)."""
+        from pydrake.common.eigen_geometry import Quaternion
+        from pydrake.math import RigidTransform
+
+        unknown = sorted(set(snapshot["objects"]) - set(self.objects))
+        if unknown:
+            raise ValueError(f"the snapshot has objects this world does not: {unknown}")
+        self.wake(list(self.asleep))
+        self._last_look.clear()
+        self._next_sleep_check = snapshot["time"]
+        self.context.SetTime(snapshot["time"])
+        self.park([n for n in self.objects if n not in snapshot["objects"]])
+        for name, (x, y, z, qw, qx, qy, qz) in snapshot["objects"].items():
+            q = np.array([qw, qx, qy, qz])
+            self.set_pose(name, RigidTransform(Quaternion(q / np.linalg.norm(q)), [x, y, z]))
+        robot = np.asarray(snapshot["robot"], float)
+        self.plant.SetPositions(self.plant_context, self.panda, robot)
+        self.plant.SetVelocities(self.plant_context, self.panda, np.zeros(len(robot)))
+        self._command_state(np.asarray(snapshot["command"], float))
+        self.simulator.Initialize()
 
     # -- contact -------------------------------------------------------------------------
     def deepest_penetration(self) -> float:
