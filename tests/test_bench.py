@@ -81,6 +81,25 @@ def test_shortfalls_name_each_object_that_kept_an_episode_from_completing():
     assert shortfalls(row)[-1] == "the agent gave up: every object left has had its share"
 
 
+def test_the_report_lists_completions_with_a_target_lying_toppled_at_its_goal(tmp_path):
+    from tamp_rearr.eval.bench import aggregate, markdown
+
+    cell = Cell("table3", "table3_10objects", "agent", "none")
+    for index, tilt_flags in ((0, (False, False)), (1, (True, False)), (2, (True, True))):
+        folder = episode_folder(tmp_path, cell, 0, index)
+        folder.mkdir(parents=True)
+        outcomes = [{"name": n, "target": True, "in_bin": False, "position_error": 0.01, "placed": True, "toppled": t}
+                    for n, t in zip(("mustard_bottle", "mug"), tilt_flags)]
+        (folder / "result.json").write_text(json.dumps(
+            {"index": index, "completed": index < 2, "planning_steps": 20, "grasps": 10, "grasp_successes": 10,
+             "pushes": 0, "objects": 10, "outcomes": outcomes}))
+    report = aggregate([cell], 1, 3, tmp_path)
+    assert report["cells"][0]["completed_toppled"] == {"seed 0 episode 1": ["mustard_bottle"]}
+    md = markdown(report)
+    assert "with a target lying toppled at its goal" in md
+    assert "- table3_10objects_none_agent, seed 0 episode 1: mustard_bottle" in md
+
+
 def _children(pid: int) -> list[int]:
     kids = []
     for stat in Path("/proc").glob("[0-9]*/stat"):

@@ -54,3 +54,14 @@ def test_the_in_bin_test_reads_where_an_object_is_centred_not_where_its_frame_is
     centres = {**final, "c": PlanarPose(0.45, wall + 0.015, 0.025, 0.0)}
     r = evaluate(spec(), final, sym, WORLD, 7, centres)
     assert r.completed and r.objects[2].in_bin
+
+
+def test_a_target_lying_toppled_at_its_goal_is_marked_though_the_planar_test_counts_it():
+    # The paper's completion is planar: a bottle on its side within 5 cm of its goal is home.
+    # The outcome says it lies toppled, so the benchmark can list such completions.
+    sym = {"a": 1, "b": 2, "c": 1}
+    final = {"a": PlanarPose(0.41, 0.0, 0.0, 0.1), "b": PlanarPose(0.5, 0.1, 0.0, 1.0), "c": BIN}
+    r = evaluate(spec(), final, sym, WORLD, 5, tilts={"a": np.radians(88.0), "b": np.radians(3.0), "c": 1.2})
+    assert r.completed
+    assert [o.toppled for o in r.objects] == [True, False, None]
+    assert evaluate(spec(), final, sym, WORLD, 5).objects[0].toppled is None  # tilts not given: not known

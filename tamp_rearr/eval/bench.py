@@ -267,6 +267,11 @@ def aggregate(cells, seeds, episodes, out) -> dict:
             "errors": [r["error"].strip().splitlines()[-1] for r in rows if r.get("error")],
             "not_completed": {f"seed {r['seed']} episode {r['index']}": shortfalls(r)
                               for r in rows if not r.get("completed")},
+            # Completed by the paper's planar test with a target lying on its side at its goal.
+            "completed_toppled": {f"seed {r['seed']} episode {r['index']}": toppled
+                                  for r in rows if r.get("completed")
+                                  for toppled in [[o["name"] for o in r.get("outcomes", []) if o.get("toppled")]]
+                                  if toppled},
             "paper": PAPER_TABLE2.get(c.scenario) if c.table == "table2" else PAPER_TABLE3.get((c.scenario, c.scene_graph)),
         })
     return report
@@ -333,6 +338,10 @@ def markdown(report) -> str:
     if missed:
         lines += ["Episodes not completed, and why:", ""]
         lines += [f"- {cell}, {k}: {'; '.join(v) or 'no shortfall recorded'}" for cell, k, v in missed] + [""]
+    toppled = [(c["cell"], k, v) for c in cells for k, v in c.get("completed_toppled", {}).items()]
+    if toppled:
+        lines += ["Episodes completed (by the paper's planar test) with a target lying toppled at its goal:", ""]
+        lines += [f"- {cell}, {k}: {', '.join(v)}" for cell, k, v in toppled] + [""]
     errs = [(c["cell"], e) for c in cells for e in c["errors"]]
     if errs:
         lines += ["Episodes that raised (recorded as failed):", ""] + [f"- {n}: {e}" for n, e in errs] + [""]

@@ -21,7 +21,7 @@ import numpy as np
 from tamp_rearr.config import Scenario
 from tamp_rearr.motion.primitives import MIN_GRASP_Z, PandaPrimitives
 from tamp_rearr.sim.episode import EpisodeGenerator
-from tamp_rearr.sim.metrics import EpisodeResult, evaluate, in_bin
+from tamp_rearr.sim.metrics import TOPPLE_TILT, EpisodeResult, evaluate, in_bin
 from tamp_rearr.types import Observation
 
 ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
@@ -30,7 +30,6 @@ ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
 FAILED_PLANS_PER_ACTION = 3
 
 
-TOPPLE_TILT = np.radians(45.0)  # rad: a change of tilt that the step log calls toppled over
 
 
 def push_signal(before_depth: np.ndarray, after_depth: np.ndarray, motion) -> tuple[int, bool]:
@@ -244,7 +243,8 @@ class SimEnv:
     def result(self) -> EpisodeResult:
         symmetry = {n: m.symmetry for n, m in self.models.items()}
         executed = sum(1 for s in self.log if s.executed)
-        return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed, self._centres())
+        return evaluate(self.episode.spec, self._poses(), symmetry, self.scenario.world, executed, self._centres(),
+                        self._tilts())
 
     # -- the oracle's view (privileged) ----------------------------------------------------
     def privileged_grasp_feasible(self, action: Action, assume: dict | None = None, quick: bool = False) -> bool:

@@ -7,6 +7,11 @@
   upright can has none to speak of; a box looks the same after half a turn).
 - Planning steps: the number of actions taken.
 
+Beyond the paper: each target's outcome says whether it lies toppled (tilted more than
+TOPPLE_TILT from upright; every goal stands upright in its model frame). The paper's
+completion test is planar, so a bottle lying on its side within 5 cm of its goal counts as
+home; the benchmark lists such completions instead of hiding them.
+
 Internally metres and radians; the result also carries the report units (cm, degrees).
 """
 
@@ -20,6 +25,7 @@ from tamp_rearr.config import WorldConfig
 from tamp_rearr.types import PlanarPose
 
 POSITION_TOLERANCE = 0.05  # m, the paper's (and IFOR's) completion tolerance
+TOPPLE_TILT = np.radians(45.0)  # rad: tilted more than this from upright, an object lies toppled
 
 
 def yaw_error(yaw: float, goal_yaw: float, symmetry: int) -> float:
@@ -47,6 +53,7 @@ class ObjectOutcome:
     position_error: float | None  # m, targets only
     rotation_error: float | None  # rad, targets only
     placed: bool | None  # target within tolerance
+    toppled: bool | None = None  # target lying toppled (None: not known)
 
 
 @dataclass(frozen=True)
@@ -73,10 +80,11 @@ class EpisodeResult:
 
 
 def evaluate(spec, final_poses: dict, symmetry: dict, world: WorldConfig, planning_steps: int,
-             centres: dict | None = None) -> EpisodeResult:
+             centres: dict | None = None, tilts: dict | None = None) -> EpisodeResult:
     """Metrics of an episode from the final poses of its objects (name -> PlanarPose: the pose
-    of its frame, which the goal poses are given in) and where their centres are (name ->
-    PlanarPose, for the in-bin test; default: the frames' poses)."""
+    of its frame, which the goal poses are given in), where their centres are (name ->
+    PlanarPose, for the in-bin test; default: the frames' poses) and how far each is tilted
+    from upright (name -> rad; for the targets' `toppled`)."""
     outcomes = []
     for name in spec.objects:
         pose = final_poses[name]
@@ -85,7 +93,9 @@ def evaluate(spec, final_poses: dict, symmetry: dict, world: WorldConfig, planni
             goal = spec.goal_poses[name]
             pos = float(np.hypot(pose.x - goal.x, pose.y - goal.y))
             rot = yaw_error(pose.yaw, goal.yaw, symmetry.get(name, 1))
-            outcomes.append(ObjectOutcome(name, True, binned, pos, rot, pos <= POSITION_TOLERANCE and not binned))
+            toppled = None if tilts is None else bool(tilts[name] > TOPPLE_TILT)
+            outcomes.append(ObjectOutcome(name, True, binned, pos, rot, pos <= POSITION_TOLERANCE and not binned,
+                                          toppled))
         else:
             outcomes.append(ObjectOutcome(name, False, binned, None, None, None))
     targets = [o for o in outcomes if o.target]
