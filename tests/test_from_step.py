@@ -66,4 +66,7 @@ def test_from_step_names_what_is_wrong_with_its_input(logged_episode, tmp_path, 
     assert f"step {len(steps) + 5} is not in its log" in capsys.readouterr().err
     assert main(["from-step", str(tmp_path), "1"]) == 2
     assert f"{tmp_path / 'scenario.json'}: not there" in capsys.readouterr().err
-    assert not (folder / f"from_step_{len(steps) + 5:04d}").exists()
+    k = _after_first_grasp(steps)
+    assert main(["from-step", str(folder), str(k), "--policy", "agent"]) == 2
+    assert f"go on from step {k - 1} (that grasp) instead" in capsys.readouterr().err
+    assert not any(folder.glob("from_step_*"))

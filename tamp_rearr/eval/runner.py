@@ -136,6 +136,13 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
     if policy_name is None:
         result_file = source / "result.json"
         policy_name = json.loads(result_file.read_text())["policy"] if result_file.is_file() else scenario.policy
+    held = steps[step - 1]["state"]["held"] if step > 0 else None
+    if held is not None and policy_name == "agent":
+        # The agent decides where an object goes when it grasps it; handed one already held,
+        # it has no plan for it and would let it go where it hangs.
+        grasp = max(s["step"] for s in steps[:step] if s["action"]["kind"] == "GRASP" and s["success"])
+        raise TampRearrError(f"{source}: before step {step} the jaw holds {held}, and the agent plans a "
+                             f"placement with its grasp; go on from step {grasp} (that grasp) instead")
     policy = make_policy(policy_name, scenario)
     if env is None:
         if record and meshcat is None:
