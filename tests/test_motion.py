@@ -332,7 +332,8 @@ def test_planning_can_assume_an_object_elsewhere_or_gone_without_moving_anything
     jaw = np.array([-np.sin(cand.theta), np.cos(cand.theta)])  # the direction the jaw closes in
     beside = RigidTransform([cand.x + 0.08 * jaw[0], cand.y + 0.08 * jaw[1], 0.0])
     with robot.assuming({"sugar_box": beside}):
-        assert robot.choose_grasp_yaw(*grasp)[0] is None
+        yaw, why = robot.choose_grasp_yaw(*grasp)
+        assert yaw is None and why.count("grasp pose against a neighbour") == 2, why  # the log says which
     assert robot.choose_grasp_yaw(*grasp)[0] is not None  # the assumption ends with the block
     assert world.planar_pose("sugar_box").y == pytest.approx(-0.30, abs=1e-3)  # and nothing moved
     world.set_pose("sugar_box", PlanarPose(float(beside.translation()[0]), float(beside.translation()[1]), 0.0, 0.0))
@@ -378,6 +379,8 @@ def test_unreachable_targets_are_failed_outcomes_not_exceptions(cell):
     assert not out.executed and "no reachable grasp" in out.reason
     assert robot.push(1.3, 0.4, 0.0).executed is False
     assert robot.place(0.5, 0.0, 0.0).reason == "nothing held"
+    # Fingertips 8 mm above an empty table: no neighbour to blame, and the reason says so.
+    assert "grasp pose beyond the joint limits or against the table" in robot.choose_grasp_yaw(0.40, 0.0, 0.008, 0.0)[1]
 
 
 def test_grasp_yaw_takes_the_half_turn_that_is_reachable(cell):

@@ -142,6 +142,7 @@ class PandaPrimitives:
         # Within `assuming`, planning scenes by what is in them: the questions it asks (several
         # grasps of one object) share scenes, and building one costs a quarter of a second.
         self._scene_cache: dict | None = None
+        self._bare = None  # the planning scene without objects, built when first asked for
 
     @contextmanager
     def assuming(self, poses: dict):
@@ -174,6 +175,12 @@ class PandaPrimitives:
         if key not in self._scene_cache:
             self._scene_cache[key] = build_planning_scene(self.wcfg, obstacles, held)
         return self._scene_cache[key]
+
+    def _bare_scene(self):
+        """The planning scene with no objects in it (the table and the bin only)."""
+        if self._bare is None:
+            self._bare = build_planning_scene(self.wcfg, [], None)
+        return self._bare
 
     def _ik(self, scene, position, yaw, seed, min_distance, finger, outcome, seed_only: bool = False):
         """IK from the given seed, then (unless `seed_only`) from the ready pose turned towards
@@ -409,7 +416,10 @@ class PandaPrimitives:
                 continue
             grasp = self._ik(around, (x, y, z), yaw, pre.q_arm, 0.002, FINGERS_OPEN, dummy)
             if not grasp.success:
-                reasons.append(f"yaw {yaw:.2f}: grasp pose beyond the joint limits or against a neighbour")
+                # Which of the two, for whoever reads the log: the same IK among no objects.
+                bare = self._ik(self._bare_scene(), (x, y, z), yaw, pre.q_arm, 0.002, FINGERS_OPEN, dummy)
+                reasons.append(f"yaw {yaw:.2f}: grasp pose " + ("against a neighbour" if bare.success else
+                                                                "beyond the joint limits or against the table"))
                 continue
             if not quick and self._straight(scene, (x, y, z + self.cfg.approach_height), (x, y, z), yaw, pre.q_arm,
                                             FINGERS_OPEN, dummy) is None:
