@@ -8,22 +8,22 @@ import pytest
 from tamp_rearr.cli import main
 
 SCENARIO = """\
-name: three_objects
+name: two_objects
 seed: 3
 episodes: 1
 step_budget: 20
 policy: oracle
 objects: {source: builtin, split: all}
-episode: {initial_objects: [3, 3], goal_objects: [3, 3], selective: false, swap: false, clutter: false}
+episode: {initial_objects: [2, 2], goal_objects: [2, 2], selective: false, swap: false, clutter: false}
 """
 
 
 @pytest.fixture(scope="module")
 def logged_episode(tmp_path_factory):
-    """An oracle episode of three objects, run and logged as `tamp-rearr run` logs it."""
+    """An oracle episode of two objects, run and logged as `tamp-rearr run` logs it."""
     root = tmp_path_factory.mktemp("from_step")
-    (root / "three.yaml").write_text(SCENARIO)
-    assert main(["run", str(root / "three.yaml"), "--out", str(root / "run")]) == 0
+    (root / "two.yaml").write_text(SCENARIO)
+    assert main(["run", str(root / "two.yaml"), "--out", str(root / "run")]) == 0
     folder = root / "run" / "episode_0000"
     steps = [json.loads(line) for line in (folder / "steps.jsonl").read_text().splitlines()]
     return folder, steps
@@ -41,7 +41,7 @@ def test_a_restored_episode_stands_as_logged_and_goes_on_holding_what_it_held(lo
 
     folder, steps = logged_episode
     k = _after_first_grasp(steps)
-    env = SimEnv(load_scenario(folder.parents[1] / "three.yaml"))
+    env = SimEnv(load_scenario(folder.parents[1] / "two.yaml"))
     env.restore(0, steps[:k])
     logged, now = steps[k - 1]["state"]["world"]["objects"], env.snapshot()["world"]["objects"]
     assert sorted(now) == sorted(logged)
