@@ -88,7 +88,7 @@ def _run(args) -> int:
 
 
 def _from_step(args) -> int:
-    from tamp_rearr.eval.runner import run_from_step
+    from tamp_rearr.eval.runner import from_step_folder, run_from_step
 
     meshcat = None
     if args.meshcat:
@@ -98,7 +98,7 @@ def _from_step(args) -> int:
         print(f"Meshcat is at {meshcat.web_url()}", flush=True)
     row = run_from_step(Path(args.episode), args.step, Path(args.out) if args.out else None, args.policy,
                         meshcat, record=args.record)
-    out = Path(args.out) if args.out else Path(args.episode) / f"from_step_{args.step:04d}"
+    out = Path(args.out) if args.out else from_step_folder(Path(args.episode), args.step)
     print(f"from step {args.step} of {args.episode} ({row['policy']}): "
           f"{'completed' if row['completed'] else 'not completed'}, {row['planning_steps']} actions in all, "
           f"position error {_fmt(row['position_error_cm'])} cm; stopped: {row['stop_reason']}"

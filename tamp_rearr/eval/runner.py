@@ -150,8 +150,13 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
 
             meshcat = start_meshcat()
         env = SimEnv(scenario, meshcat=meshcat)
-    out = Path(out) if out is not None else source / f"from_step_{step:04d}"
+    out = Path(out) if out is not None else from_step_folder(source, step)
     return _run_episode(env, policy, info["index"], out, policy_name, record, prefix=steps[:step])
+
+
+def from_step_folder(source: Path, step: int) -> Path:
+    """Where `run_from_step` writes by default."""
+    return Path(source) / f"from_step_{step:04d}"
 
 
 def read_step_log(folder: Path) -> list[dict]:

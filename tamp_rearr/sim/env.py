@@ -30,8 +30,6 @@ ACTIONS = ("GRASP", "PUSH", "PLACE", "DISCARD", "RELEASE")
 FAILED_PLANS_PER_ACTION = 3
 
 
-
-
 def push_signal(before_depth: np.ndarray, after_depth: np.ndarray, motion) -> tuple[int, bool]:
     """The paper's push signal: (depth pixels that changed by more than push_depth_change,
     whether at least push_changed_pixels did)."""
