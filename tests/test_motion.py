@@ -581,3 +581,65 @@ def test_a_placement_whose_approach_meets_a_tall_neighbour_says_a_neighbour_is_i
     assert robot.held == "foam_brick"
     world.advance(0.3)
     assert world.tilt("mustard_bottle") < 0.05
+
+
+@pytest.fixture(scope="module")
+def banana_cell():
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("banana", "pudding_box", "plum", "mustard_bottle")}
+    world = World(WORLD, list(models.values()))
+    return world, PandaPrimitives(world, models, WORLD, MotionConfig())
+
+
+def test_a_banana_held_by_its_end_is_set_down_at_its_goal_not_dropped_onto_its_back(banana_cell, monkeypatch):
+    # A benchmark episode's end grasp (Table 3, 10 objects, accessibility graph, episode 13,
+    # step 121): held 4.6 cm from its middle, the banana pivots some 50 degrees in the jaw. Let
+    # go from where its low end clears the table, it fell onto its back across the pudding
+    # box beside its goal (105 degrees from its resting pose) and no grasp held it after. Set
+    # down, it lands the way it lay, near where the placement meant it. The episode's grasp,
+    # placement and neighbours (as they stood at that step).
+    world, robot = banana_cell
+    before = PlanarPose(0.4722, -0.1358, 0.0, 1.988)
+    neighbours = {"pudding_box": PlanarPose(0.4886, 0.1053, 0.0, -1.0391), "plum": PlanarPose(0.3805, 0.1345, 0.0, -2.3194),
+                  "mustard_bottle": PlanarPose(0.556, 0.1125, 0.0, -1.029)}
+    grasp, place = (0.4590, -0.0924, 0.012, 2.1918), (0.438, 0.096, 7.2969)
+
+    def grasp_and_place():
+        reset(world, robot, {"banana": before, **neighbours})
+        out = robot.grasp(*grasp)
+        assert out.held == "banana", out.reason
+        # Where the placement means the banana to lie: as it lay in the jaw's frame at the pick-up.
+        turn = place[2] - out.grasp_yaw
+        c, s = np.cos(turn), np.sin(turn)
+        dx, dy = before.x - grasp[0], before.y - grasp[1]
+        intended = (place[0] + c * dx - s * dy, place[1] + s * dx + c * dy)
+        assert np.degrees(world.tilt("banana")) > 30  # it hangs pivoted in the jaw
+        out = robot.place(*place)
+        assert out.executed, out.reason
+        world.advance(0.5)
+        p = world.planar_pose("banana")
+        return np.degrees(world.tilt("banana")), np.hypot(p.x - intended[0], p.y - intended[1])
+
+    tilt, off = grasp_and_place()
+    assert tilt < 45 and off < 0.05, (tilt, off)
+    # Without the set-down (let go from the clearance height, as before) it lands on its back:
+    # the check above is this scene's, not a lucky one.
+    monkeypatch.setattr(PandaPrimitives, "_set_down", lambda self, *a, **k: None)
+    tilt, _ = grasp_and_place()
+    assert tilt > 90, tilt
+
+
+def test_a_grasp_whose_fingertips_land_on_top_of_the_object_stops_its_descent(cell):
+    # The jaw turned to close along a standing sugar box's 17.6 cm length (it opens 8 cm): the
+    # fingertips come down on the box's top. The soft fingers touch objects through contact
+    # surfaces, not point pairs; the force they feel must count, or the arm presses the box
+    # into the table with its full gains.
+    world, models, robot = cell
+    reset(world, robot, {"sugar_box": PlanarPose(0.50, 0.0, 0.0, 0.0)})
+    cand = grasp_candidates(models["sugar_box"], world.planar_pose("sugar_box"))[0]
+    out = robot.grasp(cand.x, cand.y, cand.z, cand.theta + np.pi / 2)
+    assert out.executed and out.held is None
+    assert "landed on top" in out.reason, out.reason
+    world.advance(0.3)
+    after = world.planar_pose("sugar_box")
+    assert world.tilt("sugar_box") < np.radians(5) and np.hypot(after.x - 0.50, after.y) < 0.01

@@ -41,6 +41,17 @@ PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a
 # m an object may hang lower in the hand than at its pick-up before the release point rises by
 # the whole of it at once (less is left to the descent's centimetre steps).
 PLACE_HANG_ALLOWANCE = 0.03
+# An object hanging lower than that (pivoted in the jaw about the fingers' line) is set down,
+# not dropped: from where its lowest point clears the table the TCP goes on down, slowly, as far
+# as the height it was picked up at, and stops where the table (through the object) holds it
+# up: once the descent is under way, the TCP came down less than SET_DOWN_STALL in the last
+# SET_DOWN_WINDOW s. The object turns back about the fingers as it lands. Let go from the
+# clearance height instead, a banana held 51 degrees off its resting pose by one end fell onto
+# its back at its goal and no grasp held it after (Table 3, 10 objects, accessibility graph,
+# episode 13, restored at its step 121). The fingers' own push-back does not tell: it peaks at
+# 40 N as the end lands and the object then turns at 5-8 N.
+SET_DOWN_STALL, SET_DOWN_WINDOW, SET_DOWN_UNDER_WAY = 0.001, 0.1, 0.005  # m, s, m
+SET_DOWN_FRACTION = 0.1  # of the joints' speed limits: a descent into contact
 SWING_WAIT = 0.6  # s a placement waits at most, before letting go, for the held object to come to rest
 SWING_SPEED = 0.005  # m/s: the held object's speed below which it is at rest in the jaw
 # m: an object no farther than this from both fingers is pinched (the soft pads sink into it a
@@ -498,7 +509,8 @@ class PandaPrimitives:
 
     def place(self, x: float, y: float, yaw: float) -> MotionOutcome:
         """Carry the held object so the TCP comes down at (x, y) with jaw yaw `yaw` (the TCP's
-        own yaw, as `grasp_yaw` of the grasp outcome is), release just above the table, retreat."""
+        own yaw, as `grasp_yaw` of the grasp outcome is), release just above the table (an
+        object pivoted in the jaw is set down on it first), retreat."""
         out = MotionOutcome("PLACE", False, "", self.world.finger_width())
         if not self._still_holding(out):
             out.reason = out.reason or "nothing held"
@@ -523,7 +535,8 @@ class PandaPrimitives:
         # objects, episode 2, replayed at fd9b067).
         hang = self.cfg.approach_height + self.cfg.release_height - scene.table_clearance(
             np.r_[pre.q_arm, grip, grip])
-        if hang > PLACE_HANG_ALLOWANCE:
+        set_down = hang > PLACE_HANG_ALLOWANCE
+        if set_down:
             z += hang
             above = (x, y, z + self.cfg.approach_height)
             pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, grip, out)
@@ -569,11 +582,39 @@ class PandaPrimitives:
         out.executed = True
         self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
         self._let_swing_die(out)
+        if set_down:
+            self._set_down((x, y, z), self.grasp_tcp_height + self.cfg.release_height, yaw, down[-1], scene, grip, out)
         self._release(out, finger=opening)
         self._follow_waypoints(up, opening, out, fraction=0.3)
         self.go_observe(out)
         out.reason = "released"
         return self._finish(out)
+
+    def _set_down(self, start, floor: float, yaw: float, seed, scene, grip: float, out: MotionOutcome) -> None:
+        """Lower the TCP from `start` straight down to the height `floor`, stopping where it
+        stalls (SET_DOWN_STALL); a descent that cannot be planned is left out (the object is let
+        go from `start`, as before)."""
+        x, y, z = start
+        if z - floor < 0.005:
+            return
+        path = self._straight(scene, start, (x, y, floor), yaw, seed, grip, out)
+        if path is None:
+            return
+        trajectory = timed_polyline([self.world.arm_positions()] + list(path), SET_DOWN_FRACTION)
+        t0, track = self.world.context.get_time(), []
+
+        def stalled() -> bool:
+            t, h = self.world.context.get_time(), float(self.world.tcp_pose().translation()[2])
+            track.append((t, h))
+            while len(track) > 1 and track[1][0] <= t - SET_DOWN_WINDOW + 1e-9:
+                track.pop(0)
+            # Not while the move eases in from rest: once it is on its way down (a fifth of its
+            # time gone, or SET_DOWN_UNDER_WAY come down, whichever is first).
+            under_way = z - h > SET_DOWN_UNDER_WAY or t - t0 > 0.2 * trajectory.end_time()
+            return under_way and t - track[0][0] >= SET_DOWN_WINDOW - 1e-9 and track[0][1] - h < SET_DOWN_STALL
+
+        self._follow(trajectory, FINGERS_CLOSED, out, stop=stalled)
+        self._let_swing_die(out)
 
     def _place_refusal(self, scene, above, yaw, grip, out, unreachable: str) -> str:
         """Why no pre-place pose was found: a neighbour, if the pose is reachable without the

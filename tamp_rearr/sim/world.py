@@ -368,6 +368,11 @@ class World:
         if not hasattr(self, "_finger_bodies"):
             self._finger_bodies = {int(self.plant.GetBodyByName(n, self.panda).index())
                                    for n in ("panda_leftfinger", "panda_rightfinger")}
+            # The soft fingers (hydroelastic) touch objects through contact surfaces, not point
+            # pairs: their geometries, to find the finger side of each surface.
+            self._finger_geometries_ids = {
+                g for n in FINGER_BODIES
+                for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(n, self.panda))}
         results = self.plant.get_contact_results_output_port().Eval(self.plant_context)
         up = 0.0
         for i in range(results.num_point_pair_contacts()):
@@ -376,6 +381,14 @@ class World:
             if int(info.bodyB_index()) in self._finger_bodies:
                 up += f[2]
             elif int(info.bodyA_index()) in self._finger_bodies:
+                up -= f[2]
+        for i in range(results.num_hydroelastic_contacts()):
+            info = results.hydroelastic_contact_info(i)
+            surface = info.contact_surface()
+            f = info.F_Ac_W().translational()  # on the body of geometry M, in the world frame
+            if surface.id_M() in self._finger_geometries_ids:
+                up += f[2]
+            elif surface.id_N() in self._finger_geometries_ids:
                 up -= f[2]
         return float(up)
 
