@@ -32,7 +32,7 @@ OBJECT_AT, GOAL_AT = (0.47, -0.13), (0.44, 0.10)  # m, each trial jitters them b
 TOPPLED, KNOCKED_MOVE, KNOCKED_TILT = np.radians(45), 0.01, np.radians(10)
 
 
-def draw_trial(rng, world, name: str, models) -> dict:
+def draw_trial(rng, name: str, models) -> dict:
     """One trial's poses: the object, the goal spot and yaw, and the neighbours, each standing
     within NEIGHBOUR_GAP of the object's footprint at its goal, clear of it, of the object where
     it lies, and of each other."""
@@ -108,7 +108,7 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     for name in names:
         for trial in range(args.trials):
-            t = draw_trial(rng, world, name, models)
+            t = draw_trial(rng, name, models)
             world.reset()
             robot.held = None
             world.set_pose(name, t["object"])
