@@ -595,7 +595,7 @@ class PandaPrimitives:
         stalls (SET_DOWN_STALL); a descent that cannot be planned is left out (the object is let
         go from `start`, as before)."""
         x, y, z = start
-        if z - floor < 0.005:
+        if z - floor < SET_DOWN_UNDER_WAY:  # no way to go
             return
         path = self._straight(scene, start, (x, y, floor), yaw, seed, grip, out)
         if path is None:

@@ -366,13 +366,11 @@ class World:
         """Upward contact force (N) on the two fingers, as the arm's joint torque sensing would
         feel it: large when the fingertips land on top of something instead of beside it."""
         if not hasattr(self, "_finger_bodies"):
-            self._finger_bodies = {int(self.plant.GetBodyByName(n, self.panda).index())
-                                   for n in ("panda_leftfinger", "panda_rightfinger")}
+            self._finger_bodies = {int(self.plant.GetBodyByName(n, self.panda).index()) for n in FINGER_BODIES}
             # The soft fingers (hydroelastic) touch objects through contact surfaces, not point
-            # pairs: their geometries, to find the finger side of each surface.
-            self._finger_geometries_ids = {
-                g for n in FINGER_BODIES
-                for g in self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(n, self.panda))}
+            # pairs: their geometries tell the finger side of each surface.
+            self._finger_geometry_set = {g for finger in self._finger_geometries() for g in finger}
+        finger_geometries = self._finger_geometry_set
         results = self.plant.get_contact_results_output_port().Eval(self.plant_context)
         up = 0.0
         for i in range(results.num_point_pair_contacts()):
@@ -386,22 +384,26 @@ class World:
             info = results.hydroelastic_contact_info(i)
             surface = info.contact_surface()
             f = info.F_Ac_W().translational()  # on the body of geometry M, in the world frame
-            if surface.id_M() in self._finger_geometries_ids:
+            if surface.id_M() in finger_geometries:
                 up += f[2]
-            elif surface.id_N() in self._finger_geometries_ids:
+            elif surface.id_N() in finger_geometries:
                 up -= f[2]
         return float(up)
+
+    def _finger_geometries(self) -> list:
+        """Each finger's collision geometries (FINGER_BODIES' order), looked up once."""
+        if not hasattr(self, "_finger_geometry_ids"):
+            self._finger_geometry_ids = [
+                self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(n, self.panda)) for n in FINGER_BODIES]
+        return self._finger_geometry_ids
 
     def finger_gap(self, name: str) -> float:
         """How far (m) the object is from the farther of the two fingers: about zero or less
         while the jaw pinches it, more when only one finger touches it or neither does."""
-        if not hasattr(self, "_finger_geometries"):
-            self._finger_geometries = [self.plant.GetCollisionGeometriesForBody(self.plant.GetBodyByName(n, self.panda))
-                                       for n in FINGER_BODIES]
         query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         own = self.plant.GetCollisionGeometriesForBody(self.objects[name].body)
         gaps = []
-        for finger in self._finger_geometries:
+        for finger in self._finger_geometries():
             nearest = np.inf
             for f in finger:
                 for g in own:
