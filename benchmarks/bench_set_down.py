@@ -4,7 +4,7 @@ object clears the table (the placement before the set-down).
     python benchmarks/bench_set_down.py [--trials 5] [--objects banana,phillips_screwdriver,...]
 
 A long object whose middle the hand cannot reach between neighbours is taken by one of the
-heuristic's end grasps (`heuristic_actions._end_grasps`, the grasps the agent falls back on),
+heuristic's end grasps (`heuristic_actions.end_grasps`, the grasps the agent falls back on),
 and pivots in the jaw. Each trial draws (seeded) the object's pose, a goal spot with its yaw,
 and two neighbours standing beside the goal spot (a pudding box within 2 cm of the object's
 footprint there, a plum within 4 cm: an end-grasped banana fell onto its back across such a
@@ -60,23 +60,16 @@ def draw_trial(rng, name: str, models) -> dict:
 
 
 def end_grasp(world, name: str, grid):
-    """The object's first end grasp, as the agent's heuristic would propose it, from the
-    camera's heightmap."""
+    """The object's first end grasp, as the agent's heuristic lays it out from the camera's
+    heightmap (`heuristic_actions.end_grasps`)."""
     from tamp_rearr.perception.heightmap import make_heightmap
     from tamp_rearr.perception.segmentation import make_segmenter
-    from tamp_rearr.policy import heuristic_actions as H
+    from tamp_rearr.policy.heuristic_actions import end_grasps
 
     hm = make_heightmap(world.render(), grid)
     p = world.planar_pose(name)
     seg = min(make_segmenter("depth").segment(hm), key=lambda s: np.hypot(s.world_xy[0] - p.x, s.world_xy[1] - p.y))
-    rows, cols = np.nonzero(seg.mask)
-    xs, ys = grid.to_world(rows, cols)
-    cx, cy = float(xs.mean()), float(ys.mean())
-    pts = np.stack([xs - cx, ys - cy], axis=1)
-    major = np.array([np.cos(seg.angle), np.sin(seg.angle)])
-    span_major = float(np.ptp(pts @ major))
-    z = H.grasp_proposals(hm, seg)[0].z  # the height the heightmap gives its grasps
-    ends = H._end_grasps(hm, seg.mask, pts, (cx, cy), z, seg.angle, span_major, seg.mask)
+    ends = end_grasps(hm, seg)
     return ends[0] if ends else None
 
 

@@ -181,9 +181,10 @@ def _seen_cells(hm, mask):
     return hm.grid.to_world(*np.nonzero(seen))
 
 
-def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
-    """Top-down grasps of a segment, best first: those clear of neighbours and `fixtures`
-    (WorldConfig.fixtures_from_above) as the heightmap shows them ahead of the rest."""
+def _grasp_frame(hm, segment):
+    """What a segment's grasp proposals are laid out from: its top, the seen part's centre,
+    the seen cells about it, the jaw's angle across the object, the spans across and along
+    it, whether it is hollow, and the grasp height."""
     mask = segment.mask
     top = _top(hm, mask)
     xs, ys = _seen_cells(hm, mask)
@@ -197,10 +198,27 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
     minor = np.array([-major[1], major[0]])
     span_minor = float(np.ptp(pts @ minor)) + hm.grid.resolution
     span_major = float(np.ptp(pts @ major)) + hm.grid.resolution
-    out = []
     hollow = _is_hollow(hm, mask, top)
     z = max(MIN_Z, top - GRASP_DEPTH)
     z = max(z, dome_grasp_z(hm, mask, top, hollow) or z)
+    return top, (cx, cy), pts, float(angle), span_minor, span_major, hollow, z
+
+
+def end_grasps(hm, segment) -> list[Proposal]:
+    """The grasps nearer a long object's ends that `grasp_proposals` falls back on when every
+    grasp nearer its middle meets a neighbour, whether or not one does (for benchmarks of
+    what such grasps do)."""
+    _, centre, pts, angle, _, span_major, _, z = _grasp_frame(hm, segment)
+    return _end_grasps(hm, segment.mask, pts, centre, z, angle, span_major, _observed(hm, segment.mask))
+
+
+def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
+    """Top-down grasps of a segment, best first: those clear of neighbours and `fixtures`
+    (WorldConfig.fixtures_from_above) as the heightmap shows them ahead of the rest."""
+    mask = segment.mask
+    top, (cx, cy), pts, angle, span_minor, span_major, hollow, z = _grasp_frame(hm, segment)
+    major = np.array([np.cos(angle), np.sin(angle)])
+    out = []
 
     def span_across(a):  # the width the jaw closes on at jaw yaw a (closing along a - pi/2)
         return float(np.ptp(pts @ np.array([np.sin(a), -np.cos(a)]))) + hm.grid.resolution
