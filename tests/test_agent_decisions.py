@@ -758,6 +758,76 @@ def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
 
 
+class BlockedByATallNeighbourBeyondALowOne(StillImages):
+    """A non-target (a pudding box) between two goal objects at their goals: a low marker 3 mm
+    from it and a tall mustard bottle 1.8 cm from it. No grasp of it can be planned while the
+    bottle stands there, and the refusals name the bottle (the motion layer's `in_the_way`)."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.box = replace(_segment(grid, 0, 0.60, -0.16, (200.0, 120.0, 40.0)), max_height=0.05)
+        self.spots = {"marker": (0.60, -0.125), "bottle": (0.60, -0.21)}
+        self.heights = {"marker": 0.02, "bottle": 0.18}
+        self.where = dict(self.spots)
+        self.log, self.holding, self.gone, self.asides = [], None, False, []
+
+    @property
+    def budget_left(self):
+        return 40 - sum(1 for e in self.log if e[3])
+
+    def _seg(self, name, index, xy):
+        return replace(_segment(self.grid, index, *xy, (40.0, 40.0, 200.0)), max_height=self.heights[name])
+
+    def _home(self, name):
+        return np.hypot(*np.subtract(self.where[name], self.spots[name])) < 0.01
+
+    def execute(self, action, decision):
+        near = lambda xy: np.hypot(action.x - xy[0], action.y - xy[1]) < 0.015  # noqa: E731
+        executed, what = True, self.holding
+        if action.kind == "GRASP":
+            what = "box" if not self.gone and near(self.box.world_xy) else next(
+                (n for n, xy in self.where.items() if near(xy)), None)
+            if what == "box" and self._home("bottle"):
+                executed, decision = False, {**decision, "in_the_way": [list(self.spots["bottle"])]}
+            self.holding = what if executed else None
+        elif action.kind == "DISCARD":
+            self.gone, self.holding = True, None
+        elif action.kind == "PLACE" and self.holding in self.where:
+            if not near(self.spots[self.holding]):
+                self.asides.append(self.holding)
+            self.where[self.holding], self.holding = (action.x, action.y), None
+        self.log.append((action.kind, what, decision.get("why"), executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        segments = ([] if self.gone else [self.box]) + [self._seg("marker", 1, self.where["marker"]),
+                                                        self._seg("bottle", 2, self.where["bottle"])]
+        at_goal = {i for i, n in ((1, "marker"), (2, "bottle")) if self._home(n)}
+        scores = {s.index: 0.9 - 0.3 * s.index for s in segments if s.index not in at_goal}
+        goals = [self._seg("marker", 0, self.spots["marker"]), self._seg("bottle", 1, self.spots["bottle"])]
+        return NextObject(chosen=min(scores) if scores else None, mask=None, current_segments=segments,
+                          goal_segments=goals, goal_of={0: None, 1: 0, 2: 1}, at_goal=at_goal, scores=scores,
+                          heightmap="heightmap")
+
+
+def test_room_is_asked_of_the_neighbour_the_refused_grasps_would_meet_not_of_the_nearest(monkeypatch):
+    # Table 3, 10 objects, accessibility graph, episode 13 at e5dee1f: a pudding box's
+    # pre-grasps met a standing mustard bottle 6 cm away; room was asked of a low marker
+    # nearer to it, which did not help, until the step budget was spent.
+    agent, scene = agent_in(monkeypatch, BlockedByATallNeighbourBeyondALowOne, GraspThenPush(), "PLACE",
+                            place_xy=(0.60, -0.21))
+    goals = {1: scene.spots["marker"], 2: scene.spots["bottle"]}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index == 0 else "PLACE", *goals.get(seg.index, (0.6, -0.16)), 0.0, 0.9, 0.0, np.zeros(1),
+        np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "bottle"), ("PLACE", "bottle"), ("GRASP", "box"), ("DISCARD", "box"),
+                    ("GRASP", "bottle"), ("PLACE", "bottle")], scene.log
+    assert scene.asides == ["bottle"] and scene.gone and scene._home("bottle") and scene._home("marker")
+    assert agent.stop_reason.startswith("done")
+
+
 class LandsOffItsGoal(StillImages):
     """A target that lands `off` (3 cm) off its goal's centre however it is placed (a mug set
     down by its rim, its handle turned): more than the sequencing's at-goal tolerance, within

@@ -343,6 +343,29 @@ def test_planning_can_assume_an_object_elsewhere_or_gone_without_moving_anything
         assert robot.choose_grasp_yaw(*grasp)[0] is not None
 
 
+def test_a_grasp_refused_for_a_neighbour_in_the_hands_way_says_where_that_neighbour_is(cell):
+    # The policy asks the neighbour named here to make room, not merely the nearest one: a low
+    # screwdriver nearer to the brick than the standing sugar box that blocks the hand.
+    world, models, robot = cell
+    reset(world, robot, {"foam_brick": PlanarPose(0.50, 0.10, 0.0, 0.0)})
+    cand = grasp_candidates(models["foam_brick"], world.planar_pose("foam_brick"))[0]
+    jaw = np.array([-np.sin(cand.theta), np.cos(cand.theta)])  # the direction the jaw closes in
+    across = np.array([jaw[1], -jaw[0]])
+    box_xy = np.array([cand.x, cand.y]) + 0.08 * jaw
+    screwdriver_xy = np.array([cand.x, cand.y]) + 0.06 * across
+    reset(world, robot, {"foam_brick": PlanarPose(0.50, 0.10, 0.0, 0.0),
+                         "sugar_box": PlanarPose(*box_xy, 0.0, 0.0),
+                         "phillips_screwdriver": PlanarPose(*screwdriver_xy, 0.0, float(cand.theta) + np.pi / 2)})
+    out = robot.grasp(cand.x, cand.y, cand.z, cand.theta)
+    assert not out.executed and "no reachable grasp" in out.reason, out.reason
+    assert out.in_the_way, out.reason
+    nearest = np.array(out.in_the_way[0])
+    box = world.planar_pose("sugar_box")
+    assert np.hypot(nearest[0] - box.x, nearest[1] - box.y) < 0.02, out.in_the_way
+    assert all(np.linalg.norm(np.array(p) - screwdriver_xy) > 0.03 for p in out.in_the_way), out.in_the_way
+    brick = world.planar_pose("foam_brick")
+    assert (brick.x, brick.y) == pytest.approx((0.50, 0.10), abs=2e-3)  # nothing moved
+
 def test_push_moves_the_object_it_hits(cell):
     world, models, robot = cell
     reset(world, robot, {"tomato_soup_can": PlanarPose(0.50, 0.0, 0.0, 0.0)})

@@ -9,7 +9,7 @@ held object is filtered against the hand and fingers that hold it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,7 @@ class PlanningScene:
     held: str | None
     obstacles: tuple[str, ...]
     table: tuple = ()  # GeometryIds of the table top
+    obstacle_of: dict = field(default_factory=dict)  # GeometryId -> the name of the obstacle it belongs to
 
     def min_distance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the robot (with what it holds) and anything
@@ -55,6 +56,18 @@ class PlanningScene:
         rest = [self.plant.get_body(i).name() for i in self.plant.GetBodyIndices(self.panda)]
         rest = [name for name in rest if name not in FINGER_BODIES]  # the held object is on the hand
         return self._closest(q, self._robot_geometries(rest) | set(self.table), influence)
+
+    def obstacles_met(self, q: np.ndarray, within: float = 0.005) -> list[str]:
+        """The obstacles that the robot (with what it holds) comes within `within` (m) of at
+        configuration q, nearest first: what a refused pose would meet."""
+        self.plant.SetPositions(self.plant_context, q)
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        nearest = {}
+        for p in query.ComputeSignedDistancePairwiseClosestPoints(within):
+            name = self.obstacle_of.get(p.id_A) or self.obstacle_of.get(p.id_B)
+            if name is not None and p.distance < nearest.get(name, np.inf):
+                nearest[name] = p.distance
+        return sorted(nearest, key=nearest.get)
 
     def _robot_geometries(self, names) -> set:
         """The collision geometries of the robot bodies named."""
@@ -97,9 +110,10 @@ def build_planning_scene(config: WorldConfig, obstacles: list[tuple[ObjectModel,
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     _add_table_and_bin(plant, config)
     panda = add_panda(plant)
-    names = []
+    names, obstacle_of = [], {}
     for model, X_WO in obstacles:
-        _add_object_geometry(plant, model, plant.world_body(), X_WO, f"obstacle_{model.name}")
+        for g in _add_object_geometry(plant, model, plant.world_body(), X_WO, f"obstacle_{model.name}"):
+            obstacle_of[g] = model.name
         names.append(model.name)
     held_geometry = []
     if held is not None:
@@ -121,7 +135,7 @@ def build_planning_scene(config: WorldConfig, obstacles: list[tuple[ObjectModel,
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     return PlanningScene(diagram, plant, scene_graph, context, plant.GetMyMutableContextFromRoot(context),
-                         panda, held[0].name if held else None, tuple(names), table)
+                         panda, held[0].name if held else None, tuple(names), table, obstacle_of)
 
 
 # Collision shapes of each object model in its body frame, read from its SDF once: a planning

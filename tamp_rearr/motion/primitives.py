@@ -136,6 +136,10 @@ class MotionOutcome:
     # GRASP refused because objects rest on the one it would lift: where they are, (x, y) of
     # each one's outline centre, so the policy can take them off first.
     rests_on_it: list = field(default_factory=list)
+    # GRASP refused for want of clearance: (x, y) of the outline centre of each object that the
+    # hand or fingers would meet at the refused poses, nearest first, so the policy can ask
+    # that one (not merely the nearest) to make room.
+    in_the_way: list = field(default_factory=list)
 
 
 class PandaPrimitives:
@@ -409,28 +413,44 @@ class PandaPrimitives:
         return object_between_fingers(self.world, self.cfg.grasp_width_threshold)
 
     # -- grasp yaw ---------------------------------------------------------------------------
-    def choose_grasp_yaw(self, x, y, z, theta, then=None, quick: bool = False) -> tuple[float | None, str]:
+    def choose_grasp_yaw(self, x, y, z, theta, then=None, quick: bool = False,
+                         met: list | None = None) -> tuple[float | None, str]:
         """theta or theta + pi (the same parallel-jaw grasp), whichever keeps both the grasp and
         what follows reachable. `then`: None, ("bin",) or ("place", x, y, yaw) where yaw is the
         hand yaw at release for grasp yaw `theta`. `quick`: the pre-grasp and grasp poses
-        only, not the straight descent between them (a look-ahead's question)."""
+        only, not the straight descent between them (a look-ahead's question). `met`, if
+        given, is extended with the objects that a pre-grasp or grasp pose refused for want
+        of clearance would meet (where the same pose among no objects can be reached)."""
         scene = self._scene()
         # The fingers may touch the object they grasp, but the hand must clear its neighbours.
         around = self._scene(exclude=[self._object_at(x, y)])
         dummy = MotionOutcome("choose", False, "", 0.0)
         reasons = []
+
+        def against_neighbours(among, position, yaw, seed, clearance) -> bool:
+            """A pose refused in `among`: is it reachable among no objects, and if so what
+            would the robot meet there (added to `met`)?"""
+            bare = self._ik(self._bare_scene(), position, yaw, seed, clearance, FINGERS_OPEN, dummy)
+            if bare.success and met is not None:
+                q = np.r_[bare.q_arm, FINGERS_OPEN, FINGERS_OPEN]
+                met.extend(n for n in among.obstacles_met(q, clearance) if n not in met)
+            return bare.success
+
         for yaw in (theta, theta + np.pi):
             yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
-            pre = self._ik(scene, (x, y, z + self.cfg.approach_height), yaw, Q_READY, 0.005, FINGERS_OPEN, dummy)
+            above = (x, y, z + self.cfg.approach_height)
+            pre = self._ik(scene, above, yaw, Q_READY, 0.005, FINGERS_OPEN, dummy)
             if not pre.success:
+                if met is not None:
+                    against_neighbours(scene, above, yaw, Q_READY, 0.005)
                 reasons.append(f"yaw {yaw:.2f}: pre-grasp unreachable")
                 continue
             grasp = self._ik(around, (x, y, z), yaw, pre.q_arm, 0.002, FINGERS_OPEN, dummy)
             if not grasp.success:
                 # Which of the two, for whoever reads the log: the same IK among no objects.
-                bare = self._ik(self._bare_scene(), (x, y, z), yaw, pre.q_arm, 0.002, FINGERS_OPEN, dummy)
-                reasons.append(f"yaw {yaw:.2f}: grasp pose " + ("against a neighbour" if bare.success else
-                                                                "beyond the joint limits or against the table"))
+                reasons.append(f"yaw {yaw:.2f}: grasp pose " + (
+                    "against a neighbour" if against_neighbours(around, (x, y, z), yaw, pre.q_arm, 0.002)
+                    else "beyond the joint limits or against the table"))
                 continue
             if not quick and self._straight(scene, (x, y, z + self.cfg.approach_height), (x, y, z), yaw, pre.q_arm,
                                             FINGERS_OPEN, dummy) is None:
@@ -461,9 +481,11 @@ class PandaPrimitives:
         on_top = [] if disturb or target is None else self.world.resting_on(target)
         if on_top:
             return self._refused_for(on_top, target, "lifting", out)
-        yaw, why = self.choose_grasp_yaw(x, y, z, theta, then)
+        met = []
+        yaw, why = self.choose_grasp_yaw(x, y, z, theta, then, met=met)
         if yaw is None:
             out.reason = f"no reachable grasp: {why}"
+            out.in_the_way = [tuple(float(v) for v in self._outline_centre(n)) for n in met if n != target]
             return self._finish(out)
         scene = self._scene()
         above = (x, y, z + self.cfg.approach_height)

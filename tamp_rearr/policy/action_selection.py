@@ -58,6 +58,9 @@ class ObjectHistory:
     # start, the hand against a tall neighbour): not offered again until the scene changes.
     failed_pushes: list = field(default_factory=list)
     last_xy: tuple | None = None  # where the object was seen at the agent's last decision (world x, y)
+    # Where the objects are that the last refused grasps of it would have met, (x, y) of each
+    # one's outline centre as the motion layer names them (MotionOutcome.in_the_way).
+    in_the_way: list = field(default_factory=list)
 
 
 class HeuristicActions:

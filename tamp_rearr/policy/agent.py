@@ -388,7 +388,8 @@ class SelectiveRearrangementAgent:
             db84833)."""
             if give_way(key):
                 return True
-            return room_for is None and self._ask_for_room(key, seg, segments, keys, memory)
+            return room_for is None and self._ask_for_room(key, seg, segments, keys, memory,
+                                                           memory.history(key).in_the_way)
 
         seg = segments[index]
         base = {"policy": "agent", "chosen_segment": int(index), "sequenced": int(nxt.chosen),
@@ -530,6 +531,9 @@ class SelectiveRearrangementAgent:
                 history.grasp_failures += 1
             else:
                 history.plan_failures += 1
+                named = [tuple(p) for p in record.decision.get("in_the_way", ())]
+                if named:  # this decision's, nearest first, before the last decision's
+                    history.in_the_way = named + [p for p in history.in_the_way if p not in named]
             history.failed_grasps.append((grasp.x, grasp.y, why.get("q", {}).get("rotation")))
             if record.executed or env.budget_left <= 0:
                 return None  # the hand went down and came back empty: look again
@@ -545,11 +549,12 @@ class SelectiveRearrangementAgent:
             grasp = action
             place = place_for(seg_index, seg, grasp)
         else:
-            if room_for is None and self._ask_for_room(key, seg, segments, keys, memory):
+            if room_for is None and self._ask_for_room(key, seg, segments, keys, memory, history.in_the_way):
                 return None
             give_way(key)
             return None
         history.grasp_failures = history.plan_failures = 0
+        history.in_the_way.clear()
         memory.whereabouts.pop(goal, None)  # in the hand now, not where it was
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
         actions = [self._concrete(kind, then, grasp, grasp_yaw) for kind, then in plan]
@@ -603,6 +608,7 @@ class SelectiveRearrangementAgent:
         if record.success:
             history.grasp_failures = history.plan_failures = 0  # it moved: grasps get a fresh chance
             history.failed_grasps.clear()
+            history.in_the_way.clear()
         return None
 
     def _handle_held(self, env, held: HeldPlan | None, memory: AgentMemory):
@@ -839,17 +845,23 @@ class SelectiveRearrangementAgent:
             return i != own and memory.lift_off_asks.get((key, keys[i]), 0) < MAX_LIFT_OFF_ASKS and \
                 memory.attempts.get(keys[i], 0) < MAX_ATTEMPTS_PER_OBJECT
 
+        return self._segment_at(points, segments, may_go_first)
+
+    def _segment_at(self, points, segments, may, reach: float = ON_TOP_REACH) -> int | None:
+        """The segment of the object the motion layer names by a point ((x, y) of its outline
+        centre; `points` in its order of preference): the one under the point, else the nearest
+        within `reach` (a banana's centre lies off its outline); only segments `may(i)` allows."""
         for x, y in points:
             row, col = (int(v) for v in self.grid.to_cell(x, y))
             under = [i for i, s in segments.items() if self.grid.inside(row, col) and s.mask[row, col]]
             if under:
-                if may_go_first(under[0]):
+                if may(under[0]):
                     return under[0]
                 continue
-            best, nearest = None, ON_TOP_REACH
+            best, nearest = None, reach
             for i, s in segments.items():
                 rows, cols = np.nonzero(s.mask)
-                if not may_go_first(i) or not len(rows):
+                if not may(i) or not len(rows):
                     continue
                 cx, cy = self.grid.to_world(rows, cols)
                 d = float(np.min(np.hypot(cx - x, cy - y)))
@@ -859,17 +871,24 @@ class SelectiveRearrangementAgent:
                 return best
         return None
 
-    def _ask_for_room(self, key, seg, segments, keys, memory) -> bool:
+    def _ask_for_room(self, key, seg, segments, keys, memory, named=()) -> bool:
         """After MAKE_ROOM_AFTER_ROUNDS decisions in a row in which no grasp of `seg` could be
-        planned, ask for its nearest neighbour in the way (tall enough for the hand's body, or
-        within ROOM_REACH) to be moved aside (at the next decision)."""
+        planned, ask for a neighbour in the way to be moved aside (at the next decision): the
+        one the refused grasps would have met (`named`: points from their `in_the_way`), else
+        the nearest tall enough for the hand's body or within ROOM_REACH."""
         rounds, moved = memory.blocked_rounds.get(key, (0, None))
         rounds = rounds + 1 if moved == self._moved.get(key, 0) else 1
         memory.blocked_rounds[key] = (rounds, self._moved.get(key, 0))
         if rounds < MAKE_ROOM_AFTER_ROUNDS:
             return False
-        neighbour = self._neighbour_in_the_way(key, seg.mask, seg.max_height, seg.index, segments, keys, memory,
-                                               near=ROOM_REACH)
+        # Named first: in Table 3 (10 objects, accessibility graph, episode 13 at e5dee1f) a
+        # pudding box's pre-grasps met a mustard bottle 6 cm away, and room was asked of a low
+        # marker nearer to it, twice, until the step budget was spent.
+        neighbour = self._segment_at(named, segments, lambda i: i != seg.index and self._may_make_room(
+            keys.get(i), key, memory))
+        if neighbour is None:
+            neighbour = self._neighbour_in_the_way(key, seg.mask, seg.max_height, seg.index, segments, keys, memory,
+                                                   near=ROOM_REACH)
         if neighbour is None:
             return False
         self._make_room(keys[neighbour], key, seg.world_xy, memory)
@@ -898,22 +917,26 @@ class SelectiveRearrangementAgent:
         memory.make_room[neighbour] = (key, tuple(float(v) for v in xy), why)
         memory.room_asked.setdefault(key, set()).add(neighbour)
 
+    @staticmethod
+    def _may_make_room(k, key, memory) -> bool:
+        """May the object keyed `k` be asked to make room for `key`? Not one already moved aside
+        for something, out of attempts, asked to make room for this object before, or one this
+        object made room for."""
+        return not (k in memory.aside_for or memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or
+                    k in memory.room_asked.get(key, ()) or key in memory.room_asked.get(k, ()))
+
     def _neighbour_in_the_way(self, key, mask, height, own, segments, keys, memory, near=0.0) -> int | None:
         """The nearest segment (other than `own`, the object's) whose outline comes within
         MAKE_ROOM_REACH of `mask` and that stands tall enough to meet the hand's body over an
         object `height` tall held or grasped there, or comes within `near` of it at any height;
-        not one already moved aside for something, out of attempts, asked to make room for this
-        object before, or one this object made room for."""
+        one that `_may_make_room`."""
         from scipy.ndimage import distance_transform_edt
 
         reach = distance_transform_edt(~mask) * self.grid.resolution
         tall = height / 2 + HAND_BODY_ABOVE_TCP
         best, nearest = None, np.inf
         for i, s in segments.items():
-            k = keys.get(i)
-            if i == own or not s.mask.any() or k in memory.aside_for or \
-                    memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or \
-                    k in memory.room_asked.get(key, ()) or key in memory.room_asked.get(k, ()):
+            if i == own or not s.mask.any() or not self._may_make_room(keys.get(i), key, memory):
                 continue
             d = float(reach[s.mask].min())
             if d < nearest and ((s.max_height >= tall and d <= MAKE_ROOM_REACH) or d <= near):

@@ -190,6 +190,8 @@ class SimEnv:
             record.decision.setdefault("grasp_yaw", out.grasp_yaw)
         if out.rests_on_it:
             record.decision["rests_on_it"] = [list(p) for p in out.rests_on_it]
+        if out.in_the_way:
+            record.decision["in_the_way"] = [list(p) for p in out.in_the_way]
         self.log.append(record)
         self.last_trajectories = list(out.trajectories)
         if self.on_step is not None:
