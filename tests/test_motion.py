@@ -652,6 +652,35 @@ def test_a_banana_held_by_its_end_is_set_down_at_its_goal_not_dropped_onto_its_b
     assert tilt > 90, tilt
 
 
+@pytest.fixture(scope="module")
+def mug_cell():
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("mug", "foam_brick", "rubiks_cube", "cup_a", "cup_d")}
+    world = World(WORLD, list(models.values()))
+    return world, PandaPrimitives(world, models, WORLD, MotionConfig())
+
+
+def test_a_placement_that_would_set_the_held_mug_on_a_neighbours_edge_is_refused(mug_cell):
+    # Table 3, 10 objects, position graph, episode 15 (steps 28-31): a mug held by its rim,
+    # placed where the planning scene had it 1 mm into a foam brick's edge (the 2 mm the table
+    # is allowed), came down on the brick's top, turned in the jaw and toppled. That placement
+    # is refused now; the agent's turned one, clear of the brick, sets the mug down standing.
+    world, robot = mug_cell
+    reset(world, robot, {"mug": PlanarPose(0.4518, -0.0899, 0.0, -2.015),
+                         "foam_brick": PlanarPose(0.548, 0.207, 0.0, -0.9538),
+                         "rubiks_cube": PlanarPose(0.4446, 0.2078, 0.0, 0.6244),
+                         "cup_a": PlanarPose(0.6457, 0.04, 0.0, -2.2381), "cup_d": PlanarPose(0.6465, 0.206, 0.0, 2.1123)})
+    out = robot.grasp(0.417, -0.0937, 0.070, 4.7124)
+    assert out.held == "mug", out.reason
+    out = robot.place(0.534, 0.104, 0.3927)
+    assert not out.executed and "neighbour is in the way" in out.reason, out.reason
+    assert robot.held == "mug"
+    out = robot.place(0.5447, 0.1069, 0.7418)
+    assert out.executed, out.reason
+    world.advance(0.5)
+    assert robot.held is None and np.degrees(world.tilt("mug")) < 10
+    assert np.degrees(world.tilt("foam_brick")) < 5
+
 def test_a_grasp_whose_fingertips_land_on_top_of_the_object_stops_its_descent(cell):
     # The jaw turned to close along a standing sugar box's 17.6 cm length (it opens 8 cm): the
     # fingertips come down on the box's top. The soft fingers touch objects through contact

@@ -31,6 +31,7 @@ class PlanningScene:
     obstacles: tuple[str, ...]
     table: tuple = ()  # GeometryIds of the table top
     obstacle_of: dict = field(default_factory=dict)  # GeometryId -> the name of the obstacle it belongs to
+    held_geometries: tuple = ()  # GeometryIds of the held object (fixed to the hand)
 
     def min_distance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the robot (with what it holds) and anything
@@ -46,6 +47,18 @@ class PlanningScene:
         """Like min_distance, leaving out the table: what a placement's robot and held object
         come to near the neighbours (the held object is meant to end on the table)."""
         return self._closest(q, set(self.table), influence)
+
+    def held_clearance(self, q: np.ndarray, influence: float = 0.05) -> float:
+        """Smallest signed distance (m) between the held object and anything but the table at
+        configuration q (`influence` when nothing is held or nothing comes nearer)."""
+        if not self.held_geometries:
+            return influence
+        self.plant.SetPositions(self.plant_context, q)
+        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        held, table = set(self.held_geometries), set(self.table)
+        return float(min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(influence)
+                          if (p.id_A in held or p.id_B in held) and p.id_A not in table and p.id_B not in table),
+                         default=influence))
 
     def finger_clearance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the two fingers and anything but the table and
@@ -135,7 +148,8 @@ def build_planning_scene(config: WorldConfig, obstacles: list[tuple[ObjectModel,
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     return PlanningScene(diagram, plant, scene_graph, context, plant.GetMyMutableContextFromRoot(context),
-                         panda, held[0].name if held else None, tuple(names), table, obstacle_of)
+                         panda, held[0].name if held else None, tuple(names), table, obstacle_of,
+                         tuple(held_geometry))
 
 
 # Collision shapes of each object model in its body frame, read from its SDF once: a planning

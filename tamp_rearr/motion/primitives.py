@@ -38,6 +38,13 @@ FINGERS_CLOSED = 0.0
 # more means IK jumped to another branch of the arm.
 MAX_WAYPOINT_JUMP = 0.5
 PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a neighbour
+# m the held object must keep from the neighbours at the release pose (the hand and the
+# fingers, whose pose is known, may come to 2 mm into them, as the held object may into the
+# table). The held object hangs as it did when the planning scene was built, give or take its
+# slipping and turning in the jaw since: planned 1 mm into a foam brick's edge, a rim-held mug
+# (slid 3 mm and turned 2 degrees by then) came down on the brick's top, turned 26 degrees in
+# the jaw and toppled (Table 3, 10 objects, position graph, episode 15 at e5dee1f).
+PLACE_HELD_CLEARANCE = 0.003
 # m an object may hang lower in the hand than at its pick-up before the release point rises by
 # the whole of it at once (less is left to the descent's centimetre steps).
 PLACE_HANG_ALLOWANCE = 0.03
@@ -579,10 +586,11 @@ class PandaPrimitives:
             if down is None:
                 break
             q = np.r_[down[-1], grip, grip]
-            if scene.min_distance(q) > -0.002:
+            held_clear = scene.held_clearance(q) > PLACE_HELD_CLEARANCE
+            if held_clear and scene.min_distance(q) > -0.002:
                 z, cleared = z + lift, True
                 break
-            if lift >= PLACE_NEIGHBOUR_LIFT and scene.clearance_off_table(q) < -0.002:
+            if lift >= PLACE_NEIGHBOUR_LIFT and (not held_clear or scene.clearance_off_table(q) < -0.002):
                 break
         if down is None:
             out.reason = "place pose beyond the joint limits"
