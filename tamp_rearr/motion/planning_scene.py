@@ -53,10 +53,8 @@ class PlanningScene:
         configuration q (`influence` when nothing is held or nothing comes nearer)."""
         if not self.held_geometries:
             return influence
-        self.plant.SetPositions(self.plant_context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         held, table = set(self.held_geometries), set(self.table)
-        return float(min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(influence)
+        return float(min((p.distance for p in self._pairs(q, influence)
                           if (p.id_A in held or p.id_B in held) and p.id_A not in table and p.id_B not in table),
                          default=influence))
 
@@ -73,10 +71,8 @@ class PlanningScene:
     def obstacles_met(self, q: np.ndarray, within: float = 0.005) -> list[str]:
         """The obstacles that the robot (with what it holds) comes within `within` (m) of at
         configuration q, nearest first: what a refused pose would meet."""
-        self.plant.SetPositions(self.plant_context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         nearest = {}
-        for p in query.ComputeSignedDistancePairwiseClosestPoints(within):
+        for p in self._pairs(q, within):
             name = self.obstacle_of.get(p.id_A) or self.obstacle_of.get(p.id_B)
             if name is not None and p.distance < nearest.get(name, np.inf):
                 nearest[name] = p.distance
@@ -90,19 +86,21 @@ class PlanningScene:
     def table_clearance(self, q: np.ndarray, influence: float = 0.3) -> float:
         """Smallest signed distance (m) between the table top and the robot with what it holds
         (`influence` where nothing comes nearer)."""
-        self.plant.SetPositions(self.plant_context, q)
-        query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         table = set(self.table)
-        return float(min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(influence)
+        return float(min((p.distance for p in self._pairs(q, influence)
                           if p.id_A in table or p.id_B in table), default=influence))
 
     def _closest(self, q: np.ndarray, left_out: set, influence: float) -> float:
         """Smallest signed distance over the pairs with no geometry in `left_out`."""
+        return float(min((p.distance for p in self._pairs(q, influence)
+                          if p.id_A not in left_out and p.id_B not in left_out), default=influence))
+
+    def _pairs(self, q: np.ndarray, influence: float) -> list:
+        """The signed-distance pairs (robot or held object against the rest; the collision
+        filters leave out the others) closer than `influence` at configuration q."""
         self.plant.SetPositions(self.plant_context, q)
         query = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(influence)
-        return float(min((p.distance for p in pairs if p.id_A not in left_out and p.id_B not in left_out),
-                         default=influence))
+        return query.ComputeSignedDistancePairwiseClosestPoints(influence)
 
     def tcp_pose(self, q: np.ndarray):
         self.plant.SetPositions(self.plant_context, q)
