@@ -43,20 +43,22 @@ class PlanningScene:
         `skip` (the fingers of a push, which are meant to touch)."""
         return self._closest(q, self._robot_geometries(skip), influence)
 
-    def clearance_off_table(self, q: np.ndarray, influence: float = 0.05) -> float:
-        """Like min_distance, leaving out the table: what a placement's robot and held object
-        come to near the neighbours (the held object is meant to end on the table)."""
-        return self._closest(q, set(self.table), influence)
-
-    def held_clearance(self, q: np.ndarray, influence: float = 0.05) -> float:
-        """Smallest signed distance (m) between the held object and anything but the table at
-        configuration q (`influence` when nothing is held or nothing comes nearer)."""
-        if not self.held_geometries:
-            return influence
-        held, table = set(self.held_geometries), set(self.table)
-        return float(min((p.distance for p in self._pairs(q, influence)
-                          if (p.id_A in held or p.id_B in held) and p.id_A not in table and p.id_B not in table),
-                         default=influence))
+    def release_clearances(self, q: np.ndarray, influence: float = 0.05) -> tuple[float, float, float]:
+        """What a placement's release pose comes to, from one distance query at configuration q
+        (each figure `influence` where nothing comes nearer): the smallest signed distance (m)
+        between the robot with what it holds and anything; the same leaving out the table
+        (the neighbours; the held object is meant to end on the table); and between the held
+        object alone and anything but the table."""
+        table, held = set(self.table), set(self.held_geometries)
+        everything = off_table = held_only = influence
+        for p in self._pairs(q, influence):
+            everything = min(everything, p.distance)
+            if p.id_A in table or p.id_B in table:
+                continue
+            off_table = min(off_table, p.distance)
+            if p.id_A in held or p.id_B in held:
+                held_only = min(held_only, p.distance)
+        return float(everything), float(off_table), float(held_only)
 
     def finger_clearance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the two fingers and anything but the table and

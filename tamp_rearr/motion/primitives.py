@@ -459,8 +459,7 @@ class PandaPrimitives:
                     "against a neighbour" if against_neighbours(around, (x, y, z), yaw, pre.q_arm, 0.002)
                     else "beyond the joint limits or against the table"))
                 continue
-            if not quick and self._straight(scene, (x, y, z + self.cfg.approach_height), (x, y, z), yaw, pre.q_arm,
-                                            FINGERS_OPEN, dummy) is None:
+            if not quick and self._straight(scene, above, (x, y, z), yaw, pre.q_arm, FINGERS_OPEN, dummy) is None:
                 reasons.append(f"yaw {yaw:.2f}: no straight descent (the arm would change its IK branch)")
                 continue
             if then is not None and then[0] == "place":
@@ -585,12 +584,12 @@ class PandaPrimitives:
             down = self._straight(scene, above, (x, y, z + lift), yaw, pre.q_arm, grip, out)
             if down is None:
                 break
-            q = np.r_[down[-1], grip, grip]
-            held_clear = scene.held_clearance(q) > PLACE_HELD_CLEARANCE
-            if held_clear and scene.min_distance(q) > -0.002:
+            everything, neighbours, held = scene.release_clearances(np.r_[down[-1], grip, grip])
+            held_clear = held > PLACE_HELD_CLEARANCE
+            if held_clear and everything > -0.002:
                 z, cleared = z + lift, True
                 break
-            if lift >= PLACE_NEIGHBOUR_LIFT and (not held_clear or scene.clearance_off_table(q) < -0.002):
+            if lift >= PLACE_NEIGHBOUR_LIFT and (not held_clear or neighbours < -0.002):
                 break
         if down is None:
             out.reason = "place pose beyond the joint limits"
