@@ -14,7 +14,8 @@ the selector's time per decision.
     python benchmarks/bench_qnet.py --agreement 40                  # hand vs arm, same actions
 
 `--records DIR` keeps each finished episode as DIR/<robot>_<selector>_<objects>_seed<seed>/
-episode_NNNN.json: a rerun skips those and prints the table over all of them, so a run of many
+episode_NNNN.json, with its step log beside it (episode_NNNN.steps.jsonl.gz, to read a miss
+by): a rerun skips those and prints the table over all of them, so a run of many
 hours can stop and go on (`--report` prints the table from the records alone). `--weights`
 takes the Q-network from another file than models/qnet.pt; each record names the weights'
 digest, and records of other weights are refused.
@@ -184,11 +185,24 @@ def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, don
                "code_version": code_version()}
         done[index] = row
         if folder is not None:  # written whole, then renamed: a killed run leaves no half record
+            write_step_log(folder / f"episode_{index:04d}.steps.jsonl.gz", log)
             tmp = folder / f"episode_{index:04d}.tmp"
             tmp.write_text(json.dumps(row))
             tmp.replace(folder / f"episode_{index:04d}.json")
         print(json.dumps({"robot": robot, "selector": selector, **{k: v for k, v in row.items() if k != "decision_s"}}),
               flush=True)
+
+
+def write_step_log(path: Path, log) -> None:
+    """The episode's decisions and outcomes (StepRecord lines, compressed), to read a miss by;
+    written before the record that marks the episode done."""
+    import gzip
+
+    tmp = path.with_suffix(".tmp")
+    with gzip.open(tmp, "wt") as f:
+        for step in log:
+            f.write(json.dumps(step.to_json()) + "\n")
+    tmp.replace(path)
 
 
 def summarise(robot: str, selector: str, n: int, rows: list[dict]) -> dict:

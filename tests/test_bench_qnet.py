@@ -45,3 +45,21 @@ def test_records_of_other_weights_are_refused_naming_the_file(bench, tmp_path):
     record(folder, 0, "0123456789ab")
     with pytest.raises(SystemExit, match=r"episode_0000\.json.*0123456789ab"):
         bench.run_cell("panda", "qnet", 5, 1, 11, 0, records=tmp_path, weights=weights, report_only=True)
+
+
+def test_each_recorded_episode_keeps_its_step_log_to_read_a_miss_by(bench, tmp_path):
+    import gzip
+
+    from tamp_rearr.sim.env import StepRecord
+
+    log = [StepRecord(0, {"kind": "GRASP"}, True, False, "jaw closed on nothing", 0.0),
+           StepRecord(1, {"kind": "PUSH"}, True, True, "", 0.0, decision={"chosen_segment": 3})]
+    path = tmp_path / "episode_0004.steps.jsonl.gz"
+    bench.write_step_log(path, log)
+    with gzip.open(path, "rt") as f:
+        lines = [json.loads(line) for line in f]
+    assert [line["action"]["kind"] for line in lines] == ["GRASP", "PUSH"]
+    assert lines[0]["reason"] == "jaw closed on nothing" and lines[1]["decision"]["chosen_segment"] == 3
+    assert not list(tmp_path.glob("*.tmp"))
+    # The step log is not a record: the report still counts episode_NNNN.json files only.
+    assert bench.read_records(tmp_path, None) == {}
