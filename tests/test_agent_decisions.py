@@ -403,7 +403,7 @@ def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_f
     from tamp_rearr.policy.agent import AgentMemory
 
     agent, scene = scripted_agent(monkeypatch, "BUFFER")
-    agent.trace, agent._moved, agent._sites = [], {}, []
+    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
     memory = AgentMemory()
     occupant_key = agent._key(scene.occupant, None)
     memory.buffered.add("goal:0")
@@ -453,7 +453,7 @@ def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
         goal_segments=[scene.goal], goal_of={0: 0, 1: None, 2: 1}, scores={0: 0.9, 1: 0.5},
         heightmap="heightmap", at_goal={2}))
     monkeypatch.setattr(agent_module, "next_object", scene.next_object)
-    agent.trace, agent._moved, agent._sites = [], {}, []
+    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
     from tamp_rearr.policy.agent import AgentMemory
 
     agent._act(scene, "current image", scene.next_object(), AgentMemory())
@@ -987,7 +987,7 @@ def test_pushes_keep_out_of_goal_objects_near_their_goal_as_out_of_those_at_it(m
     nxt = NextObject(chosen=0, mask=scene.target.mask, current_segments=[scene.target, scene.occupant, near, far],
                      goal_segments=goals, goal_of={0: 0, 1: None, 2: 1, 3: 2}, scores={0: 0.9, 1: 0.5},
                      heightmap="heightmap")
-    agent.trace, agent._moved, agent._sites = [], {}, []
+    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
     from tamp_rearr.policy.agent import AgentMemory
 
     agent._act(scene, "current image", nxt, AgentMemory())
@@ -1491,3 +1491,59 @@ def test_an_object_resting_on_one_the_agent_would_push_is_taken_off_it_first(mon
     assert scene.log[:4] == [("PUSH", "screwdriver", False, False), ("GRASP", "box", True, False),
                              ("DISCARD", "box", True, False), ("PUSH", "screwdriver", True, False)], scene.log
     assert agent.trace[1].record.decision["why"].startswith("take it off")
+
+
+class BoxAtTheEdge(StillImages):
+    """A non-target that no grasp holds where it stands: the selector's best push (along +x)
+    runs into the table's edge and changes nothing; the push along +y moves it clear, and
+    then a grasp lifts it."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.box = _segment(grid, 0, 0.60, 0.0, (200.0, 120.0, 40.0))
+        self.log, self.holding, self.moved, self.gone = [], False, False, False
+
+    @property
+    def budget_left(self):
+        return 30 - sum(1 for e in self.log if e[2])
+
+    def execute(self, action, decision):
+        success = True
+        if action.kind == "PUSH":
+            success = abs(np.sin(action.theta)) > 0.5  # along +x it meets the edge: nothing moves
+            self.moved |= success
+        elif action.kind == "GRASP":
+            success = self.holding = self.moved
+        elif action.kind == "DISCARD":
+            self.holding, self.gone = False, True
+        self.log.append((action.kind, round(float(action.theta), 2) if action.kind == "PUSH" else None, True, success))
+        return SimpleNamespace(executed=True, success=success, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        seg = replace(self.box, world_xy=(0.60, 0.10)) if self.moved else self.box
+        return NextObject(chosen=None if self.gone else 0, mask=seg.mask, current_segments=[] if self.gone else [seg],
+                          goal_segments=[], goal_of={}, scores={} if self.gone else {0: 0.9}, heightmap="heightmap")
+
+
+class BestPushNotFailedYet:
+    """Like the Q-map selector: grasps only a box that has moved, else the best push (+x, then
+    +y) not among the object's failed pushes."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        x, y = seg.world_xy
+        if y > 0.05 and force != "PUSH":
+            return Proposal("GRASP", x, y, 0.03, 0.0, "scripted"), {"proposal": "GRASP"}
+        for theta in (0.0, np.pi / 2):
+            if (x, y, theta) not in history.failed_pushes:
+                return Proposal("PUSH", x, y, 0.0, theta, "scripted"), {"proposal": "PUSH"}
+        return None, {"proposal": "nothing to push"}
+
+
+def test_a_push_that_changed_nothing_is_not_made_again_on_the_same_scene(monkeypatch):
+    agent, scene = agent_in(monkeypatch, BoxAtTheEdge, BestPushNotFailedYet(), "BIN", place_xy=(0.0, 0.0))
+    agent.run(scene)
+    assert [e[:2] for e in scene.log] == [("PUSH", 0.0), ("PUSH", 1.57), ("GRASP", None), ("DISCARD", None)], \
+        scene.log
+    assert agent.stop_reason.startswith("done"), agent.stop_reason

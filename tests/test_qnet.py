@@ -194,7 +194,8 @@ def test_the_q_map_selector_grasps_a_round_fruit_above_its_middle_as_the_heurist
 def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neighbour_too():
     # The heuristic's rule (16-20 selective episode 7 at db84833: a grasp across one screwdriver
     # lifted the other, lying beside it in the open jaw), for the Q-maps: the best grasp closes
-    # across the tool and would catch the shaft lying along it; the next, turned a quarter, does not.
+    # across the tool's middle and would catch the shaft lying along it there; the next, across
+    # the tool beyond the shaft's end, does not.
     from types import SimpleNamespace
 
     from tamp_rearr.config import WorldConfig
@@ -205,12 +206,12 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neigh
     fine = HeightmapGrid.for_world(WorldConfig())
     gx, gy = fine.to_world(*np.indices(fine.shape))
     tool = (np.abs(gx - 0.5) <= 0.10) & (np.abs(gy) <= 0.015)
-    shaft = (np.abs(gx - 0.5) <= 0.10) & (np.abs(gy - 0.027) <= 0.006)
+    shaft = (np.abs(gx - 0.48) <= 0.05) & (np.abs(gy - 0.027) <= 0.006)
     h, w = GRID.shape
-    across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (across the tool), along x
+    across = 0  # jaw closing along y, across the tool
     grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
-    r, c = GRID.to_cell(0.5, 0.0)
-    grasp[across, r, c], grasp[along, r, c] = 3.0, 2.0
+    middle, beyond = GRID.to_cell(0.5, 0.0), GRID.to_cell(0.57, 0.0)
+    grasp[(across, *middle)], grasp[(across, *beyond)] = 3.0, 2.0
 
     def chosen(neighbour):
         height = np.where(tool, 0.027, np.where(shaft & neighbour, 0.015, 0.0)).astype(np.float32)
@@ -220,10 +221,45 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neigh
                            np.zeros((h, w), np.int32))
         selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
         action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=tool), ObjectHistory())
+        return action.kind, why["q"]["rotation"], tuple(why["q"]["cell"])
+
+    assert chosen(False) == ("GRASP", across, tuple(middle))
+    assert chosen(True) == ("GRASP", across, tuple(beyond))
+
+
+def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_objects_top():
+    # Full-arm benchmark, 10 objects, episode 0 with the shipped weights (534ed6c): 14 of 21
+    # grasps went down with the jaw across a box's long side, wider than the open jaw, and
+    # stopped with the fingertips on its top. The heuristic never proposes such a grasp
+    # (`fingers_land_on`); the Q-maps' best one gives way to the next best that straddles it.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.5) <= 0.05) & (np.abs(gy) <= 0.025)  # 10 cm along x, 5 cm along y, 6 cm tall
+    height = np.where(box, 0.06, 0.0).astype(np.float32)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    h, w = GRID.shape
+    coarse = downsample_mask(box, 2, GRID.shape)
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, 0.06, 0.0).astype(np.float32),
+                       np.zeros((h, w), np.int32))
+    across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (over the 5 cm side), along x (the 10 cm side)
+    r, c = GRID.to_cell(0.5, 0.0)
+
+    def chosen(q_along, q_across):
+        grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
+        grasp[along, r, c], grasp[across, r, c] = q_along, q_across
+        selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
+        action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), ObjectHistory())
         return action.kind, why["q"]["rotation"]
 
-    assert chosen(False) == ("GRASP", across)
-    assert chosen(True) == ("GRASP", along)
+    assert chosen(2.0, 3.0) == ("GRASP", across)
+    assert chosen(3.0, 2.0) == ("GRASP", across), "the grasp across the long side lands on the box"
 
 
 def test_no_push_carries_an_object_out_of_the_workspace():

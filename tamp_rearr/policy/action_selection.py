@@ -8,9 +8,11 @@ Two selectors with one interface (`perception.actions` in a scenario):
   highest Q over both; no push whose stroke would carry an object out of the workspace.
   Grasps that already failed on this object, and pushes that could not be planned in the
   scene as it is, are masked out around their cell (2 cm) and rotation (+-1), so a repeated
-  observation does not repeat a failed action. A grasp whose pads would close on a neighbour
-  too (`heuristic_actions.closes_on_another`), or a push whose hand, above the fingers, would
-  sweep a neighbour (the motion planner refuses those), gives way to the next best.
+  observation does not repeat a failed action. A grasp whose open fingers would come down on
+  the object's own top (`heuristic_actions.fingers_land_on`: the fingertips land on it and the
+  descent stops) or whose pads would close on a neighbour too (`closes_on_another`), or a push
+  whose hand, above the fingers, would sweep a neighbour (the motion planner refuses those),
+  gives way to the next best.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.
@@ -27,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
-from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, grasp_proposals,
-                                                 push_proposals, q_grasp_z)
+from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, fingers_land_on,
+                                                 grasp_proposals, push_proposals, q_grasp_z)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -165,9 +167,10 @@ class QMapActions:
             ok[k] &= ~near
 
     def _first_clear(self, hm, net_hm, seg, g, p):
-        """The highest-Q action of the masked maps `g`, `p` (changed in place) whose grasp would
-        not close on a neighbour too and whose push's hand would not sweep one (the
-        heuristic's rules); after MAX_REJECTIONS, the best push left. None: nothing left."""
+        """The highest-Q action of the masked maps `g`, `p` (changed in place) whose grasp's
+        open fingers would not come down on the object's own top, nor its pads close on a
+        neighbour too, and whose push's hand would not sweep a neighbour (the heuristic's
+        rules); after MAX_REJECTIONS, the best push left. None: nothing left."""
         from scipy.ndimage import label
 
         from tamp_rearr.policy.heuristic_actions import MIN_NEIGHBOUR_HEIGHT, _push_hand_sweeps
@@ -182,7 +185,8 @@ class QMapActions:
             if choice.kind == "GRASP":
                 # Above a fruit's middle, low enough for the pads to reach a shaft (as in training).
                 choice.z = q_grasp_z(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, ""))
-                if not closes_on_another(hm, others, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")):
+                grasp = Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")
+                if not fingers_land_on(hm, seg.mask, grasp) and not closes_on_another(hm, others, grasp):
                     return choice
                 maps = g
             else:

@@ -272,11 +272,12 @@ class SelectiveRearrangementAgent:
         self._goal_spots: dict = {}  # goal index -> its spot in the goal image, widened by GOAL_SPOT_ROOM
         held: HeldPlan | None = None
         self._sites = []  # where executed actions changed the scene (x, y)
+        self._scene_changes = 0  # executed actions that changed the scene (`_changed_the_scene`)
         self._nxt = None
         self._moved: dict = {}  # object key -> its grasps and pushes that were executed
         idle = 0  # decisions in a row that logged no step
         while env.budget_left > 0:
-            seen, seen_sites = len(self.trace), len(self._sites)
+            seen, seen_sites, changes = len(self.trace), len(self._sites), self._scene_changes
             if idle >= MAX_IDLE_DECISIONS:
                 # Every decision since the last step passed an object over without trying
                 # anything: nothing will change the scene, so stop rather than go round for ever.
@@ -306,7 +307,7 @@ class SelectiveRearrangementAgent:
                                         "goal spot that nothing can clear")
                     return
             idle = 0 if len(self.trace) > seen else idle + 1
-            if any(t.record.executed for t in self.trace[seen:]):
+            if self._scene_changes > changes:
                 memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
                 memory.grasp_blocked.clear()  # and a blocked grasp may be clear
                 for key, history in memory.histories.items():
@@ -334,7 +335,9 @@ class SelectiveRearrangementAgent:
         if record.executed and action.kind in ("GRASP", "PUSH"):
             key = decision.get("object_key")
             self._moved[key] = self._moved.get(key, 0) + 1
-        if record.executed and action.kind in ("GRASP", "PLACE", "PUSH"):
+        if _changed_the_scene(action, record):
+            self._scene_changes += 1
+        if _changed_the_scene(action, record) and action.kind in ("GRASP", "PLACE", "PUSH"):
             self._sites.append((action.x, action.y))
             if action.kind == "PUSH":
                 self._sites.append((action.x + self.scenario.motion.push_length * np.cos(action.theta),
@@ -598,6 +601,12 @@ class SelectiveRearrangementAgent:
                 if self._take_off_first(record, segments, seen[2].index, keys, key, seen[2], memory):
                     return None
                 continue  # pushed anyway
+            if record.executed and not record.success:
+                # It changed nothing (its success signal), so the next look sees the scene it
+                # saw and would choose it again: a Q-map push on a box at the table's edge was
+                # made five times over, with the same three refused before each (full-arm
+                # benchmark, 10 objects, episode 0 with the shipped weights at 534ed6c).
+                history.failed_pushes.append((push.x, push.y, push.theta))
             if record.executed or env.budget_left <= 0:
                 history.pushes += record.executed
                 break
@@ -1164,6 +1173,13 @@ def _agree_with_goal(place: PlaceDecision, seg, grasp, goal_segment) -> PlaceDec
         changes["x"], changes["y"] = (float(v) for v in np.asarray(goal_segment.world_xy) - turned)
         changes["centre_correction"] = miss
     return replace(place, **changes) if changes else place
+
+
+def _changed_the_scene(action, record) -> bool:
+    """Whether an executed action moved anything: each one does but a push that failed its
+    success signal (it changed too little of the depth image). After such a push the scene is
+    the one the refused plans were refused in, and they are not offered again."""
+    return bool(record.executed) and not (action.kind == "PUSH" and not record.success)
 
 
 def _loggable(why: dict) -> dict:
