@@ -227,7 +227,8 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neigh
     assert chosen(True) == ("GRASP", across, tuple(beyond))
 
 
-def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_objects_top():
+@pytest.mark.parametrize("length", [0.10, 0.088], ids=["10 cm box", "8.8 cm box, 2 mm under each finger"])
+def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_objects_top(length):
     # Full-arm benchmark, 10 objects, episode 0 with the shipped weights (534ed6c): 14 of 21
     # grasps went down with the jaw across a box's long side, wider than the open jaw, and
     # stopped with the fingertips on its top. The heuristic never proposes such a grasp
@@ -241,14 +242,14 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_
 
     fine = HeightmapGrid.for_world(WorldConfig())
     gx, gy = fine.to_world(*np.indices(fine.shape))
-    box = (np.abs(gx - 0.5) <= 0.05) & (np.abs(gy) <= 0.025)  # 10 cm along x, 5 cm along y, 6 cm tall
+    box = (np.abs(gx - 0.5) <= length / 2) & (np.abs(gy) <= 0.025)  # along x, 5 cm along y, 6 cm tall
     height = np.where(box, 0.06, 0.0).astype(np.float32)
     fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
     h, w = GRID.shape
     coarse = downsample_mask(box, 2, GRID.shape)
     net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, 0.06, 0.0).astype(np.float32),
                        np.zeros((h, w), np.int32))
-    across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (over the 5 cm side), along x (the 10 cm side)
+    across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (over the 5 cm side), along x (the long side)
     r, c = GRID.to_cell(0.5, 0.0)
 
     def chosen(q_along, q_across):

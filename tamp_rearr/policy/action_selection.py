@@ -9,8 +9,8 @@ Two selectors with one interface (`perception.actions` in a scenario):
   Grasps that already failed on this object, and pushes that could not be planned in the
   scene as it is, are masked out around their cell (2 cm) and rotation (+-1), so a repeated
   observation does not repeat a failed action. A grasp whose open fingers would come down on
-  the object's own top (`heuristic_actions.fingers_land_on`: the fingertips land on it and the
-  descent stops) or whose pads would close on a neighbour too (`closes_on_another`), or a push
+  the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
+  the fingertips land on it and the descent stops) or whose pads would close on a neighbour too (`closes_on_another`), or a push
   whose hand, above the fingers, would sweep a neighbour (the motion planner refuses those),
   gives way to the next best.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
-from tamp_rearr.policy.heuristic_actions import (Proposal, PushStroke, _others, closes_on_another, fingers_land_on,
-                                                 grasp_proposals, push_proposals, q_grasp_z)
+from tamp_rearr.policy.heuristic_actions import (OPEN_FINGER_INNER, Proposal, PushStroke, _others, closes_on_another,
+                                                 fingers_land_on, grasp_proposals, push_proposals, q_grasp_z)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
@@ -186,7 +186,8 @@ class QMapActions:
                 # Above a fruit's middle, low enough for the pads to reach a shaft (as in training).
                 choice.z = q_grasp_z(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, ""))
                 grasp = Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")
-                if not fingers_land_on(hm, seg.mask, grasp) and not closes_on_another(hm, others, grasp):
+                if not fingers_land_on(hm, seg.mask, grasp, inner=OPEN_FINGER_INNER, tolerance=0.0) and \
+                        not closes_on_another(hm, others, grasp):
                     return choice
                 maps = g
             else:

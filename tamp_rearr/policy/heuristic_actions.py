@@ -53,6 +53,12 @@ YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks 
 # the TCP. A grasp whose fingers would come down on the object's own seen surface cannot
 # straddle it: it is not proposed.
 FINGER_FROM, FINGER_TO, FINGER_HALF_WIDTH = 0.045, 0.062, 0.010
+# A Q-map grasp is made wherever its cell is, not about the object's centre where the span
+# check reads the width, so its fingers are checked from their inner faces, with no height
+# tolerance (action_selection.QMapActions): of 48 Q-map grasps made in three full-arm episodes
+# (10 objects, shipped weights), this flags 6 of the 16 whose fingertips landed on the object
+# and 1 of the 26 that held; from FINGER_FROM with the tolerance, none.
+OPEN_FINGER_INNER = 0.042
 FINGERTIP_BELOW_TCP = 0.0095
 FINGER_HEIGHT_TOLERANCE = 0.005
 # A rim grasp (object wider than the jaw) needs a wall to close on: the segment's inside,
@@ -506,14 +512,16 @@ def _is_hollow(hm, mask, top: float) -> bool:
     return float(np.median(hm.height[inside])) < top - HOLLOW_DEPTH
 
 
-def fingers_land_on(hm, mask, p: Proposal) -> bool:
+def fingers_land_on(hm, mask, p: Proposal, inner: float = FINGER_FROM,
+                    tolerance: float = FINGER_HEIGHT_TOLERANCE) -> bool:
     """Whether the open fingers of grasp `p` would come down on the object's own seen surface
-    (`mask`) above the fingertips' grasp height. Neighbours are the motion planner's to check."""
+    (`mask`) more than `tolerance` above the fingertips' grasp height, between `inner` and
+    FINGER_TO off the jaw's centre. Neighbours are the motion planner's to check."""
     close = np.array([np.sin(p.theta), -np.cos(p.theta)])  # the jaw closes along this
     seen = _observed(hm, mask)
-    limit = p.z - FINGERTIP_BELOW_TCP + FINGER_HEIGHT_TOLERANCE
+    limit = p.z - FINGERTIP_BELOW_TCP + tolerance
     for side in (1.0, -1.0):
-        rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, side * close, (FINGER_FROM, FINGER_TO),
+        rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, side * close, (inner, FINGER_TO),
                                             (-FINGER_HALF_WIDTH, FINGER_HALF_WIDTH))
         rows, cols = rows[keep], cols[keep]
         on = seen[rows, cols]
