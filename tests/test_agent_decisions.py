@@ -1547,3 +1547,53 @@ def test_a_push_that_changed_nothing_is_not_made_again_on_the_same_scene(monkeyp
     assert [e[:2] for e in scene.log] == [("PUSH", 0.0), ("PUSH", 1.57), ("GRASP", None), ("DISCARD", None)], \
         scene.log
     assert agent.stop_reason.startswith("done"), agent.stop_reason
+
+
+class PushedGoalObject(StillImages):
+    """A goal object away from its goal that the selector pushes along +x from 5 cm behind it;
+    the scene ends after its second look."""
+
+    def __init__(self, grid):
+        self.box = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))  # 3.2 cm square
+        self.goal = _segment(grid, 0, 0.55, 0.10, (200.0, 40.0, 40.0))
+        self.log, self.holding, self.looks, self.remembered = [], False, 0, []
+
+    @property
+    def budget_left(self):
+        return 10 - len(self.log)
+
+    def execute(self, action, decision):
+        self.log.append(action.kind)
+        return SimpleNamespace(executed=True, success=True, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        self.looks += 1
+        self.remembered.append(dict(kwargs.get("remembered") or {}))
+        return NextObject(chosen=0 if self.looks < 3 else None, mask=self.box.mask, current_segments=[self.box],
+                          goal_segments=[self.goal], goal_of={0: 0}, scores={0: 0.9}, heightmap="heightmap")
+
+
+class PushFromBehind:
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        return Proposal("PUSH", seg.world_xy[0] - 0.05, seg.world_xy[1], 0.0, 0.0, "scripted"), {"proposal": "PUSH"}
+
+
+def test_the_goal_matching_is_told_where_a_pushed_goal_object_went(monkeypatch):
+    # Table 3, 20 objects, position graph, episode 0 at 534ed6c: a box near the robot's base,
+    # kept as its goal object only by where it had been seen, was pushed 10 cm, lost its goal
+    # object (its remembered cell was left behind), was pushed back as an object to clear away,
+    # found again, and so on until the agent gave up. The remembered cell now goes with it.
+    agent, scene = agent_in(monkeypatch, PushedGoalObject, PushFromBehind(), "PLACE")
+    monkeypatch.setattr(agent_module, "next_object", scene.next_object)
+    agent.run(scene)
+    from tamp_rearr.perception.matching import point_on
+
+    assert scene.log[:1] == ["PUSH"], scene.log
+    # Seen at the first look (the box's own cell), told at the second, after the push.
+    before, after = point_on(scene.box.mask), scene.remembered[1][0]
+    # The fingers start 5 cm behind the centre, 3.4 cm behind the near side, so the box goes
+    # the push's length less 3.4 cm along +x.
+    moved = agent.scenario.motion.push_length - (0.05 - 0.016)
+    assert after[0] == before[0] and after[1] - before[1] == pytest.approx(moved / agent.grid.resolution, abs=1.01)

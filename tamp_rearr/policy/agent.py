@@ -94,6 +94,9 @@ MAX_OCCUPANT_PUSHES = 2
 # Proposals tried in one decision when planning fails before anything moves (an unreachable
 # grasp pose): the scene is unchanged, so the next proposal needs no new image.
 MAX_PLANS_PER_DECISION = 8
+# Half the width of the closed fingers' lane along a push (each finger 22 mm wide, side by
+# side): what of a pushed object lies in it meets the fingers first.
+PUSH_LANE_HALF_WIDTH = 0.011
 # Fallback turns of a goal placement that fails to plan, about the object's centre. 180 is the
 # object end for end: its footprint is the goal's (for an outline symmetric about its centre)
 # and the hand comes down at the other end, on the other branch of the wrist. A flat
@@ -618,7 +621,25 @@ class SelectiveRearrangementAgent:
             history.grasp_failures = history.plan_failures = 0  # it moved: grasps get a fresh chance
             history.failed_grasps.clear()
             history.in_the_way.clear()
+            goal = _goal_index(key)
+            if goal is not None and goal in memory.whereabouts:
+                memory.whereabouts[goal] = self._pushed_cell(memory.whereabouts[goal], push, seen[2].mask)
         return None
+
+    def _pushed_cell(self, cell, push, mask) -> tuple[int, int]:
+        """Where the remembered `cell` on a pushed goal object has gone: as far along the push
+        as the fingers went beyond the object's near side (its mask's nearest cell in the
+        fingers' lane). A box near the robot's base, kept as its goal object only by where it
+        had been, was pushed 10 cm, seen as an object not in the goal, pushed back as one to
+        clear away, and so on (Table 3, 20 objects, position graph, episode 0 at 534ed6c)."""
+        d = np.array([np.cos(push.theta), np.sin(push.theta)])
+        xs, ys = self.grid.to_world(*np.nonzero(mask))
+        ahead = (xs - push.x) * d[0] + (ys - push.y) * d[1]
+        lane = np.abs(-(xs - push.x) * d[1] + (ys - push.y) * d[0]) <= PUSH_LANE_HALF_WIDTH
+        near = float(ahead[lane].min() if lane.any() else ahead.min()) if len(ahead) else 0.0
+        moved = float(np.clip(self.scenario.motion.push_length - max(near, 0.0), 0.0, None))
+        x, y = self.grid.to_world(*cell)
+        return tuple(int(v) for v in self.grid.to_cell(float(x) + moved * d[0], float(y) + moved * d[1]))
 
     def _handle_held(self, env, held: HeldPlan | None, memory: AgentMemory):
         """Execute the next action of the held object's plan; RELEASE when nothing is left."""
