@@ -828,6 +828,51 @@ def test_room_is_asked_of_the_neighbour_the_refused_grasps_would_meet_not_of_the
     assert agent.stop_reason.startswith("done")
 
 
+class BlockedBoxAndALemon(BlockedByATallNeighbourBeyondALowOne):
+    """The same, with a lemon to clear away that the camera sees once the tall bottle has been
+    moved aside (the bottle hid it), and that the sequencer then puts first."""
+
+    def __init__(self, grid):
+        super().__init__(grid)
+        self.lemon = replace(_segment(grid, 3, 0.45, 0.12, (200.0, 200.0, 40.0)), max_height=0.05)
+        self.lemon_gone = False
+
+    def execute(self, action, decision):
+        if action.kind == "GRASP" and np.hypot(action.x - 0.45, action.y - 0.12) < 0.015:
+            self.holding = "lemon"
+            self.log.append(("GRASP", "lemon", decision.get("why"), True))
+            return SimpleNamespace(executed=True, success=True, decision=decision)
+        if action.kind == "DISCARD" and self.holding == "lemon":
+            self.lemon_gone, self.holding = True, None
+            self.log.append(("DISCARD", "lemon", decision.get("why"), True))
+            return SimpleNamespace(executed=True, success=True, decision=decision)
+        return super().execute(action, decision)
+
+    def next_object(self, *args, **kwargs):
+        nxt = super().next_object(*args, **kwargs)
+        if self.lemon_gone or not self.asides:
+            return nxt
+        scores = {**nxt.scores, 3: 0.95}
+        return replace(nxt, chosen=max(scores, key=scores.get), current_segments=nxt.current_segments + [self.lemon],
+                       goal_of={**nxt.goal_of, 3: None}, scores=scores)
+
+
+def test_the_object_a_neighbour_was_moved_aside_for_goes_next(monkeypatch):
+    # Table 3, 20 objects, no graph, episode 1 at 534ed6c: a sugar box standing at its goal was
+    # moved aside for a boxed-in Rubik's cube; the sequencer's next object was taken instead,
+    # then the box was put back before the cube's turn, and the cube was never grasped. The room
+    # made is used at once.
+    agent, scene = agent_in(monkeypatch, BlockedBoxAndALemon, GraspThenPush(), "PLACE", place_xy=(0.60, -0.21))
+    goals = {1: scene.spots["marker"], 2: scene.spots["bottle"]}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index in (0, 3) else "PLACE", *goals.get(seg.index, (0.6, -0.16)), 0.0, 0.9, 0.0,
+        np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done[:4] == [("GRASP", "bottle"), ("PLACE", "bottle"), ("GRASP", "box"), ("DISCARD", "box")], scene.log
+    assert scene.gone and scene.lemon_gone and scene._home("bottle") and agent.stop_reason.startswith("done")
+
+
 class LandsOffItsGoal(StillImages):
     """A target that lands `off` (3 cm) off its goal's centre however it is placed (a mug set
     down by its rim, its handle turned): more than the sequencing's at-goal tolerance, within

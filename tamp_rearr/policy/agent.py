@@ -367,6 +367,13 @@ class SelectiveRearrangementAgent:
         fresh = [i for i in eligible if keys[i] not in memory.grasp_blocked]
         passing_over = bool(fresh) and len(memory.grasp_blocked) < MAX_GRASP_BLOCKED
         index = fresh[0] if passing_over else eligible[0]
+        # The object a neighbour was just moved aside for has its turn before the sequencer's
+        # order goes on: a buffered Rubik's cube, boxed in by a sugar box standing at its goal,
+        # had the box moved aside for it, but the next object in order was taken, then the box
+        # put back, and the cube's grasps were refused again until the agent gave up on it
+        # (Table 3, 20 objects, no graph, episode 1 at 534ed6c).
+        room_made = {other for other, moved in memory.aside_for.values() if self._moved.get(other, 0) == moved}
+        index = next((i for i in eligible if keys[i] in room_made), index)
         key = keys[index]
         # A neighbour asked to make room for a boxed-in object goes first, to a buffer spot.
         room_for = room_xy = room_why = None
