@@ -10,9 +10,9 @@ Two selectors with one interface (`perception.actions` in a scenario):
   scene as it is, are masked out around their cell (2 cm) and rotation (+-1), so a repeated
   observation does not repeat a failed action. A grasp whose open fingers would come down on
   the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
-  the fingertips land on it and the descent stops) or whose pads would close on a neighbour too (`closes_on_another`), or a push
-  whose hand, above the fingers, would sweep a neighbour (the motion planner refuses those),
-  gives way to the next best.
+  the fingertips land on it and the descent stops) or whose pads would close on a neighbour
+  too (`closes_on_another`), or a push whose hand, above the fingers, would sweep a
+  neighbour (the motion planner refuses those), gives way to the next best.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.

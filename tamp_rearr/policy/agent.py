@@ -338,9 +338,9 @@ class SelectiveRearrangementAgent:
         if record.executed and action.kind in ("GRASP", "PUSH"):
             key = decision.get("object_key")
             self._moved[key] = self._moved.get(key, 0) + 1
-        if _changed_the_scene(action, record):
-            self._scene_changes += 1
-        if _changed_the_scene(action, record) and action.kind in ("GRASP", "PLACE", "PUSH"):
+        changed = _changed_the_scene(action, record)
+        self._scene_changes += changed
+        if changed and action.kind in ("GRASP", "PLACE", "PUSH"):
             self._sites.append((action.x, action.y))
             if action.kind == "PUSH":
                 self._sites.append((action.x + self.scenario.motion.push_length * np.cos(action.theta),
