@@ -48,8 +48,8 @@ from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
-from tamp_rearr.policy.heuristic_actions import (FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO, HAND_ABOVE_TCP,
-                                                 HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points)
+from tamp_rearr.policy.heuristic_actions import (CLOSED_JAW_HALF_WIDTH, FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO,
+                                                 HAND_ABOVE_TCP, HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points)
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
@@ -94,9 +94,6 @@ MAX_OCCUPANT_PUSHES = 2
 # Proposals tried in one decision when planning fails before anything moves (an unreachable
 # grasp pose): the scene is unchanged, so the next proposal needs no new image.
 MAX_PLANS_PER_DECISION = 8
-# Half the width of the closed fingers' lane along a push (each finger 22 mm wide, side by
-# side): what of a pushed object lies in it meets the fingers first.
-PUSH_LANE_HALF_WIDTH = 0.011
 # Fallback turns of a goal placement that fails to plan, about the object's centre. 180 is the
 # object end for end: its footprint is the goal's (for an outline symmetric about its centre)
 # and the hand comes down at the other end, on the other branch of the wrist. A flat
@@ -642,7 +639,8 @@ class SelectiveRearrangementAgent:
         d = np.array([np.cos(push.theta), np.sin(push.theta)])
         xs, ys = self.grid.to_world(*np.nonzero(mask))
         ahead = (xs - push.x) * d[0] + (ys - push.y) * d[1]
-        lane = np.abs(-(xs - push.x) * d[1] + (ys - push.y) * d[0]) <= PUSH_LANE_HALF_WIDTH
+        # The closed jaw's lane: what of the object lies in it meets the fingers first.
+        lane = np.abs(-(xs - push.x) * d[1] + (ys - push.y) * d[0]) <= CLOSED_JAW_HALF_WIDTH
         near = float(ahead[lane].min() if lane.any() else ahead.min()) if len(ahead) else 0.0
         moved = float(np.clip(self.scenario.motion.push_length - max(near, 0.0), 0.0, None))
         x, y = self.grid.to_world(*cell)
