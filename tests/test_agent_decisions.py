@@ -124,6 +124,9 @@ def test_a_buffered_object_whose_goal_stays_blocked_is_not_carried_from_buffer_t
     assert len(target_grasps) == 1, scene.log
     assert len(occupant_pushes) == MAX_OCCUPANT_PUSHES, scene.log
     assert scene.budget_left > 0 and agent.stop_reason.startswith("gave up")
+    # The record says what was given up, and why: the target waits, the occupant is spent.
+    assert "goal:0 (waits for its goal spot)" in agent.stop_reason, agent.stop_reason
+    assert f"({agent_module.MAX_ATTEMPTS_PER_OBJECT} attempts)" in agent.stop_reason, agent.stop_reason
 
 
 def test_an_unreachable_grasp_gives_way_to_the_next_proposal_in_the_same_decision(monkeypatch):
@@ -1129,8 +1132,14 @@ def _bar_agent(monkeypatch):
     grasp = Proposal("GRASP", 0.38, -0.15, 0.02, 0.0, "scripted")
     net_hm = SimpleNamespace(height=np.zeros(agent.net_grid.shape, np.float32))
     net_hm.height[agent_module.downsample_mask(bar.mask, 2, agent.net_grid.shape)] = 0.03
-    agent._goal_occupied = np.zeros(agent.net_grid.shape, bool)
+    _set_goal_image(agent, np.zeros(agent.net_grid.shape, bool))
     return agent, bar, grasp, net_hm
+
+
+def _set_goal_image(agent, occupied, height=0.03):
+    """The goal image the agent compares with: `occupied` net-grid cells, `height` m tall."""
+    agent._goal_occupied = occupied
+    agent._goal_height = np.where(occupied, height, 0.0).astype(np.float32)
 
 
 def _bar_cells_at(agent, bar, grasp, spot):
@@ -1147,7 +1156,7 @@ def test_a_long_object_is_buffered_where_its_own_outline_fits_between_goal_objec
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
     corridor = (gy > 0.05) & (gy < 0.23)  # 18 cm free across the table (the jaw opens to 12.4 cm)
-    agent._goal_occupied = ~corridor
+    _set_goal_image(agent, ~corridor)
     spot = agent._buffer_spot(net_hm, bar, grasp)
     assert spot is not None
     rows, cols = _bar_cells_at(agent, bar, grasp, spot)
@@ -1174,6 +1183,28 @@ def test_a_buffer_spot_keeps_the_hands_body_off_a_tall_neighbour_but_not_off_a_l
     assert y < -0.07 - agent_module.HAND_HALF_LENGTH  # the hand's far end clears the block
 
 
+def test_a_buffer_spot_keeps_the_hands_body_off_where_a_tall_goal_object_will_stand(monkeypatch):
+    # Table 3, 20 objects, graph none, episode 1 at 534ed6c: a Rubik's cube was buffered
+    # 1.6 cm from the sugar box's goal footprint; once the box stood there the hand's body met
+    # it at both of the cube's axes, and the cube was never grasped again.
+    agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
+    gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
+    block = (gy > -0.07) & (gy < -0.05) & (gx > 0.30) & (gx < 0.46)  # 8-10 cm beside the jaw's line
+    _set_goal_image(agent, block, height=0.03)  # a low goal object: the hand passes over it
+    assert agent._buffer_spot(net_hm, bar, grasp) == pytest.approx((0.38, -0.15))
+    _set_goal_image(agent, block, height=0.15)
+    x, y = agent._buffer_spot(net_hm, bar, grasp)
+    assert y < -0.07 - agent_module.HAND_HALF_LENGTH  # the hand's far end clears the box to come
+    # Where tall goal objects leave the hand no room anywhere, the spot is chosen as before,
+    # clear of what stands on the table now.
+    corridor = (gy > 0.05) & (gy < 0.23)  # 18 cm: narrower than the hand's 21 cm
+    _set_goal_image(agent, ~corridor, height=0.15)
+    spot = agent._buffer_spot(net_hm, bar, grasp)
+    assert spot is not None
+    rows, cols = _bar_cells_at(agent, bar, grasp, spot)
+    assert corridor[rows, cols].all()
+
+
 def test_the_floor_of_a_bowl_is_not_free_table_for_setting_an_object_down(monkeypatch):
     # A bowl's floor is barely higher than the table: a pear's goal inside a bowl looked free,
     # the pear was set down in it, and then no grasp of the bowl could clear the pear (Table 3,
@@ -1191,7 +1222,7 @@ def test_the_floor_of_a_bowl_is_not_free_table_for_setting_an_object_down(monkey
     net_hm.height[r < 0.11] = 0.004  # the floor, under MIN_HEIGHT
     net_hm.height[(r >= 0.10) & (r < 0.11)] = 0.05  # the wall
     net_hm.height[agent_module.downsample_mask(box.mask, 2, net.shape)] = 0.03
-    agent._goal_occupied = np.zeros(net.shape, bool)
+    _set_goal_image(agent, np.zeros(net.shape, bool))
     agent._nxt = SimpleNamespace(current_segments=[box, bowl])
     x, y = agent._buffer_spot(net_hm, box, grasp)
     assert np.hypot(x - 0.45, y + 0.10) > 0.11 + 0.016  # outside the bowl, the box clear of its rim
@@ -1203,7 +1234,7 @@ def test_with_no_spot_clear_of_the_goal_image_a_buffer_covers_as_little_of_it_as
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
     hole = (np.abs(gx - 0.55) < 0.06) & (np.abs(gy - 0.15) < 0.04)  # 12 cm of a 20 cm bar fit here
-    agent._goal_occupied = ~hole
+    _set_goal_image(agent, ~hole)
     spot = agent._buffer_spot(net_hm, bar, grasp)
     assert spot is not None
     rows, cols = _bar_cells_at(agent, bar, grasp, spot)

@@ -268,6 +268,7 @@ class SelectiveRearrangementAgent:
         goal_net = make_heightmap(goal_obs, self.net_grid)
         self._goal_input = heightmap_channels(goal_net.color, goal_net.height)
         self._goal_occupied = goal_net.height > MIN_HEIGHT
+        self._goal_height = goal_net.height
         memory = AgentMemory()
         self._goal_spots: dict = {}  # goal index -> its spot in the goal image, widened by GOAL_SPOT_ROOM
         held: HeldPlan | None = None
@@ -304,7 +305,7 @@ class SelectiveRearrangementAgent:
                     return
                 if held is False:
                     self.stop_reason = ("gave up: every object left has had its share of attempts or waits for a "
-                                        "goal spot that nothing can clear")
+                                        "goal spot that nothing can clear; left: " + ", ".join(self.left_alone))
                     return
             idle = 0 if len(self.trace) > seen else idle + 1
             if self._scene_changes > changes:
@@ -360,7 +361,11 @@ class SelectiveRearrangementAgent:
         settled = {i for i in order if self._settled(keys[i], segments[i], nxt, memory)}
         eligible = [i for i in eligible if i not in settled]
         if not eligible:
-            return ALL_SETTLED if settled and all(i in settled for i in order) else False
+            if settled and all(i in settled for i in order):
+                return ALL_SETTLED
+            # What each object left was given up for, so that a lost episode's record says it.
+            self.left_alone = [f"{keys[i]} ({_why_left_alone(keys[i], memory)})" for i in order if i not in settled]
+            return False
         fresh = [i for i in eligible if keys[i] not in memory.grasp_blocked]
         passing_over = bool(fresh) and len(memory.grasp_blocked) < MAX_GRASP_BLOCKED
         index = fresh[0] if passing_over else eligible[0]
@@ -1030,7 +1035,8 @@ class SelectiveRearrangementAgent:
         object's own outline (its segment, turned by `turn` about the grasp point) and the open
         fingers keep BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN
         inside the workspace (and the hand's body clears what stands taller than its underside
-        at the grasp's height), clear of every object of the goal image too; failing that, the
+        at the grasp's height, and of what will stand that tall at its goal, where there is such
+        a spot), clear of every object of the goal image too; failing that, the
         spot that covers the least of the goal image's objects (the one whose goal it lies on
         is then an occupant, cleared first). `avoid`: (x, y, radius) discs the TCP keeps out of;
         `keep_off`: heightmap cells kept clear of as the table's objects are. None: no spot.
@@ -1064,23 +1070,30 @@ class SelectiveRearrangementAgent:
         table = self._taken_cells(net_hm, seg, own)
         if keep_off is not None:
             table = table | downsample_mask(keep_off, 2, grid.shape)
-        tall = _dilate((net_hm.height > grasp.z + HAND_ABOVE_TCP) & ~own, 1)
+        above_hand = grasp.z + HAND_ABOVE_TCP
+        tall_now = _dilate((net_hm.height > above_hand) & ~own, 1)
+        # What will stand there: a tall goal object set down beside the buffered object later
+        # boxes the hand out of its regrasp (Table 3, 20 objects, graph none, episode 1 at
+        # 534ed6c: a Rubik's cube buffered 1.6 cm from the sugar box's goal was never grasped
+        # again, the hand's body meeting the box at both of the cube's axes).
+        tall_later = tall_now | _dilate(self._goal_height > above_hand, 1)
 
         gx, gy = grid.to_world(*np.indices(grid.shape))
         distance = np.hypot(gx - grasp.x, gy - grasp.y)
         for ax, ay, radius in avoid:
             distance[np.hypot(gx - ax, gy - ay) < radius] = np.inf
-        distance[_covers(tall, body, 0.0) > 0] = np.inf
-        score = np.where(_covers(_dilate(table | self._goal_occupied, clearance) | ~inside, low, 1.0) > 0, np.inf,
-                         distance)
-        if not np.isfinite(score).any():
-            # The fewest goal-image cells first, then the nearest (distances are under 1e3 m).
-            score = np.where(_covers(_dilate(table, clearance) | ~inside, low, 1.0) > 0, np.inf,
-                             _covers(self._goal_occupied, low, 0.0) * 1e3 + distance)
-        if not np.isfinite(score).any():
-            return None
-        r, k = np.unravel_index(int(np.argmin(score)), score.shape)
-        return float(gx[r, k]), float(gy[r, k])
+        off_goals = _covers(_dilate(table | self._goal_occupied, clearance) | ~inside, low, 1.0) > 0
+        # Failing a spot clear of the goal image, the fewest goal-image cells first, then the
+        # nearest (distances are under 1e3 m).
+        fewest = np.where(_covers(_dilate(table, clearance) | ~inside, low, 1.0) > 0, np.inf,
+                          _covers(self._goal_occupied, low, 0.0) * 1e3 + distance)
+        for base in (np.where(off_goals, np.inf, distance), fewest):
+            for tall in (tall_later, tall_now):
+                score = np.where(_covers(tall, body, 0.0) > 0, np.inf, base)
+                if np.isfinite(score).any():
+                    r, k = np.unravel_index(int(np.argmin(score)), score.shape)
+                    return float(gx[r, k]), float(gy[r, k])
+        return None
 
     def _key(self, seg, goal) -> str:
         """Who an object is, across steps: its goal object, or for an object not in the goal its
@@ -1095,6 +1108,14 @@ class _Plan(list):
     """The held object's (kind, then) options, with the goal spots its turns left free."""
 
     yields_to: frozenset = frozenset()
+
+
+def _why_left_alone(key: str, memory) -> str:
+    """Why an object is no longer tried: its goal spot held by what nothing can clear until the
+    scene changes, or its attempts used up."""
+    if key in memory.deferred:
+        return "waits for its goal spot"
+    return f"{memory.attempts.get(key, 0)} attempts"
 
 
 def _nothing_left(nxt) -> str:
