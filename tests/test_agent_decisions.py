@@ -1189,12 +1189,12 @@ def test_a_buffer_spot_keeps_the_hands_body_off_where_a_tall_goal_object_will_st
     # it at both of the cube's axes, and the cube was never grasped again.
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
-    block = (gy > -0.07) & (gy < -0.05) & (gx > 0.30) & (gx < 0.46)  # 8-10 cm beside the jaw's line
+    block = (gy > -0.052) & (gy < -0.032) & (gx > 0.30) & (gx < 0.46)  # 9.8-11.8 cm beside the jaw's line
     _set_goal_image(agent, block, height=0.03)  # a low goal object: the hand passes over it
     assert agent._buffer_spot(net_hm, bar, grasp) == pytest.approx((0.38, -0.15))
     _set_goal_image(agent, block, height=0.15)
     x, y = agent._buffer_spot(net_hm, bar, grasp)
-    assert y < -0.07 - agent_module.HAND_HALF_LENGTH  # the hand's far end clears the box to come
+    assert y < -0.052 - agent_module.HAND_HALF_LENGTH  # the hand's far end clears the box to come
     # Where tall goal objects leave the hand no room anywhere, the spot is chosen as before,
     # clear of what stands on the table now.
     corridor = (gy > 0.05) & (gy < 0.23)  # 18 cm: narrower than the hand's 21 cm
@@ -1203,6 +1203,28 @@ def test_a_buffer_spot_keeps_the_hands_body_off_where_a_tall_goal_object_will_st
     assert spot is not None
     rows, cols = _bar_cells_at(agent, bar, grasp, spot)
     assert corridor[rows, cols].all()
+
+
+def test_a_buffer_spot_leaves_the_fingers_room_beside_a_goal_objects_footprint(monkeypatch):
+    # Table 3, 20 objects, accessibility graph, episode 1 at 534ed6c: a cube and a pudding box
+    # buffered 1.5 cm from a lying sugar box's goal footprint left the hand no room to set the
+    # box down there, at any yaw.
+    agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
+    gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))
+    finger_edge = grasp.y + agent_module.FINGER_TO  # the open fingers' outer edge, at yaw 0
+    def goal_beside(gap):
+        return (gy > finger_edge + gap) & (gy < finger_edge + gap + 0.05) & (gx > 0.30) & (gx < 0.46)
+    _set_goal_image(agent, goal_beside(0.04))  # room enough: where it lies
+    assert agent._buffer_spot(net_hm, bar, grasp) == pytest.approx((0.38, -0.15))
+    _set_goal_image(agent, goal_beside(0.02))  # 2 cm: clear by BUFFER_CLEARANCE, not by the room
+    x, y = agent._buffer_spot(net_hm, bar, grasp)
+    assert finger_edge + 0.02 - (y + agent_module.FINGER_TO) >= 0.03 - 0.004  # 3 cm of room for the fingers
+    assert abs(x - 0.38) < 0.01  # the nearest such spot: a step aside
+    # With no room anywhere, the spot keeps BUFFER_CLEARANCE, as before.
+    corridor = (gy > 0.05) & (gy < 0.23)  # 18 cm across
+    _set_goal_image(agent, ~corridor)
+    full = agent._buffer_spot(net_hm, bar, grasp)
+    assert full is not None and 0.05 + 0.015 <= full[1] - agent_module.FINGER_TO + 0.004
 
 
 def test_the_floor_of_a_bowl_is_not_free_table_for_setting_an_object_down(monkeypatch):

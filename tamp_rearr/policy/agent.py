@@ -108,6 +108,7 @@ PLACE_TURNS_DEG = (-20, 20, 180, -45, 45, -90, 90)
 GOAL_SPOT_ROOM = 0.01  # m
 GOAL_SPOT_INTRUSION = 1e-4  # m^2 (1 cm^2)
 BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
+GOAL_HAND_ROOM = 0.03  # m between a buffered object and the goal image's objects, where a spot allows it
 # Room for the hand: after this many decisions in a row in which no grasp of an object could be
 # planned, its nearest neighbour in the way is moved to a buffer spot at least MAKE_ROOM_CLEAR
 # from it, even a goal object at its goal; it comes back once the object has moved. In the way:
@@ -1034,12 +1035,13 @@ class SelectiveRearrangementAgent:
         """Where to set the object down aside: the TCP (x, y) nearest the grasp at which the
         object's own outline (its segment, turned by `turn` about the grasp point) and the open
         fingers keep BUFFER_CLEARANCE from everything on the table now and WORKSPACE_MARGIN
-        inside the workspace (and the hand's body clears what stands taller than its underside
-        at the grasp's height, and of what will stand that tall at its goal, where there is such
-        a spot), clear of every object of the goal image too; failing that, the
-        spot that covers the least of the goal image's objects (the one whose goal it lies on
-        is then an occupant, cleared first). `avoid`: (x, y, radius) discs the TCP keeps out of;
-        `keep_off`: heightmap cells kept clear of as the table's objects are. None: no spot.
+        inside the workspace, and the hand's body clears what stands taller than its underside
+        at the grasp's height. Best, the outline and fingers keep GOAL_HAND_ROOM from every
+        object of the goal image and the hand's body clears the goal image's tall objects too;
+        then BUFFER_CLEARANCE from the goal image's objects; failing that, the spot that covers
+        the least of them (the one whose goal it lies on is then an occupant, cleared first).
+        `avoid`: (x, y, radius) discs the TCP keeps out of; `keep_off`: heightmap cells kept
+        clear of as the table's objects are. None: no spot.
         (A disc about the grasp point stood in for the outline before: a 21 cm screwdriver
         held by its handle needed a free disc 30 cm across, and among ten goal objects no spot
         was ever free: it was put back, or binned, Table 3 at 36cf1b6.)"""
@@ -1082,12 +1084,19 @@ class SelectiveRearrangementAgent:
         distance = np.hypot(gx - grasp.x, gy - grasp.y)
         for ax, ay, radius in avoid:
             distance[np.hypot(gx - ax, gy - ay) < radius] = np.inf
-        off_goals = _covers(_dilate(table | self._goal_occupied, clearance) | ~inside, low, 1.0) > 0
+        near_table = _dilate(table, clearance) | ~inside
+        # Clear of the goal image by GOAL_HAND_ROOM where it can be, else by BUFFER_CLEARANCE:
+        # the fingers that set a goal object down at its goal reach past its outline (Table 3,
+        # 20 objects, accessibility graph, episode 1 at 534ed6c: a cube and a pudding box
+        # buffered 1.5 cm from a lying sugar box's goal footprint refused its placement at
+        # every yaw; the box was set aside on the lemon's goal, and both were lost).
+        bases = [np.where(_covers(near_table | _dilate(self._goal_occupied, int(np.ceil(room / grid.resolution))),
+                                  low, 1.0) > 0, np.inf, distance) for room in (GOAL_HAND_ROOM, BUFFER_CLEARANCE)]
         # Failing a spot clear of the goal image, the fewest goal-image cells first, then the
         # nearest (distances are under 1e3 m).
-        fewest = np.where(_covers(_dilate(table, clearance) | ~inside, low, 1.0) > 0, np.inf,
-                          _covers(self._goal_occupied, low, 0.0) * 1e3 + distance)
-        for base in (np.where(off_goals, np.inf, distance), fewest):
+        bases.append(np.where(_covers(near_table, low, 1.0) > 0, np.inf,
+                              _covers(self._goal_occupied, low, 0.0) * 1e3 + distance))
+        for base in bases:
             for tall in (tall_later, tall_now):
                 score = np.where(_covers(tall, body, 0.0) > 0, np.inf, base)
                 if np.isfinite(score).any():
