@@ -263,6 +263,42 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_
     assert chosen(3.0, 2.0) == ("GRASP", across), "the grasp across the long side lands on the box"
 
 
+def test_no_q_map_grasp_puts_an_open_finger_off_the_heightmap():
+    # Full-arm benchmark, 10 objects, shipped weights (97d439e): of 20 executed grasps with one
+    # open finger beyond the heightmap's edge, 15 landed on what the map could not show or
+    # closed on nothing. A cylinder lying 2 cm inside the -y edge, along x: its best Q-map grasp
+    # closes along y, a finger past the edge; the next, closing along x, stays on the map.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    edge_y = fine.y_range[0]
+    can = (np.abs(gx - 0.5) <= 0.033) & (np.abs(gy - (edge_y + 0.02)) <= 0.018)  # 6.6 x 3.6 cm
+    height = np.where(can, 0.036, 0.0).astype(np.float32)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    h, w = GRID.shape
+    coarse = downsample_mask(can, 2, GRID.shape)
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, 0.036, 0.0).astype(np.float32),
+                       np.zeros((h, w), np.int32))
+    across_edge, along_edge = 0, NUM_ROTATIONS // 2  # the jaw closing along y, along x
+    r, c = GRID.to_cell(0.5, edge_y + 0.02)
+    grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
+    grasp[across_edge, r, c], grasp[along_edge, r, c] = 3.0, 2.0
+    selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
+    action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=can), ObjectHistory())
+    assert (action.kind, why["q"]["rotation"]) == ("GRASP", along_edge)
+    # In the middle of the table, the best grasp at either rotation is taken as it is.
+    from tamp_rearr.policy.qnet import grasps_with_fingers_on_map
+    on = grasps_with_fingers_on_map((h, w), GRID.resolution, 0.052)
+    assert on[:, h // 2, w // 2].all()
+    assert not on[across_edge, r, c] and on[along_edge, r, c]
+
+
 def test_no_push_carries_an_object_out_of_the_workspace():
     from tamp_rearr.policy.qnet import pushes_kept_inside
 

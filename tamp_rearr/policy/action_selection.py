@@ -8,7 +8,8 @@ Two selectors with one interface (`perception.actions` in a scenario):
   highest Q over both; no push whose stroke would carry an object out of the workspace.
   Grasps that already failed on this object, and pushes that could not be planned in the
   scene as it is, are masked out around their cell (2 cm) and rotation (+-1), so a repeated
-  observation does not repeat a failed action. A grasp whose open fingers would come down on
+  observation does not repeat a failed action. No grasp has an open finger off the heightmap
+  (`qnet.grasps_with_fingers_on_map`). A grasp whose open fingers would come down on
   the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
   the fingertips land on it and the descent stops) or whose pads would close on a neighbour
   too (`closes_on_another`), or a push whose hand, above the fingers, would sweep a
@@ -29,10 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
-from tamp_rearr.policy.heuristic_actions import (OPEN_FINGER_INNER, Proposal, PushStroke, _others, closes_on_another,
-                                                 fingers_land_on, grasp_proposals, push_proposals, q_grasp_z)
+from tamp_rearr.policy.heuristic_actions import (FINGER_TO, OPEN_FINGER_INNER, Proposal, PushStroke, _others,
+                                                 closes_on_another, fingers_land_on, grasp_proposals, push_proposals,
+                                                 q_grasp_z)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
+FINGER_MIDDLE = (OPEN_FINGER_INNER + FINGER_TO) / 2  # m from the TCP to an open finger's middle
 MAX_GRASP_FAILURES = 3  # heuristic: failed grasps on one object before it is pushed instead
 PUSH_NEAR_OBJECT = 0.08  # m: a Q-map push starts this close to the sequenced object at most
 FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves alone
@@ -105,6 +108,7 @@ class QMapActions:
         # Fixed per grid: the world (x, y) of every cell, and the pushes whose stroke stays inside.
         self._cell_xy = net_grid.to_world(*np.indices(net_grid.shape))
         self._pushes_inside = None
+        self._fingers_on_map = None  # (16, H, W): grasps whose open fingers both lie on the map
 
     def maps(self, net_hm):
         from tamp_rearr.policy.qnet import q_maps
@@ -119,14 +123,17 @@ class QMapActions:
         would reach one, nor a neighbour taller than TOPPLE_HEIGHT."""
         from scipy.ndimage import binary_dilation
 
-        from tamp_rearr.policy.qnet import action_masks, push_angles, pushes_kept_inside, pushes_reaching
+        from tamp_rearr.policy.qnet import (action_masks, grasps_with_fingers_on_map, push_angles, pushes_kept_inside,
+                                            pushes_reaching)
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
         mask = downsample_mask(seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
         push_ok, occupied = action_masks(net_hm.height, res)
         push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res)))) if mask.any() else mask
-        grasp_ok = np.broadcast_to(mask & occupied, grasp_q.shape).copy()
+        if self._fingers_on_map is None:
+            self._fingers_on_map = grasps_with_fingers_on_map(mask.shape, res, FINGER_MIDDLE)
+        grasp_ok = (mask & occupied)[None] & self._fingers_on_map
         for x, y, r in history.failed_grasps:
             self._mask_around(grasp_ok, x, y, r)
         if force == "PUSH":

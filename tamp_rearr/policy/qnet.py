@@ -169,6 +169,24 @@ def pushes_kept_inside(shape: tuple[int, int], resolution: float, length: float,
     return out
 
 
+def grasps_with_fingers_on_map(shape: tuple[int, int], resolution: float, reach: float) -> np.ndarray:
+    """(16, H, W) bool: both open fingers of the grasp of each rotation at each cell come down
+    on the heightmap (their middles, `reach` either side of the TCP along the jaw, lie inside
+    it). A fixed prior, like `pushes_kept_inside`: what a finger beyond the edge meets is not
+    seen, and the fingers landed on it or closed on nothing in 14 of the 20 executed grasps
+    with one finger off the map (full-arm benchmark, 10 objects, 97d439e; 8 of 28 otherwise)."""
+    h, w = shape
+    rows, cols = np.indices(shape)
+    out = np.ones((NUM_ROTATIONS, h, w), bool)
+    for r, a in enumerate(grasp_angles()):
+        # The jaw closes along (sin a, -cos a) in world x, y; columns are x, rows are y.
+        dc, dr = np.sin(a) * reach / resolution, -np.cos(a) * reach / resolution
+        for side in (1.0, -1.0):
+            c, rr = cols + side * dc, rows + side * dr
+            out[r] &= (c >= 0) & (c <= w - 1) & (rr >= 0) & (rr <= h - 1)
+    return out
+
+
 def pushes_reaching(cells: np.ndarray, resolution: float, length: float, half_width: float = 0.02) -> np.ndarray:
     """(16, H, W) bool: the push of each rotation from each cell comes within `half_width`
     (the closed fingers, and what they shove) of one of `cells` (H, W bool) along its first
