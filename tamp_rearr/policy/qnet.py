@@ -173,8 +173,8 @@ def grasps_with_fingers_on_map(shape: tuple[int, int], resolution: float, reach:
     """(16, H, W) bool: both open fingers of the grasp of each rotation at each cell come down
     on the heightmap (their middles, `reach` either side of the TCP along the jaw, lie inside
     it). A fixed prior, like `pushes_kept_inside`: what a finger beyond the edge meets is not
-    seen, and the fingers landed on it or closed on nothing in 14 of the 20 executed grasps
-    with one finger off the map (full-arm benchmark, 10 objects, 97d439e; 8 of 28 otherwise)."""
+    seen, and the fingers landed on it or closed on nothing in 15 of the 20 executed grasps
+    with one finger off the map (full-arm benchmark, 10 objects, 97d439e; 7 of 28 otherwise)."""
     h, w = shape
     rows, cols = np.indices(shape)
     out = np.ones((NUM_ROTATIONS, h, w), bool)
