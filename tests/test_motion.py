@@ -695,3 +695,41 @@ def test_a_grasp_whose_fingertips_land_on_top_of_the_object_stops_its_descent(ce
     world.advance(0.3)
     after = world.planar_pose("sugar_box")
     assert world.tilt("sugar_box") < np.radians(5) and np.hypot(after.x - 0.50, after.y) < 0.01
+
+
+@pytest.fixture(scope="module")
+def pudding_cell():
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("pudding_box", "flat_screwdriver", "rubiks_cube")}
+    world = World(WORLD, list(models.values()))
+    return world, PandaPrimitives(world, models, WORLD, MotionConfig())
+
+
+def test_a_tall_thin_object_is_not_let_go_on_top_of_a_neighbour_it_would_come_down_on(pudding_cell, monkeypatch):
+    # Table 3, 20 objects, accessibility graph, episode 0 (at 534ed6c and b9beea1): a pudding box
+    # standing 8.9 cm tall on its 3.6 cm side, placed where its footprint met a flat
+    # screwdriver's shaft, was let go 2 cm up, came down on the shaft, leaned on a finger and
+    # fell over when the hand left. Lying on its face it is wider than the jaw; it was pushed
+    # about until the agent gave up on it. That placement is refused now.
+    import tamp_rearr.motion.primitives as primitives
+
+    world, robot = pudding_cell
+
+    def grasp_and_place(x, y):
+        reset(world, robot, {"pudding_box": PlanarPose(0.6134, -0.0587, 0.0, 2.6725),
+                             "flat_screwdriver": PlanarPose(0.3471, -0.0212, 0.0, 2.0284),
+                             "rubiks_cube": PlanarPose(0.29, 0.0031, 0.0, 0.2928)})
+        assert robot.grasp(0.6125, -0.0593, 0.059, 2.8872).held == "pudding_box"
+        out = robot.place(x, y, 3.6726)
+        world.advance(0.5)
+        return out, np.degrees(world.tilt("pudding_box"))
+
+    out, _ = grasp_and_place(0.326, 0.080)
+    assert not out.executed and "would come down on it" in out.reason, out.reason
+    out, tilt = grasp_and_place(0.326, 0.140)  # 6 cm on, clear of the shaft: set down upright
+    assert out.executed and tilt < 3, (out.reason, tilt)
+    # Let go above the shaft, as before, it comes to rest leaning on it (here; in the episode it
+    # went on over): the refusal is this scene's, not a lucky one.
+    monkeypatch.setattr(primitives, "TIPS_OVER_RATIO", np.inf)
+    out, tilt = grasp_and_place(0.326, 0.080)
+    assert out.executed and tilt > 5, (out.reason, tilt)

@@ -24,7 +24,7 @@ from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import (EMPTY_HAND_SPEED_FRACTION, SPEED_FRACTION, Plan, plan_transfer, tcp_yaw,
                                       timed_line, timed_polyline)
 from tamp_rearr.motion.planning_scene import build_planning_scene
-from tamp_rearr.sim.footprint import convex_hull
+from tamp_rearr.sim.footprint import convex_hull, narrowest_width
 
 CONTROL_DT = 0.005  # s between PD target updates while tracking a trajectory
 # N of upward contact force on the open fingers that stops a grasp descent (they are resting
@@ -45,6 +45,13 @@ PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a
 # (slid 3 mm and turned 2 degrees by then) came down on the brick's top, turned 26 degrees in
 # the jaw and toppled (Table 3, 10 objects, position graph, episode 15 at e5dee1f).
 PLACE_HELD_CLEARANCE = 0.003
+# A held object standing taller than this many times its narrowest width is not let go above a
+# neighbour it would come down on (the release point rising to clear it): a pudding box standing
+# 8.9 cm tall on its 3.6 cm side, set down 2 cm up on a flat screwdriver's shaft, leaned on a
+# finger and fell over when the hand left; lying on its face it is wider than the jaw, and it
+# was pushed about until the agent gave up on it (Table 3, 20 objects, accessibility graph,
+# episode 0, at 534ed6c and at b9beea1).
+TIPS_OVER_RATIO = 1.5
 # m an object may hang lower in the hand than at its pick-up before the release point rises by
 # the whole of it at once (less is left to the descent's centimetre steps).
 PLACE_HANG_ALLOWANCE = 0.03
@@ -407,6 +414,12 @@ class PandaPrimitives:
         world = self._prism_corners(name)
         return convex_hull(world[:, :2]), float(world[:, 2].max())
 
+    def _tips_over(self, name: str) -> bool:
+        """Whether the object, as it hangs now, stands taller than TIPS_OVER_RATIO times its
+        narrowest width seen from above."""
+        corners = self._prism_corners(name)
+        return float(np.ptp(corners[:, 2])) > TIPS_OVER_RATIO * narrowest_width(corners[:, :2])
+
     def _prism_corners(self, name: str) -> np.ndarray:
         """World corners of the object's footprint prism (its collision outline extruded over
         its height) in its full pose."""
@@ -585,6 +598,10 @@ class PandaPrimitives:
             if down is None:
                 break
             everything, neighbours, held = scene.release_clearances(np.r_[down[-1], grip, grip])
+            if lift == 0.0 and held < 0.0 and self._tips_over(self.held):
+                out.reason = ("a neighbour is in the way of the place (the held object, standing tall, would come "
+                              "down on it)")
+                return self._finish(out)
             held_clear = held > PLACE_HELD_CLEARANCE
             if held_clear and everything > -0.002:
                 z, cleared = z + lift, True

@@ -63,3 +63,12 @@ def long_axis(footprint: np.ndarray) -> float:
     directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     spans = np.ptp(np.asarray(footprint) @ directions.T, axis=0)
     return float(angles[int(np.argmax(spans))])
+
+
+def narrowest_width(points: np.ndarray) -> float:
+    """The outline's least width (m): the smallest span of the points across one of their
+    convex hull's edges (the rotating-calipers minimum)."""
+    hull = convex_hull(np.asarray(points, float))
+    if len(hull) < 3:
+        return 0.0
+    return float(np.ptp(hull @ _axes(hull).T, axis=0).min())
