@@ -1185,7 +1185,7 @@ def test_a_buffer_spot_keeps_the_hands_body_off_a_tall_neighbour_but_not_off_a_l
 
 def test_a_buffer_spot_keeps_the_hands_body_off_where_a_tall_goal_object_will_stand(monkeypatch):
     # Table 3, 20 objects, graph none, episode 1 at 534ed6c: a Rubik's cube was buffered
-    # 1.6 cm from the sugar box's goal footprint; once the box stood there the hand's body met
+    # 1.6 cm from the sugar box's goal footprint; once the box stood there the hand met
     # it at both of the cube's axes, and the cube was never grasped again.
     agent, bar, grasp, net_hm = _bar_agent(monkeypatch)
     gx, gy = agent.net_grid.to_world(*np.indices(agent.net_grid.shape))

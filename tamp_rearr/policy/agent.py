@@ -1077,7 +1077,7 @@ class SelectiveRearrangementAgent:
         # What will stand there: a tall goal object set down beside the buffered object later
         # boxes the hand out of its regrasp (Table 3, 20 objects, graph none, episode 1 at
         # 534ed6c: a Rubik's cube buffered 1.6 cm from the sugar box's goal was never grasped
-        # again, the hand's body meeting the box at both of the cube's axes).
+        # again, the hand meeting the box at both of the cube's axes).
         tall_later = tall_now | _dilate(self._goal_height > above_hand, 1)
 
         gx, gy = grid.to_world(*np.indices(grid.shape))
