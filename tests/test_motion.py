@@ -733,3 +733,16 @@ def test_a_tall_thin_object_is_not_let_go_on_top_of_a_neighbour_it_would_come_do
     monkeypatch.setattr(primitives, "TIPS_OVER_RATIO", np.inf)
     out, tilt = grasp_and_place(0.326, 0.080)
     assert out.executed and tilt > 5, (out.reason, tilt)
+
+
+def test_what_tips_over_is_read_from_how_an_object_stands_not_how_it_hangs_in_the_jaw():
+    # A flat screwdriver pivoted in the jaw hangs 15 cm tall; read from its pose there, it was
+    # taken for a tall thin object and its placement beside a plum was refused (Table 3, 20
+    # objects, position graph, episode 0 at 1f7c7ea).
+    from tamp_rearr.motion.primitives import tips_over
+
+    lib = builtin_library()
+    assert tips_over(lib["pudding_box"]) and tips_over(lib["mustard_bottle"])  # 8.9 cm on 3.6, 17.5 on 5
+    assert not any(tips_over(lib[n]) for n in ("flat_screwdriver", "phillips_screwdriver", "mug", "foam_brick",
+                                                "rubiks_cube", "banana"))
+

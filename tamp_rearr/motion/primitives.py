@@ -156,6 +156,15 @@ class MotionOutcome:
     in_the_way: list = field(default_factory=list)
 
 
+def tips_over(model) -> bool:
+    """Whether the object, standing as it is set down (upright in its model frame, as every goal
+    is), is taller than TIPS_OVER_RATIO times its narrowest width. From the model, not from how
+    it hangs in the jaw: a flat screwdriver pivoted in the jaw hangs 15 cm tall, and its
+    placement beside a plum was refused (Table 3, 20 objects, position graph, episode 0 at
+    1f7c7ea)."""
+    return model.height > TIPS_OVER_RATIO * narrowest_width(np.asarray(model.footprint))
+
+
 class PandaPrimitives:
     def __init__(self, world, models: dict, world_config: WorldConfig, motion: MotionConfig):
         self.world = world
@@ -414,12 +423,6 @@ class PandaPrimitives:
         world = self._prism_corners(name)
         return convex_hull(world[:, :2]), float(world[:, 2].max())
 
-    def _tips_over(self, name: str) -> bool:
-        """Whether the object, as it hangs now, stands taller than TIPS_OVER_RATIO times its
-        narrowest width seen from above."""
-        corners = self._prism_corners(name)
-        return float(np.ptp(corners[:, 2])) > TIPS_OVER_RATIO * narrowest_width(corners[:, :2])
-
     def _prism_corners(self, name: str) -> np.ndarray:
         """World corners of the object's footprint prism (its collision outline extruded over
         its height) in its full pose."""
@@ -598,7 +601,7 @@ class PandaPrimitives:
             if down is None:
                 break
             everything, neighbours, held = scene.release_clearances(np.r_[down[-1], grip, grip])
-            if lift == 0.0 and held < 0.0 and self._tips_over(self.held):
+            if lift == 0.0 and held < 0.0 and tips_over(self.models[self.held]):
                 out.reason = ("a neighbour is in the way of the place (the held object, standing tall, would come "
                               "down on it)")
                 return self._finish(out)
