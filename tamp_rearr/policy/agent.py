@@ -1096,9 +1096,12 @@ class SelectiveRearrangementAgent:
         # nearest (distances are under 1e3 m).
         bases.append(np.where(_covers(near_table, low, 1.0) > 0, np.inf,
                               _covers(self._goal_occupied, low, 0.0) * 1e3 + distance))
+        # TCP cells where the hand's body would meet what stands tall (later, then now): each
+        # correlation once, not once per tier.
+        hand_blocked = [_covers(tall, body, 0.0) > 0 for tall in (tall_later, tall_now)]
         for base in bases:
-            for tall in (tall_later, tall_now):
-                score = np.where(_covers(tall, body, 0.0) > 0, np.inf, base)
+            for blocked in hand_blocked:
+                score = np.where(blocked, np.inf, base)
                 if np.isfinite(score).any():
                     r, k = np.unravel_index(int(np.argmin(score)), score.shape)
                     return float(gx[r, k]), float(gy[r, k])
