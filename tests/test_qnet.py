@@ -227,6 +227,23 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neigh
     assert chosen(True) == ("GRASP", across, tuple(beyond))
 
 
+def _flat_topped(mask, top):
+    """Heightmaps (fine, and the network's grid) of objects `mask` (on the fine grid of the
+    default world) standing `top` m tall, nothing else on the table."""
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), np.where(mask, top, 0.0).astype(np.float32),
+                        np.zeros(fine.shape, np.int32))
+    h, w = GRID.shape
+    coarse = downsample_mask(mask, 2, GRID.shape)
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, top, 0.0).astype(np.float32),
+                       np.zeros((h, w), np.int32))
+    return fine_hm, net_hm
+
+
 @pytest.mark.parametrize("length", [0.10, 0.088], ids=["10 cm box", "8.8 cm box, 2 mm under each finger"])
 def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_objects_top(length):
     # Full-arm benchmark, 10 objects, episode 0 with the shipped weights (534ed6c): 14 of 21
@@ -236,19 +253,13 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_
     from types import SimpleNamespace
 
     from tamp_rearr.config import WorldConfig
-    from tamp_rearr.perception.heightmap import Heightmap
     from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
-    from tamp_rearr.policy.nets import downsample_mask
 
     fine = HeightmapGrid.for_world(WorldConfig())
     gx, gy = fine.to_world(*np.indices(fine.shape))
     box = (np.abs(gx - 0.5) <= length / 2) & (np.abs(gy) <= 0.025)  # along x, 5 cm along y, 6 cm tall
-    height = np.where(box, 0.06, 0.0).astype(np.float32)
-    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    fine_hm, net_hm = _flat_topped(box, 0.06)
     h, w = GRID.shape
-    coarse = downsample_mask(box, 2, GRID.shape)
-    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, 0.06, 0.0).astype(np.float32),
-                       np.zeros((h, w), np.int32))
     across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (over the 5 cm side), along x (the long side)
     r, c = GRID.to_cell(0.5, 0.0)
 
@@ -271,20 +282,14 @@ def test_no_q_map_grasp_puts_an_open_finger_off_the_heightmap():
     from types import SimpleNamespace
 
     from tamp_rearr.config import WorldConfig
-    from tamp_rearr.perception.heightmap import Heightmap
     from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
-    from tamp_rearr.policy.nets import downsample_mask
 
     fine = HeightmapGrid.for_world(WorldConfig())
     gx, gy = fine.to_world(*np.indices(fine.shape))
     edge_y = fine.y_range[0]
     can = (np.abs(gx - 0.5) <= 0.033) & (np.abs(gy - (edge_y + 0.02)) <= 0.018)  # 6.6 x 3.6 cm
-    height = np.where(can, 0.036, 0.0).astype(np.float32)
-    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    fine_hm, net_hm = _flat_topped(can, 0.036)
     h, w = GRID.shape
-    coarse = downsample_mask(can, 2, GRID.shape)
-    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, 0.036, 0.0).astype(np.float32),
-                       np.zeros((h, w), np.int32))
     across_edge, along_edge = 0, NUM_ROTATIONS // 2  # the jaw closing along y, along x
     r, c = GRID.to_cell(0.5, edge_y + 0.02)
     grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
