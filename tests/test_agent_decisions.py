@@ -1324,6 +1324,70 @@ def test_a_goal_spot_taken_only_by_a_goal_object_at_its_own_goal_is_placed_on_no
     assert scene.done and agent.stop_reason.startswith("done")
 
 
+class ThinObjectAcrossTheGoal(StillImages):
+    """A target whose goal spot a non-target lies across, covering 8 % of the target's
+    footprint there (the placer sees the spot free): a placement there rests on it, 4.5 cm off
+    the goal, until the non-target has gone to the bin. Log entries: (kind, what, executed)."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.target = _segment(grid, 0, 0.40, -0.15, (200.0, 40.0, 40.0))
+        self.across = _segment(grid, 1, 0.55, 0.10, (40.0, 40.0, 200.0))
+        self.goal = _segment(grid, 0, 0.55, 0.10, (200.0, 40.0, 40.0))
+        self.log, self.holding, self.gone, self.done = [], None, False, False
+
+    @property
+    def budget_left(self):
+        return 30 - sum(1 for e in self.log if e[2])
+
+    def _near(self, action, seg):
+        return np.hypot(action.x - seg.world_xy[0], action.y - seg.world_xy[1]) < 0.03
+
+    def execute(self, action, decision):
+        what = None
+        if action.kind == "GRASP":
+            what = "across" if not self.gone and self._near(action, self.across) else \
+                "target" if self._near(action, self.target) else None
+            self.holding = what
+        elif action.kind == "PLACE":
+            what, self.holding = self.holding, None
+            if self.gone:
+                self.done = True
+            else:  # on the object lying across the spot: off the goal
+                self.target = _segment(self.grid, 0, action.x + 0.045, action.y, (200.0, 40.0, 40.0))
+        elif action.kind == "DISCARD":
+            what, self.holding = self.holding, None
+            self.gone |= what == "across"
+        self.log.append((action.kind, what, True))
+        return SimpleNamespace(executed=True, success=what is not None, decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        segments = [self.target] + ([] if self.gone else [self.across])
+        return NextObject(chosen=None if self.done else 0, mask=self.target.mask, current_segments=segments,
+                          goal_segments=[self.goal], goal_of={s.index: (0 if s.index == 0 else None) for s in segments},
+                          scores={s.index: 0.9 - 0.4 * s.index for s in segments}, heightmap="heightmap")
+
+    def place_decision(self, net_hm, seg, grasp, goal=None, in_goal=True):
+        if not in_goal:
+            return PlaceDecision("BIN", 0.6, 0.3, 0.0, 0.1, 0.0, np.zeros(1), np.zeros(1))
+        overlap = 0.0 if self.gone else 0.08
+        return PlaceDecision("PLACE", 0.55, 0.10, 0.0, 0.9, overlap, np.zeros(1), np.zeros(1))
+
+
+def test_a_goal_spot_a_placement_rested_on_something_at_is_cleared_before_the_next(monkeypatch):
+    # Table 3, 20 objects, no graph, episode 1 at b9beea1: a flat screwdriver was placed five
+    # times on the Phillips screwdriver lying across its goal (5-9 % of its footprint there),
+    # rested on it 3.5 cm off each time, and the episode was lost.
+    agent, scene = agent_in(monkeypatch, ThinObjectAcrossTheGoal, GraspThenPush(), "PLACE")
+    monkeypatch.setattr(agent, "_place_decision", scene.place_decision)
+    agent.run(scene)
+    done = [(kind, what) for kind, what, executed in scene.log if executed]
+    assert done[:2] == [("GRASP", "target"), ("PLACE", "target")], scene.log  # the spot looks free
+    assert done[2] == ("GRASP", "across"), scene.log  # then what it rested on goes first
+    assert ("DISCARD", "across") in done and done[-2:] == [("GRASP", "target"), ("PLACE", "target")], scene.log
+    assert scene.done and agent.stop_reason.startswith("done"), agent.stop_reason
+
+
 class _ProppedBox(StillImages):
     """A box propped on a screwdriver that sequencing picks first. A grasp of the screwdriver
     with the box on it is refused (as the motion layer does), naming where the box is, unless

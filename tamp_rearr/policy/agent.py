@@ -83,6 +83,15 @@ SETTLE_TOLERANCE = 0.05  # m (the paper's completion tolerance)
 # (Table 3, 10 objects, no graph, episode 0, replayed at 2a24fc3).
 REFINE_OFFSET = 0.035  # m
 REFINE_OFF_CENTRE = 0.03  # m
+# A goal placement whose footprint lay partly on another object (the placer's occupied fraction
+# above PLACED_OVER_FRACTION, under its OCCUPIED_FRACTION) and did not hold, the object taken
+# up again: the next goal placement that would lie on something counts the spot as occupied,
+# and the occupant is cleared first. Two thin objects crossing cover little of each other's
+# footprint: a flat screwdriver was placed on the Phillips one lying across its goal five times,
+# at 5-9 % overlap, each time resting on it 3.5 cm off, and the episode was lost (Table 3, 20
+# objects, no graph, episode 1 at b9beea1). In the records of sessions 33-34, 62 % of goal
+# placements at 5-15 % overlap were taken up again, 10 % of those under 2 %.
+PLACED_OVER_FRACTION = 0.02
 # A goal object seen within SETTLE_TOLERANCE of its goal is grasped, never pushed (a push carries
 # it 7 cm in a direction chosen for free space, not for its goal), and pushes of other objects
 # keep out of it as out of those at their goal: a flat screwdriver nudged 2-3 cm off its goal
@@ -228,6 +237,8 @@ class AgentMemory:
     # then): it waits until that object has moved.
     aside_for: dict = field(default_factory=dict)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
+    # Object key -> the placer's occupied fraction at its last placement at its goal.
+    goal_overlap: dict = field(default_factory=dict)
     # Keys of objects lifted even with something resting on them: what rests on them was
     # asked to come off MAX_LIFT_OFF_ASKS times already, or the image shows nothing there.
     may_disturb: set = field(default_factory=set)
@@ -455,6 +466,10 @@ class SelectiveRearrangementAgent:
                 # robot left no placement there that could be planned; Table 3, 10 objects, no
                 # graph, episode 0 at 645f86e.)
                 return replace(place, kind="BUFFER")
+            if place.kind == "PLACE" and goal is not None and place.occupied_fraction > PLACED_OVER_FRACTION \
+                    and memory.goal_overlap.get(keys[i], 0.0) > PLACED_OVER_FRACTION:
+                # Placed on something here before, and taken up again (PLACED_OVER_FRACTION).
+                place = replace(place, kind="BUFFER", placed_over_before=True)
             if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
                     self._occupant(place, segments, s) in nxt.at_goal:
                 # What covers the matched spot is a goal object at its own goal: the goal image
@@ -668,6 +683,8 @@ class SelectiveRearrangementAgent:
                 memory.yielded[held.object_key] = set(held.yields_to)
             if kind in ("PLACE", "PLACE_TURNED"):
                 memory.goal_placements[held.object_key] = memory.goal_placements.get(held.object_key, 0) + 1
+                if held.place is not None:
+                    memory.goal_overlap[held.object_key] = held.place.occupied_fraction
             if kind in ("BUFFER", "RETURN") and held.room_for is not None:
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
             if kind in ("BUFFER", "RETURN") and held.crowded and held.room_for is None:

@@ -185,6 +185,9 @@ class PlaceDecision:
     # Set where the agent placed it although the placer found the spot occupied, the occupant
     # being a goal object at its own goal beside it.
     beside_home_object: bool = False
+    # Set where the agent counted a free-looking spot as occupied: the object's last placement
+    # there lay partly on something and did not hold (agent.PLACED_OVER_FRACTION).
+    placed_over_before: bool = False
 
     def summary(self) -> dict:
         out = {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
@@ -196,6 +199,8 @@ class PlaceDecision:
             out["turn_from_registration_iou"] = list(self.turn_from_registration)
         if self.beside_home_object:
             out["beside_home_object"] = True
+        if self.placed_over_before:
+            out["placed_over_before"] = True
         return out
 
 
