@@ -99,7 +99,9 @@ def _from_step(args) -> int:
     row = run_from_step(Path(args.episode), args.step, Path(args.out) if args.out else None, args.policy,
                         meshcat, record=args.record)
     out = Path(args.out) if args.out else from_step_folder(Path(args.episode), args.step)
-    print(f"from step {args.step} of {args.episode} ({row['policy']}): "
+    memory = "" if row["policy"] != "agent" else \
+        ", with its logged memory" if row.get("memory_restored") else ", with a fresh memory"
+    print(f"from step {args.step} of {args.episode} ({row['policy']}{memory}): "
           f"{'completed' if row['completed'] else 'not completed'}, {row['planning_steps']} actions in all, "
           f"position error {_fmt(row['position_error_cm'])} cm; stopped: {row['stop_reason']}"
           + (f"; ERROR {row['error'].splitlines()[-1]}" if row.get("error") else ""))

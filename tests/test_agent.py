@@ -36,6 +36,19 @@ def test_the_agent_completes_a_selective_episode_with_a_swap(tmp_path):
     assert row["swaps"] >= 1
     assert row["completed"], row["outcomes"]
 
+    # Gone on from its last decision with the hand empty, it knows what it placed already.
+    from tamp_rearr.eval.runner import read_step_log, run_from_step
+    from tamp_rearr.policy.agent_memory import memory_from_json
+
+    folder = tmp_path / "run" / "episode_0000"
+    steps = read_step_log(folder)
+    assert all("memory" in s for s in steps)
+    k = max(i for i, s in enumerate(steps) if i > 0 and memory_from_json(s["memory"])[0].goal_placements
+            and steps[i - 1]["state"]["held"] is None)
+    again = run_from_step(folder, k, tmp_path / "went_on")
+    assert again["memory_restored"] and again["error"] is None, again["error"]
+    assert again["completed"], again["outcomes"]
+
 
 def test_the_agent_reads_no_simulator_state():
     """The agent's module must not reach around the Env interface for ground truth."""

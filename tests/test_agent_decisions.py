@@ -129,6 +129,36 @@ def test_a_buffered_object_whose_goal_stays_blocked_is_not_carried_from_buffer_t
     assert f"({agent_module.MAX_ATTEMPTS_PER_OBJECT} attempts)" in agent.stop_reason, agent.stop_reason
 
 
+def test_an_agent_given_the_memory_logged_with_a_step_goes_on_from_there_as_the_first_one_did(monkeypatch):
+    # `tamp-rearr from-step` hands the agent the memory each step of the log carries: with it,
+    # the agent knows the target sits in a buffer and what it already spent on the occupant.
+    from tamp_rearr.policy.agent_memory import memory_from_json
+
+    agent, scene = scripted_agent(monkeypatch, "BUFFER")
+    memories, execute = [], scene.execute
+
+    def execute_and_log_memory(action, decision):
+        memories.append(agent.memory_before_step)
+        return execute(action, decision)
+
+    scene.execute = execute_and_log_memory
+    agent.run(scene)
+    buffered = next(i for i, e in enumerate(scene.log) if e[0] == "PLACE" and e[1] == "target" and e[3])
+    k = buffered + 1  # the hand is empty, the target in its buffer
+    assert memory_from_json(memories[k])[0].buffered == {"goal:0"}
+    assert k < len(scene.log) - 1, scene.log  # something is left to go on with
+
+    def go_on(memory):
+        again, scene_again = scripted_agent(monkeypatch, "BUFFER")
+        scene_again.log = list(scene.log[:k])  # the budget spent so far
+        again.resume_memory = memory
+        again.run(scene_again)
+        return [e[:4] for e in scene_again.log[k:]], again.stop_reason
+
+    assert go_on(memories[k]) == ([e[:4] for e in scene.log[k:]], agent.stop_reason)
+    assert go_on(None)[0] != [e[:4] for e in scene.log[k:]]  # a fresh memory goes another way
+
+
 def test_an_unreachable_grasp_gives_way_to_the_next_proposal_in_the_same_decision(monkeypatch):
     agent, scene = scripted_agent(monkeypatch, "PLACE", unreachable_grasps=2)
     agent.run(scene)

@@ -2,7 +2,7 @@
 
 Per episode: `episode_NNNN/steps.jsonl` (one StepRecord a line, appended after every
 action, so an interrupted run loses nothing it did; each line also carries the simulator's
-state after its step), `scenario.json` (the episode's index and scenario), `result.json`
+state after its step and, for the agent, the memory it decided the step with), `scenario.json` (the episode's index and scenario), `result.json`
 (written last: its presence marks the episode finished, and a rerun skips it) and
 `preview.png`. For the whole run: `results.json` with every finished episode and the summary.
 
@@ -112,7 +112,10 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
     """Go on with a logged episode from just before its step `step`: the episode is rebuilt
     from `source` (an episode folder: its scenario and its step log, each line with the state
     the simulator was in after it), put into the state after step `step - 1`, and the policy
-    (default: the one that ran it) takes over from there, with a fresh memory. The steps
+    (default: the one that ran it) takes over from there. The agent takes over with the memory
+    it began that step's decision with (each line of its log carries it), so it knows what it
+    had tried, set aside and asked for; after the last step, and in logs written before lines
+    carried it, its memory is fresh (result.json's `memory_restored` says which). The steps
     before are copied into the new log, so `out` (default `source/from_step_NNNN`) holds the
     whole episode, and result.json its outcome. Nothing in `source` is changed."""
     from tamp_rearr.config import scenario_from_dict
@@ -144,6 +147,11 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
         raise TampRearrError(f"{source}: before step {step} the jaw holds {held}, and the agent plans a "
                              f"placement with its grasp; go on from step {grasp} (that grasp) instead")
     policy = make_policy(policy_name, scenario)
+    # The agent goes on with the memory it decided step `step` with (steps logged before its
+    # memory was: a fresh one). After the last step there is none: it starts afresh.
+    memory = steps[step].get("memory") if step < len(steps) else None
+    if memory is not None and hasattr(policy, "resume_memory"):
+        policy.resume_memory = memory
     if env is None:
         if record and meshcat is None:
             from tamp_rearr.viz.meshcat_server import start_meshcat
@@ -151,7 +159,8 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
             meshcat = start_meshcat()
         env = SimEnv(scenario, meshcat=meshcat)
     out = Path(out) if out is not None else from_step_folder(source, step)
-    return _run_episode(env, policy, info["index"], out, policy_name, record, prefix=steps[:step])
+    return _run_episode(env, policy, info["index"], out, policy_name, record, prefix=steps[:step],
+                        memory_restored=memory is not None and hasattr(policy, "resume_memory"))
 
 
 def from_step_folder(source: Path, step: int) -> Path:
@@ -173,9 +182,10 @@ def read_step_log(folder: Path) -> list[dict]:
 
 
 def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record: bool = False,
-                 prefix: list | None = None) -> dict:
+                 prefix: list | None = None, memory_restored: bool = False) -> dict:
     """One episode into `folder`. `prefix`: the first lines of an earlier step log of the same
-    episode, to go on from where they leave it (`run_from_step`)."""
+    episode, to go on from where they leave it (`run_from_step`; `memory_restored`: the policy
+    was given the memory logged with the step it goes on from)."""
     import cv2
 
     from tamp_rearr.config import scenario_to_dict
@@ -200,8 +210,11 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         recorder.start()
 
     def on_step(step):
-        # Each line carries the simulator's state after its step, to restore the episode there.
-        log_file.write(json.dumps({**step.to_json(), "state": env.snapshot()}) + "\n")
+        # Each line carries the simulator's state after its step, to restore the episode there,
+        # and the agent's memory as it began the decision the step belongs to, to go on with.
+        memory = getattr(policy, "memory_before_step", None)
+        log_file.write(json.dumps({**step.to_json(), "state": env.snapshot(),
+                                   **({"memory": memory} if memory is not None else {})}) + "\n")
         log_file.flush()
         if recorder is not None:
             recorder.on_step(step, env.last_trajectories)
@@ -236,7 +249,7 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         # Why the policy stopped (the agent: done, gave up, or out of steps), for reading misses.
         "stop_reason": "raised an error" if error else getattr(policy, "stop_reason", None),
         "events": [e for s in env.log for e in s.events],
-        **({"from_step": len(prefix)} if prefix is not None else {}),
+        **({"from_step": len(prefix), "memory_restored": memory_restored} if prefix is not None else {}),
     }
     (folder / "result.json").write_text(json.dumps(row, indent=1))
     return row

@@ -36,7 +36,7 @@ execute, holding, budget_left); every decision goes into its step's `StepRecord.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +48,7 @@ from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
 from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
+from tamp_rearr.policy.agent_memory import AgentMemory, memory_from_json, memory_to_json
 from tamp_rearr.policy.heuristic_actions import (CLOSED_JAW_HALF_WIDTH, FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO,
                                                  HAND_ABOVE_TCP, HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points)
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
@@ -202,52 +203,6 @@ class StepTrace:
     qmaps: object = None  # QChoice (the push and grasp Q-maps and the chosen cell) when Q-maps chose
 
 
-@dataclass
-class AgentMemory:
-    attempts: dict = field(default_factory=dict)  # object key -> actions spent on it
-    histories: dict = field(default_factory=dict)  # object key -> ObjectHistory
-    buffered: set = field(default_factory=set)  # keys of objects sitting in a buffer spot
-    # Keys of objects that wait for their goal spot: buffered ones whose spot is still blocked
-    # by something the agent cannot move, and ones with their spot taken and no buffer spot
-    # free. Skipped until some action changes the scene (picking them up would only carry
-    # them from one buffer to the next, or put them back).
-    deferred: set = field(default_factory=set)
-    # Keys of objects none of whose grasps could be planned in this scene (neighbours in the
-    # way, joint limits): the next object in the sequencer's order gets its turn before any
-    # of them is pushed. In 17-object clutter one such object took five rounds of four failed
-    # grasps and a push while the next in order could be grasped at once.
-    grasp_blocked: set = field(default_factory=set)
-    # Goal index -> a heightmap cell on that goal object, where it was last matched or placed:
-    # the goal matching keeps an identity there that appearance alone would lose (an object
-    # placed turned is seen from another side).
-    whereabouts: dict = field(default_factory=dict)
-    # Object key -> goal indices it stepped aside for: set down aside rather than placed turned
-    # onto their goal spots. It waits until those are home (or out of attempts), then may take
-    # the turns it left out.
-    yielded: dict = field(default_factory=dict)
-    # Object key -> (decisions in a row in which none of its grasps could be planned, its
-    # executed grasps and pushes then): when to make room for it.
-    blocked_rounds: dict = field(default_factory=dict)
-    # Neighbour key -> (the key of the object it is to make room for, the (x, y) to keep clear of:
-    # the object's, or its goal spot's, and why: ROOM_FOR_HAND or RESTS_ON_IT) (taken at the
-    # next decision).
-    make_room: dict = field(default_factory=dict)
-    room_asked: dict = field(default_factory=dict)  # object key -> neighbour keys asked to make room
-    # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
-    # then): it waits until that object has moved.
-    aside_for: dict = field(default_factory=dict)
-    goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
-    # Object key -> the placer's occupied fraction at its last placement at its goal.
-    goal_overlap: dict = field(default_factory=dict)
-    # Keys of objects lifted even with something resting on them: what rests on them was
-    # asked to come off MAX_LIFT_OFF_ASKS times already, or the image shows nothing there.
-    may_disturb: set = field(default_factory=set)
-    lift_off_asks: dict = field(default_factory=dict)  # (key below, key on top) -> times asked
-
-    def history(self, key: str) -> ObjectHistory:
-        return self.histories.setdefault(key, ObjectHistory())
-
-
 class SelectiveRearrangementAgent:
     name = "agent"
 
@@ -264,6 +219,10 @@ class SelectiveRearrangementAgent:
         self.classify_by_matching = scenario.perception.target_classification == "matching"
         self.actions = make_action_selector(scenario.perception.actions, models_dir, self.net_grid,
                                             scenario.world.fixtures_from_above(), scenario.motion)
+        # The memory (`agent_memory.memory_to_json`) the next step is decided with, and one to
+        # start the next episode with instead of a fresh one (`tamp-rearr from-step`).
+        self.memory_before_step: dict | None = None
+        self.resume_memory: dict | None = None
 
     # -- episode ----------------------------------------------------------------------------
     def run(self, env) -> None:
@@ -289,8 +248,16 @@ class SelectiveRearrangementAgent:
         self._nxt = None
         self._moved: dict = {}  # object key -> its grasps and pushes that were executed
         idle = 0  # decisions in a row that logged no step
+        if self.resume_memory is not None:  # going on from a logged step (`memory_before_step`)
+            memory, extra = memory_from_json(self.resume_memory)
+            self._sites, self._scene_changes = list(extra["sites"]), int(extra["scene_changes"])
+            self._moved, idle = dict(extra["moved"]), int(extra["idle"])
+            self.resume_memory = None
         while env.budget_left > 0:
             seen, seen_sites, changes = len(self.trace), len(self._sites), self._scene_changes
+            # The memory the next step is decided with, for its line of the step log.
+            self.memory_before_step = memory_to_json(memory, sites=self._sites, scene_changes=self._scene_changes,
+                                                     moved=self._moved, idle=idle)
             if idle >= MAX_IDLE_DECISIONS:
                 # Every decision since the last step passed an object over without trying
                 # anything: nothing will change the scene, so stop rather than go round for ever.
