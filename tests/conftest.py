@@ -2,6 +2,10 @@ import os
 
 # A hidden download (package://drake_models, ...) must fail fast, not hang on a closed network.
 os.environ.setdefault("DRAKE_ALLOW_NETWORK", "none")
+# Under pytest-xdist each worker has a core of its own: torch's and OpenMP's thread pools sized
+# for the whole machine would fight over the cores.
+if "PYTEST_XDIST_WORKER" in os.environ:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from pathlib import Path  # noqa: E402
 
