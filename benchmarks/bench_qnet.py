@@ -15,7 +15,8 @@ the selector's time per decision.
 
 `--records DIR` keeps each finished episode as DIR/<robot>_<selector>_<objects>_seed<seed>/
 episode_NNNN.json, with its step log beside it (episode_NNNN.steps.jsonl.gz, to read a miss
-by): a rerun skips those and prints the table over all of them, so a run of many
+by; the full arm's lines also carry the simulator's state after each step and the agent's
+memory before it): a rerun skips those and prints the table over all of them, so a run of many
 hours can stop and go on (`--report` prints the table from the records alone). `--weights`
 takes the Q-network from another file than models/qnet.pt; each record names the weights'
 digest, and records of other weights are refused.
@@ -165,9 +166,13 @@ def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, don
     task = ClearTheTable(env)  # renders the empty table first: before any episode is posed
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
+    extras: list = []  # per step: the simulator's state after it and the agent's memory before it
+    if hasattr(env, "snapshot"):  # the full-arm env: a miss can be read from the poses it left
+        env.on_step = lambda step: extras.append({"state": env.snapshot(), "memory": agent.memory_before_step})
     for index in indices:
         env.reset(index)
         timed.times = []
+        extras.clear()
         start = time.perf_counter()
         try:
             agent.run(task)
@@ -185,7 +190,7 @@ def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, don
                "code_version": code_version()}
         done[index] = row
         if folder is not None:  # written whole, then renamed: a killed run leaves no half record
-            write_step_log(folder / f"episode_{index:04d}.steps.jsonl.gz", log)
+            write_step_log(folder / f"episode_{index:04d}.steps.jsonl.gz", log, extras or None)
             tmp = folder / f"episode_{index:04d}.tmp"
             tmp.write_text(json.dumps(row))
             tmp.replace(folder / f"episode_{index:04d}.json")
@@ -193,15 +198,16 @@ def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, don
               flush=True)
 
 
-def write_step_log(path: Path, log) -> None:
+def write_step_log(path: Path, log, extras: list | None = None) -> None:
     """The episode's decisions and outcomes (StepRecord lines, compressed), to read a miss by;
-    written before the record that marks the episode done."""
+    written before the record that marks the episode done. `extras`: more for each line (the
+    full-arm run's simulator state after the step and the agent's memory before it)."""
     import gzip
 
     tmp = path.with_suffix(".tmp")
     with gzip.open(tmp, "wt") as f:
-        for step in log:
-            f.write(json.dumps(step.to_json()) + "\n")
+        for i, step in enumerate(log):
+            f.write(json.dumps({**step.to_json(), **(extras[i] if extras else {})}) + "\n")
     tmp.replace(path)
 
 

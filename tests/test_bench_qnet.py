@@ -63,3 +63,10 @@ def test_each_recorded_episode_keeps_its_step_log_to_read_a_miss_by(bench, tmp_p
     assert not list(tmp_path.glob("*.tmp"))
     # The step log is not a record: the report still counts episode_NNNN.json files only.
     assert bench.read_records(tmp_path, None) == {}
+    # The full-arm run's lines carry the poses after each step and the memory before it.
+    extras = [{"state": {"world": {"objects": {"mug": [0.5, 0.1, 0.0, 1, 0, 0, 0]}}}, "memory": None},
+              {"state": {"world": {"objects": {"mug": [0.6, 0.1, 0.0, 1, 0, 0, 0]}}}, "memory": {"memory": {}}}]
+    bench.write_step_log(path, log, extras)
+    with gzip.open(path, "rt") as f:
+        lines = [json.loads(line) for line in f]
+    assert lines[1]["state"]["world"]["objects"]["mug"][0] == 0.6 and lines[1]["action"]["kind"] == "PUSH"

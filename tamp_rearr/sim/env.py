@@ -121,7 +121,8 @@ class SimEnv:
         """Episode `index` as it stood after the logged `steps` (its step log's first lines, as
         JSON; the last one carries the `state` that the runner logs after every step): the
         objects, the arm and what it holds where they were then, the log and the step budget
-        as they were. The policy that goes on from here starts with a fresh memory."""
+        as they were. The policy's memory is not here: `run_from_step` hands the agent the one
+        logged with the step it goes on from."""
         if not steps:
             return self.reset(index)
         state = steps[-1].get("state")
