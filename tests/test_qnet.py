@@ -316,6 +316,35 @@ def test_no_push_carries_an_object_out_of_the_workspace():
     assert inside[:, h // 2, w // 2].all()  # from the centre every direction is fine
 
 
+def test_no_q_map_push_carries_its_object_into_a_standing_neighbour_beside_the_fingers_lane():
+    # A mug pushed 10 cm along -y carried a standing mustard bottle and a banana ahead of it out
+    # of the workspace (Q-map cell, 10 objects, episode 0, step 21 at 2950081): the bottle lay
+    # beside the fingers' lane, in the mug's.
+    from types import SimpleNamespace
+
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.nets import downsample_mask
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.45) <= 0.035) & (np.abs(gy) <= 0.03)  # 7 cm across
+    bottle = np.hypot(gx - 0.495, gy + 0.13) <= 0.018  # 17 cm tall, 13 cm along -y, 4.5 cm aside
+    height = np.where(box, 0.05, np.where(bottle, 0.17, 0.0)).astype(np.float32)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    h, w = GRID.shape
+    coarse = np.where(downsample_mask(box, 2, GRID.shape), 0.05,
+                      np.where(downsample_mask(bottle, 2, GRID.shape), 0.17, 0.0)).astype(np.float32)
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), coarse, np.zeros((h, w), np.int32))
+    south, north = (int(np.argmin(np.abs(push_angles() - a))) for a in (1.5 * np.pi, 0.5 * np.pi))
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    push[(south, *GRID.to_cell(0.45, 0.06))] = 2.0  # along -y: the box into the bottle
+    push[(north, *GRID.to_cell(0.45, -0.06))] = 1.0  # along +y: into free table
+    selector = QMapActions(_FixedMaps(push, np.zeros_like(push)), GRID)
+    action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), ObjectHistory(), force="PUSH")
+    assert why["q"]["rotation"] == north, why
+
+
 def _two_push_scene(neighbour: bool):
     """A 4 cm box at (0.45, 0); its best Q-map push along +x from 5 cm behind it, the next along
     -y from 4 cm beside it; with `neighbour`, an 8 cm tall block 10 cm to the side of the +x

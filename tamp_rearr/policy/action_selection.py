@@ -124,7 +124,7 @@ class QMapActions:
         from scipy.ndimage import binary_dilation
 
         from tamp_rearr.policy.qnet import (action_masks, grasps_with_fingers_on_map, push_angles, pushes_kept_inside,
-                                            pushes_reaching)
+                                            pushes_reaching, rotations_carrying_into)
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
@@ -148,6 +148,8 @@ class QMapActions:
         if protected is not None:
             keep_out |= downsample_mask(protected & ~seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
         push_ok &= ~pushes_reaching(keep_out, res, self.stroke.length + PUSH_NEAR_OBJECT / 2)
+        # Nor one that would carry the object itself into one, or off the map.
+        push_ok &= ~rotations_carrying_into(mask, keep_out, res, self.stroke.length)[:, None, None]
         step = 2 * np.pi / len(push_angles())
         for x, y, theta in history.failed_pushes:  # not planned in this scene: not offered again
             self._mask_around(push_ok, x, y, int(np.round((theta % (2 * np.pi)) / step)))

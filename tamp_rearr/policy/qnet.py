@@ -207,6 +207,27 @@ def pushes_reaching(cells: np.ndarray, resolution: float, length: float, half_wi
     return out
 
 
+def rotations_carrying_into(mask: np.ndarray, cells: np.ndarray, resolution: float, length: float) -> np.ndarray:
+    """(16,) bool: a push of each rotation that carried the object (`mask`, H x W bool) its
+    whole `length` would sweep its footprint over one of `cells` (H x W bool) or off the map.
+    The fingers' own lane is `pushes_reaching`'s; this is the object's: a mug pushed 10 cm
+    along -y near the far edge carried a standing mustard bottle and a banana ahead of it out
+    of the workspace (Q-map cell, 10 objects, episode 0, step 21 at 2950081)."""
+    out = np.zeros(NUM_ROTATIONS, bool)
+    rows, cols = np.nonzero(mask)
+    if not len(rows):
+        return out
+    h, w = mask.shape
+    for r, a in enumerate(push_angles()):
+        for s in np.arange(resolution, length + resolution / 2, resolution):
+            dr, dc = int(round(np.sin(a) * s / resolution)), int(round(np.cos(a) * s / resolution))
+            rr, cc = rows + dr, cols + dc
+            if rr.min() < 0 or cc.min() < 0 or rr.max() >= h or cc.max() >= w or cells[rr, cc].any():
+                out[r] = True
+                break
+    return out
+
+
 def grasp_height(height: np.ndarray, row: int, col: int, resolution: float) -> float:
     """TCP height for a grasp at a cell: GRASP_DEPTH below the highest point within 1 cm."""
     k = max(1, int(round(0.01 / resolution)))
