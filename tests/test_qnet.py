@@ -227,20 +227,22 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_jaw_would_close_on_a_neigh
     assert chosen(True) == ("GRASP", across, tuple(beyond))
 
 
-def _flat_topped(mask, top):
-    """Heightmaps (fine, and the network's grid) of objects `mask` (on the fine grid of the
-    default world) standing `top` m tall, nothing else on the table."""
+def _flat_topped(*objects):
+    """Heightmaps (fine, and the network's grid) of `objects`, (mask, top) pairs on the fine
+    grid of the default world, each standing `top` m tall (an earlier one where two overlap),
+    nothing else on the table."""
     from tamp_rearr.config import WorldConfig
     from tamp_rearr.perception.heightmap import Heightmap
     from tamp_rearr.policy.nets import downsample_mask
 
     fine = HeightmapGrid.for_world(WorldConfig())
-    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), np.where(mask, top, 0.0).astype(np.float32),
-                        np.zeros(fine.shape, np.int32))
     h, w = GRID.shape
-    coarse = downsample_mask(mask, 2, GRID.shape)
-    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), np.where(coarse, top, 0.0).astype(np.float32),
-                       np.zeros((h, w), np.int32))
+    height, coarse = np.zeros(fine.shape, np.float32), np.zeros((h, w), np.float32)
+    for mask, top in reversed(objects):
+        height = np.where(mask, top, height).astype(np.float32)
+        coarse = np.where(downsample_mask(mask, 2, GRID.shape), top, coarse).astype(np.float32)
+    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), coarse, np.zeros((h, w), np.int32))
     return fine_hm, net_hm
 
 
@@ -258,7 +260,7 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_
     fine = HeightmapGrid.for_world(WorldConfig())
     gx, gy = fine.to_world(*np.indices(fine.shape))
     box = (np.abs(gx - 0.5) <= length / 2) & (np.abs(gy) <= 0.025)  # along x, 5 cm along y, 6 cm tall
-    fine_hm, net_hm = _flat_topped(box, 0.06)
+    fine_hm, net_hm = _flat_topped((box, 0.06))
     h, w = GRID.shape
     across, along = 0, NUM_ROTATIONS // 2  # jaw closing along y (over the 5 cm side), along x (the long side)
     r, c = GRID.to_cell(0.5, 0.0)
@@ -288,7 +290,7 @@ def test_no_q_map_grasp_puts_an_open_finger_off_the_heightmap():
     gx, gy = fine.to_world(*np.indices(fine.shape))
     edge_y = fine.y_range[0]
     can = (np.abs(gx - 0.5) <= 0.033) & (np.abs(gy - (edge_y + 0.02)) <= 0.018)  # 6.6 x 3.6 cm
-    fine_hm, net_hm = _flat_topped(can, 0.036)
+    fine_hm, net_hm = _flat_topped((can, 0.036))
     h, w = GRID.shape
     across_edge, along_edge = 0, NUM_ROTATIONS // 2  # the jaw closing along y, along x
     r, c = GRID.to_cell(0.5, edge_y + 0.02)
@@ -322,20 +324,14 @@ def test_no_q_map_push_carries_its_object_into_a_standing_neighbour_beside_the_f
     # beside the fingers' lane, in the mug's.
     from types import SimpleNamespace
 
-    from tamp_rearr.perception.heightmap import Heightmap
     from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
-    from tamp_rearr.policy.nets import downsample_mask
 
     fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
     gx, gy = fine.to_world(*np.indices(fine.shape))
     box = (np.abs(gx - 0.45) <= 0.035) & (np.abs(gy) <= 0.03)  # 7 cm across
     bottle = np.hypot(gx - 0.495, gy + 0.13) <= 0.018  # 17 cm tall, 13 cm along -y, 4.5 cm aside
-    height = np.where(box, 0.05, np.where(bottle, 0.17, 0.0)).astype(np.float32)
-    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    fine_hm, net_hm = _flat_topped((box, 0.05), (bottle, 0.17))
     h, w = GRID.shape
-    coarse = np.where(downsample_mask(box, 2, GRID.shape), 0.05,
-                      np.where(downsample_mask(bottle, 2, GRID.shape), 0.17, 0.0)).astype(np.float32)
-    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), coarse, np.zeros((h, w), np.int32))
     south, north = (int(np.argmin(np.abs(push_angles() - a))) for a in (1.5 * np.pi, 0.5 * np.pi))
     push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
     push[(south, *GRID.to_cell(0.45, 0.06))] = 2.0  # along -y: the box into the bottle
@@ -351,20 +347,14 @@ def _two_push_scene(neighbour: bool):
     stroke, under the hand's length (which lies across the stroke) but clear of the -y push."""
     from types import SimpleNamespace
 
-    from tamp_rearr.perception.heightmap import Heightmap
     from tamp_rearr.policy.action_selection import QMapActions
-    from tamp_rearr.policy.nets import downsample_mask
 
     fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
     gx, gy = fine.to_world(*np.indices(fine.shape))
     box = (np.abs(gx - 0.45) <= 0.02) & (np.abs(gy) <= 0.02)
     block = (np.abs(gx - 0.45) <= 0.015) & (np.abs(gy - 0.10) <= 0.015) & neighbour
-    height = np.where(box, 0.05, np.where(block, 0.08, 0.0)).astype(np.float32)
-    fine_hm = Heightmap(fine, np.zeros((*fine.shape, 3), np.uint8), height, np.zeros(fine.shape, np.int32))
+    fine_hm, net_hm = _flat_topped((box, 0.05), (block, 0.08))
     h, w = GRID.shape
-    coarse = np.where(downsample_mask(box, 2, GRID.shape), 0.05,
-                      np.where(downsample_mask(block, 2, GRID.shape), 0.08, 0.0)).astype(np.float32)
-    net_hm = Heightmap(GRID, np.zeros((h, w, 3), np.uint8), coarse, np.zeros((h, w), np.int32))
     east, south = 0, int(np.argmin(np.abs(push_angles() - 1.5 * np.pi)))
     push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
     push[(east, *GRID.to_cell(0.40, 0.0))] = 2.0
