@@ -156,6 +156,7 @@ def run_cell(robot: str, selector: str, n: int, episodes: int, seed: int, first:
 
 def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, done) -> None:
     from tamp_rearr.eval.bench import code_version
+    from tamp_rearr.eval.runner import step_extras
     from tamp_rearr.policy.agent import SelectiveRearrangementAgent
 
     sc = scenario(n, "heuristic" if selector == "heuristic" else "qnet", seed)
@@ -168,7 +169,7 @@ def run_episodes(robot, selector, n, indices, seed, weights, digest, folder, don
         folder.mkdir(parents=True, exist_ok=True)
     extras: list = []  # per step: the simulator's state after it and the agent's memory before it
     if hasattr(env, "snapshot"):  # the full-arm env: a miss can be read from the poses it left
-        env.on_step = lambda step: extras.append({"state": env.snapshot(), "memory": agent.memory_before_step})
+        env.on_step = lambda step: extras.append(step_extras(env, agent))
     for index in indices:
         env.reset(index)
         timed.times = []

@@ -150,7 +150,8 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
     # The agent goes on with the memory it decided step `step` with (steps logged before its
     # memory was: a fresh one). After the last step there is none: it starts afresh.
     memory = steps[step].get("memory") if step < len(steps) else None
-    if memory is not None and hasattr(policy, "resume_memory"):
+    restored = memory is not None and hasattr(policy, "resume_memory")
+    if restored:
         policy.resume_memory = memory
     if env is None:
         if record and meshcat is None:
@@ -160,7 +161,15 @@ def run_from_step(source: Path, step: int, out: Path | None = None, policy_name:
         env = SimEnv(scenario, meshcat=meshcat)
     out = Path(out) if out is not None else from_step_folder(source, step)
     return _run_episode(env, policy, info["index"], out, policy_name, record, prefix=steps[:step],
-                        memory_restored=memory is not None and hasattr(policy, "resume_memory"))
+                        memory_restored=restored)
+
+
+def step_extras(env, policy) -> dict:
+    """What a step-log line carries beside the StepRecord: the simulator's state after the step,
+    to restore the episode there, and the agent's memory as it began the decision the step
+    belongs to, to go on with (`run_from_step`)."""
+    memory = getattr(policy, "memory_before_step", None)
+    return {"state": env.snapshot(), **({"memory": memory} if memory is not None else {})}
 
 
 def from_step_folder(source: Path, step: int) -> Path:
@@ -210,11 +219,7 @@ def _run_episode(env, policy, index: int, folder: Path, policy_name: str, record
         recorder.start()
 
     def on_step(step):
-        # Each line carries the simulator's state after its step, to restore the episode there,
-        # and the agent's memory as it began the decision the step belongs to, to go on with.
-        memory = getattr(policy, "memory_before_step", None)
-        log_file.write(json.dumps({**step.to_json(), "state": env.snapshot(),
-                                   **({"memory": memory} if memory is not None else {})}) + "\n")
+        log_file.write(json.dumps({**step.to_json(), **step_extras(env, policy)}) + "\n")
         log_file.flush()
         if recorder is not None:
             recorder.on_step(step, env.last_trajectories)
