@@ -410,6 +410,49 @@ def test_attempts_that_could_not_be_planned_do_not_use_up_an_objects_share(monke
     assert agent.stop_reason.startswith("done"), agent.stop_reason
 
 
+class SlipsOutOfEveryGrasp(StillImages):
+    """One non-target that each push moves a little and no grasp holds."""
+
+    def __init__(self, grid):
+        self.box = _segment(grid, 0, 0.45, 0.0, (40.0, 200.0, 40.0))
+        self.log, self.holding = [], False
+
+    @property
+    def budget_left(self):
+        return 30 - len(self.log)
+
+    def execute(self, action, decision):
+        self.log.append(action.kind)
+        return SimpleNamespace(executed=True, success=action.kind == "PUSH", decision=decision)
+
+    def next_object(self, *args, **kwargs):
+        return NextObject(chosen=0, mask=self.box.mask, current_segments=[self.box], goal_segments=[], goal_of={},
+                          scores={0: 0.9}, heightmap="heightmap")
+
+
+class PushesAsTheQMapsRateThem:
+    """Pushes, as the Q-maps would, until the object's history says two pushes went unanswered
+    by a grasp (`QMapActions`' rule, which reads the count the agent keeps)."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        from tamp_rearr.policy.action_selection import MAX_PUSHES_BEFORE_GRASP
+
+        kind = "GRASP" if force != "PUSH" and history.pushes_since_grasp >= MAX_PUSHES_BEFORE_GRASP else "PUSH"
+        return Proposal(kind, seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": kind}
+
+
+def test_the_agent_counts_an_objects_pushes_since_a_grasp_of_it_last_went_down(monkeypatch):
+    # The count the Q-map selector turns to a grasp on: executed pushes add to it, a grasp that
+    # went down (held or not) starts it again.
+    agent, scene = agent_in(monkeypatch, SlipsOutOfEveryGrasp, PushesAsTheQMapsRateThem(), "BIN",
+                            place_xy=(0.0, 0.0))
+    agent.run(scene)
+    assert scene.log == ["PUSH", "PUSH", "GRASP", "PUSH", "PUSH", "GRASP"], scene.log
+    assert agent.stop_reason.startswith("gave up"), agent.stop_reason
+
+
 def test_the_goal_matching_is_told_where_the_agent_placed_a_goal_object(monkeypatch):
     # A potted meat can placed turned looked different enough to lose its goal object and went
     # to the bin as "not in the goal": the agent now tells the matching where it put it.

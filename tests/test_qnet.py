@@ -384,3 +384,29 @@ def test_the_q_map_selector_passes_over_a_push_whose_hand_would_sweep_a_neighbou
         selector, fine_hm, net_hm, seg, rotations = _two_push_scene(neighbour)
         _, why = selector.decide(fine_hm, net_hm, seg, ObjectHistory(), force="PUSH")
         assert why["q"]["rotation"] == rotations[expected], neighbour
+
+
+def test_after_two_pushes_of_an_object_the_q_map_selector_grasps_it_though_a_push_rates_higher():
+    # Training pays 0.5 for any push that changes the depth, so a push keeps out-rating a grasp
+    # the net gives under even odds: in the full-arm benchmark at 2950081, 20 of the 24 objects
+    # left on the table had ended with six pushes and no grasp.
+    from tamp_rearr.policy.action_selection import MAX_PUSHES_BEFORE_GRASP, ObjectHistory, QMapActions
+
+    pushes_only, fine_hm, net_hm, seg, (east, _) = _two_push_scene(neighbour=False)
+    push = pushes_only.net.push[0].numpy()
+    grasp = np.full_like(push, -np.inf)
+    grasp[(0, *GRID.to_cell(0.45, 0.0))] = 1.0  # the box's one grasp, under the best push's 2.0
+    selector = QMapActions(_FixedMaps(push, grasp), GRID)
+    history = ObjectHistory()
+    for pushes in range(MAX_PUSHES_BEFORE_GRASP):
+        history.pushes_since_grasp = pushes
+        action, why = selector.decide(fine_hm, net_hm, seg, history)
+        assert (action.kind, why["q"]["rotation"]) == ("PUSH", east), pushes
+    history.pushes_since_grasp = MAX_PUSHES_BEFORE_GRASP
+    action, why = selector.decide(fine_hm, net_hm, seg, history)
+    assert action.kind == "GRASP" and np.hypot(action.x - 0.45, action.y) < 0.005
+    assert why["q"]["best_push"] == pytest.approx(2.0) and "a grasp after 2 pushes" in why["proposal"]
+    # A push asked for is still a push, and with no grasp left on the object the push comes back.
+    assert selector.decide(fine_hm, net_hm, seg, history, force="PUSH")[0].kind == "PUSH"
+    history.failed_grasps.append((action.x, action.y, None))
+    assert selector.decide(fine_hm, net_hm, seg, history)[0].kind == "PUSH"

@@ -13,7 +13,9 @@ Two selectors with one interface (`perception.actions` in a scenario):
   the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
   the fingertips land on it and the descent stops) or whose pads would close on a neighbour
   too (`closes_on_another`), or a push whose hand, above the fingers, would sweep a
-  neighbour (the motion planner refuses those), gives way to the next best.
+  neighbour (the motion planner refuses those), gives way to the next best. After
+  `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp of it last went down, the next
+  decision takes the best grasp (the best push only if no grasp is left).
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.
@@ -49,6 +51,13 @@ PUSH_EDGE_MARGIN = 0.05
 # pushes were refused by the planner for the hand's sweep, and a refused Q-map push was offered
 # again at once, which ended the decision.
 MAX_REJECTIONS = 32
+# Q-map pushes executed on one object since a grasp of it last went down, after which its next
+# decision offers grasps only (pushes again if every grasp is masked or turned down). Training
+# rewards any push that changes the depth (0.5), so a push keeps a Q above a grasp the net
+# rates below even odds: in the full-arm benchmark at 2950081 (18 episodes, 10 objects), 20 of
+# the 24 objects left on the table ended with six pushes and no grasp, while grasps that
+# followed one or two pushes held 17 of 19 times.
+MAX_PUSHES_BEFORE_GRASP = 2
 
 
 @dataclass
@@ -58,6 +67,7 @@ class ObjectHistory:
     grasp_failures: int = 0  # grasps that went down and came back empty
     plan_failures: int = 0  # grasps that could not be planned (nothing moved)
     pushes: int = 0  # pushes executed
+    pushes_since_grasp: int = 0  # pushes executed since a grasp of it last went down
     failed_grasps: list = field(default_factory=list)  # (x, y, rotation index or None)
     # Pushes (x, y, theta) that could not be planned in the scene as it is (an unreachable
     # start, the hand against a tall neighbour): not offered again until the scene changes.
@@ -157,12 +167,20 @@ class QMapActions:
             return None, {"selector": self.name, "proposal": "no valid cell"}
         g = np.where(grasp_ok, grasp_q, -np.inf)
         p = np.where(push_ok, push_q, -np.inf)
-        choice = self._first_clear(hm, net_hm, seg, g, p)
+        choice, rule = None, ""
+        if force is None and history.pushes_since_grasp >= MAX_PUSHES_BEFORE_GRASP and np.isfinite(g).any():
+            choice = self._first_clear(hm, net_hm, seg, g.copy(), np.full_like(p, -np.inf))
+            if choice is not None:
+                choice.best_push = float(p.max())  # the push it passed over, for the record
+                rule = f"; a grasp after {history.pushes_since_grasp} pushes"
+        if choice is None:
+            choice = self._first_clear(hm, net_hm, seg, g, p)
         if choice is None:
             return None, {"selector": self.name,
                           "proposal": "every grasp would close on a neighbour too, every push's hand sweep one"}
         choice.push_map, choice.grasp_map = push_q, grasp_q
-        why = f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, best grasp {choice.best_grasp:.3f})"
+        why = (f"Q-map {choice.kind} q {choice.q:.3f} (best push {choice.best_push:.3f}, "
+               f"best grasp {choice.best_grasp:.3f}{rule})")
         proposal = Proposal(choice.kind, choice.x, choice.y, choice.z, choice.theta, why)
         return proposal, {"selector": self.name, "proposal": why, "q": choice.summary(), "qchoice": choice}
 

@@ -527,6 +527,7 @@ class SelectiveRearrangementAgent:
                 continue  # lifted anyway
             if record.executed:
                 history.grasp_failures += 1
+                history.pushes_since_grasp = 0
             else:
                 history.plan_failures += 1
                 named = [tuple(p) for p in record.decision.get("in_the_way", ())]
@@ -551,7 +552,7 @@ class SelectiveRearrangementAgent:
                 return None
             give_way(key)
             return None
-        history.grasp_failures = history.plan_failures = 0
+        history.grasp_failures = history.plan_failures = history.pushes_since_grasp = 0
         history.in_the_way.clear()
         memory.whereabouts.pop(goal, None)  # in the hand now, not where it was
         grasp_yaw = float(record.decision.get("grasp_yaw", grasp.theta))
@@ -604,6 +605,7 @@ class SelectiveRearrangementAgent:
                 history.failed_pushes.append((push.x, push.y, push.theta))
             if record.executed or env.budget_left <= 0:
                 history.pushes += record.executed
+                history.pushes_since_grasp += record.executed
                 break
             history.failed_pushes.append((push.x, push.y, push.theta))
             push, why = self.actions.decide(*seen, history, force="PUSH", protected=protected)
