@@ -172,6 +172,23 @@ def test_an_object_cut_off_by_the_edge_of_view_is_grasped_with_the_jaw_closing_a
     assert any(abs(np.sin(p.theta)) > 0.9 for p in grasp_proposals(hm, seg))
 
 
+def test_a_box_cut_off_by_the_edge_of_view_is_grasped_across_a_side_it_shows_whole():
+    # A pudding box standing on its 3.5 cm side, turned 121 deg, its corner 2 mm past the near
+    # edge (x = 0.25): only jaws closing along that edge were allowed, across which it is 11 cm
+    # long, so it had no grasp and was left on the table (Table 3, 20 objects, graph none,
+    # episode 1 at 1baf4ae). Both of its long faces are seen away from the edge.
+    yaw = np.radians(121.4)
+    hm, seg = box_scene(0.035, 0.110, 0.089, x=0.2917, y=-0.0755, yaw=yaw)
+    assert seg.mask[:, 0].any()  # cut off by the near edge
+    props = grasp_proposals(hm, seg)
+    assert props and _angle_diff(props[0].theta, yaw) < np.radians(3), props  # across the 3.5 cm side
+    # Closing across the lemon's cut-short side stays out (the test above), and so does a jaw
+    # closing along the box's length when most of it is out of view.
+    hm, seg = box_scene(0.035, 0.110, 0.089, x=0.24, y=-0.0755, yaw=0.0)
+    props = grasp_proposals(hm, seg)
+    assert props and all(_angle_diff(p.theta, 0.0) < np.radians(20) for p in props), props
+
+
 def test_a_tall_object_that_reaches_the_edge_only_by_its_shadow_is_not_taken_for_cut_off():
     # A standing mustard bottle 2 cm inside the near edge (x = 0.25): the heightmap fills the
     # shadow it casts away from the camera from its top, so its segment runs to the edge, but

@@ -66,9 +66,11 @@ FINGER_HEIGHT_TOLERANCE = 0.005
 # object is solid and the fingers would land on it.
 RIM_INSET = 0.015
 HOLLOW_DEPTH = 0.02
-# sin of the largest angle between the jaw's closing line and the edge of view that cuts a
-# segment off (30 deg).
-EDGE_CLOSING_TOLERANCE = 0.5
+# For a segment cut off by the edge of view: its cells this far inside the cutting edges show
+# where the object's extremes along the jaw's closing line are, and those extremes must lie
+# within EDGE_EXTREME_TOLERANCE of the seen ones (see _closing_span_is_seen).
+EDGE_INNER = 0.01
+EDGE_EXTREME_TOLERANCE = 0.004
 # A round object (fruit) seen from above is a dome: few of its cells lie near its top (rendered
 # heightmaps: fruit 0.31-0.53 of the seen cells within 5 mm of the top; boxes, cans, cups 0.98
 # and more; screwdrivers and the banana about 0.7). Pinched at its widest part, where the pads
@@ -261,7 +263,7 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
     out = [pads_reach(hm, mask, p) for p in out]
     seen = _observed(hm, mask)  # not closed: a closing would erode the cells on the border
     others = _others(hm, mask)  # once per segment: a dilation of the whole grid
-    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta)
+    out = [p for p in out if not fingers_land_on(hm, mask, p) and _closing_span_is_seen(hm, seen, p.theta)
            and not closes_on_another(hm, others, p)]
     clear = [p for p in out if not _grasp_meets(hm, others, p, fixtures)]
     extra, turned = [], []
@@ -274,7 +276,7 @@ def grasp_proposals(hm, segment, fixtures=()) -> list[Proposal]:
                    for q in out):
                 continue  # already proposed (and blocked)
             if span_across(p.theta) > JAW_LIMIT or fingers_land_on(hm, mask, p) or \
-                    not _closes_along_the_edges(seen, p.theta):
+                    not _closing_span_is_seen(hm, seen, p.theta):
                 continue
             turned.append(p)  # (the raised grasps below start from these too)
             if len(extra) < MAX_EXTRA_YAWS and span_across(p.theta) <= JAW_LIMIT - 0.01 and \
@@ -333,7 +335,7 @@ def _end_grasps(hm, mask, pts, centre, z, angle, span_major, seen) -> list[Propo
             if np.ptp(band @ closing) + hm.grid.resolution > (JAW_LIMIT if turn == 0.0 else JAW_LIMIT - 0.01):
                 continue
             p = pads_reach(hm, mask, Proposal("GRASP", float(x), float(y), z, float(a), f"minor axis, {t:+.2f}{why}"))
-            if not fingers_land_on(hm, mask, p) and _closes_along_the_edges(seen, p.theta):
+            if not fingers_land_on(hm, mask, p) and _closing_span_is_seen(hm, seen, p.theta):
                 out.append(p)
     # Nearest the object's weight first (its cells weighted by their height, the volume above
     # them): held far from it, a long object pivots in the jaw. A flat screwdriver held by its
@@ -450,22 +452,37 @@ def _higher_than(hm, other, fixtures, x, y, u, u_range, v_range, bottom: float) 
                for x0, x1, y0, y1, top in fixtures)
 
 
-def _closes_along_the_edges(seen, theta: float) -> bool:
+def _closing_span_is_seen(hm, seen, theta: float) -> bool:
     """For a segment cut off by the heightmap's edge (the object reaches out of the workspace),
-    whether the jaw closes along that edge: its span and centre across the edge are not seen,
-    so a jaw closing across it lands on what is hidden (a lemon at the far edge, its long side
-    cut short, was taken across that side and shoved out of view). `seen`: the cells of the
-    segment that the camera saw (`_observed`). A tall object standing near the edge, wholly
-    inside, reaches it only with its filled-in shadow; taken for cut off, a mustard bottle and a
-    pudding box by the near edge had no grasp proposed and were left on the table (16-20
-    objects, selective episode 2, in three sessions' runs)."""
-    close = np.array([np.sin(theta), -np.cos(theta)])
-    normals = []
-    if seen[:, 0].any() or seen[:, -1].any():  # cut at the near or far edge: world x
-        normals.append(np.array([1.0, 0.0]))
-    if seen[0, :].any() or seen[-1, :].any():  # cut at a side edge: world y
-        normals.append(np.array([0.0, 1.0]))
-    return all(abs(float(close @ n)) <= EDGE_CLOSING_TOLERANCE for n in normals)
+    whether what the jaw at yaw `theta` closes on is seen: both of the segment's extremes along
+    the closing line are reached, within EDGE_EXTREME_TOLERANCE, by cells EDGE_INNER or more
+    inside the cutting edges. A convex object's extreme that lies inside the view is its own, so
+    the hidden part adds nothing to the span; an extreme seen only at the edge may go on beyond
+    it. A lemon at the far edge, its long side cut short, was taken across that side and shoved
+    out of view: that side's extreme is the edge. A pudding box standing across the near edge
+    by 2 mm was given no grasp while only jaws closing along the edge passed (across the edge
+    it is 11 cm long), and was left on the table (Table 3, 20 objects, graph none, episode 1 at
+    1baf4ae): across its 3.5 cm side, both faces are seen away from the edge. `seen`: the cells
+    of the segment that the camera saw (`_observed`). A tall object standing near the edge,
+    wholly inside, reaches it only with its filled-in shadow; taken for cut off, a mustard
+    bottle and a pudding box by the near edge had no grasp proposed and were left on the table
+    (16-20 objects, selective episode 2, in three sessions' runs)."""
+    h, w = seen.shape
+    rows, cols = np.nonzero(seen)
+    margin = max(1, int(round(EDGE_INNER / hm.grid.resolution)))
+    inner = np.ones(len(rows), bool)
+    for cut, distance in ((seen[:, 0].any(), cols), (seen[:, -1].any(), w - 1 - cols),
+                          (seen[0, :].any(), rows), (seen[-1, :].any(), h - 1 - rows)):
+        if cut:
+            inner &= distance >= margin
+    if inner.all():
+        return True  # not cut off
+    if not inner.any():
+        return False
+    x, y = hm.grid.to_world(rows, cols)
+    along = x * np.sin(theta) - y * np.cos(theta)  # the closing line (sin t, -cos t)
+    return (along[inner].min() - along.min() <= EDGE_EXTREME_TOLERANCE and
+            along.max() - along[inner].max() <= EDGE_EXTREME_TOLERANCE)
 
 
 def dome_grasp_z(hm, mask, top: float | None = None, hollow: bool | None = None) -> float | None:
