@@ -811,6 +811,21 @@ class GraspsThenNothing:
                         "scripted"), {"proposal": "GRASP"}
 
 
+class PushesUntilItMoves:
+    """Like the heuristic on an object too wide for the jaw as it lies: no grasp, a push; once
+    that push is refused, nothing (every push left starts on a neighbour); once it has been
+    pushed, a grasp (it lies clear of what kept the jaw off it)."""
+
+    name = "scripted"
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        if history.pushes == 0 and force != "GRASP":
+            if history.failed_pushes:
+                return None, {"proposal": "nothing to push"}
+            return Proposal("PUSH", seg.world_xy[0], seg.world_xy[1], 0.0, 0.0, "scripted"), {"proposal": "PUSH"}
+        return Proposal("GRASP", seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": "GRASP"}
+
+
 @pytest.mark.parametrize("scene_class, selector", [
     # 16-20 selective episode 13 at db84833: a Rubik's cube among goal objects at their goals.
     # The selector offered a few grasps, all refused, then pushes, all refused; room was only
@@ -822,13 +837,18 @@ class GraspsThenNothing:
     # "nothing to push" before room could be asked, and spent one of its attempts, until none
     # was left and the agent gave up on it.
     (BoxedInBesideAHomeBox, GraspsThenNothing()),
-], ids=["pushes refused", "nothing to push"])
+    # Table 3, 20 objects, graph none, episode 1 at 1baf4ae: a pudding box at the near edge had
+    # no grasp proposed, and its one push would have started on a neighbour. Each later
+    # decision found nothing to push and spent an attempt, five in all without a step logged,
+    # and it was left on the table: room is asked for once a push of it was refused, too.
+    (BoxedInAndUnpushable, PushesUntilItMoves()),
+], ids=["pushes refused", "nothing to push", "no grasp, its push refused"])
 def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room(monkeypatch, scene_class, selector):
     agent, scene = agent_in(monkeypatch, scene_class, selector, "PLACE", place_xy=(0.60, -0.23))
     monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
         "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
     agent.run(scene)
-    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed and kind != "PUSH"]
     assert done == [("GRASP", "box"), ("PLACE", "box"), ("GRASP", "peach"), ("DISCARD", "peach"),
                     ("GRASP", "box"), ("PLACE", "box")], scene.log
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")

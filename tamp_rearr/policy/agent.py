@@ -403,12 +403,15 @@ class SelectiveRearrangementAgent:
         action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key), force=force,
                                           protected=home)
         if action is None:
-            # Its grasps used up in earlier looks, all refused, and no push to offer: the neighbour
-            # in the way is asked to make room, as when the proposals run out within a decision.
-            # Without this, a screwdriver beside a standing mustard bottle spent its remaining
-            # attempts on "nothing to push" and was given up (Table 3, 20 objects, accessibility
-            # graph, episode 0, replayed at ef4aa37).
-            if memory.history(key).plan_failures and room_for is None:
+            # Its grasps used up in earlier looks, all refused, or a push of it refused, and no
+            # push to offer: the neighbour in the way is asked to make room, as when the
+            # proposals run out within a decision. Without this, a screwdriver beside a standing
+            # mustard bottle spent its remaining attempts on "nothing to push" and was given up
+            # (Table 3, 20 objects, accessibility graph, episode 0, replayed at ef4aa37), and so
+            # did a pudding box with no grasp whose push started on a neighbour (graph none,
+            # episode 1 at 1baf4ae).
+            history = memory.history(key)
+            if (history.plan_failures or history.failed_pushes) and room_for is None:
                 no_grasp_left()
             return None
         if action.kind == "PUSH" and room_for is not None:
