@@ -410,3 +410,60 @@ def test_after_two_pushes_of_an_object_the_q_map_selector_grasps_it_though_a_pus
     assert selector.decide(fine_hm, net_hm, seg, history, force="PUSH")[0].kind == "PUSH"
     history.failed_grasps.append((action.x, action.y, None))
     assert selector.decide(fine_hm, net_hm, seg, history)[0].kind == "PUSH"
+
+
+def test_the_q_map_selector_finds_a_clear_push_behind_many_its_image_check_turns_down(monkeypatch):
+    # At 32 turned down, the untrained network's selector fell back to a push whose hand its
+    # own check said would sweep a neighbour; the planner refused that and 37 more, and the
+    # failed plans used up the step budget (full-arm cell at 735e9c7, 10 objects, episode 1).
+    from scipy.ndimage import label
+
+    from tamp_rearr.policy import action_selection
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.heuristic_actions import MIN_NEIGHBOUR_HEIGHT, Proposal, _others, _push_hand_sweeps
+
+    selector, fine_hm, net_hm, seg, (east, south) = _two_push_scene(neighbour=True)
+    push = selector.net.push[0].numpy().copy()
+    others = _others(fine_hm, seg.mask)
+    blobs, _ = label(others & (fine_hm.height > MIN_NEIGHBOUR_HEIGHT))
+    # Pushes 2.4 cm apart around the box (each turned down on its own), along +x, +y and -x,
+    # the best Q of all wherever the hand would sweep the 8 cm block; the clear push along -y
+    # (Q 1.0) comes after them.
+    swept = 0
+    for r in (0, 4, 8):
+        for x in np.arange(0.37, 0.531, 0.024):
+            for y in np.arange(-0.08, 0.081, 0.024):
+                if _push_hand_sweeps(fine_hm, others, blobs, Proposal("PUSH", x, y, 0.0, push_angles()[r], ""), (),
+                                     selector.stroke):
+                    push[(r, *GRID.to_cell(x, y))] = 2.0
+                    swept += 1
+    assert 32 < swept < action_selection.MAX_REJECTIONS
+    selector = QMapActions(_FixedMaps(push, np.full_like(push, -np.inf)), GRID, selector.stroke)
+    picked = lambda: selector.decide(fine_hm, net_hm, seg, ObjectHistory(), force="PUSH")[1]["q"]  # noqa: E731
+    assert picked()["rotation"] == south
+    monkeypatch.setattr(action_selection, "MAX_REJECTIONS", 32)
+    assert picked()["rotation"] != south, "turned down 32 times, the selector falls back to a push that sweeps"
+
+
+def test_the_q_map_selector_passes_over_a_push_whose_closed_fingers_would_come_down_on_a_neighbour():
+    # The planner refuses such a push ("the push would start on top of an object"): 35 of the
+    # Q-map cell's refused pushes at 2950081 and 73 of the untrained network's at 735e9c7.
+    from types import SimpleNamespace
+
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.45) <= 0.02) & (np.abs(gy) <= 0.02)
+    # A 2 cm plate 1.2 cm beside the +x push's start: clear of the start cell, under the jaw
+    # lying across the push, and too low for the hand's body to meet.
+    plate = (np.abs(gx - 0.40) <= 0.015) & (gy >= 0.012) & (gy <= 0.03)
+    fine_hm, net_hm = _flat_topped((box, 0.05), (plate, 0.02))
+    h, w = GRID.shape
+    east, south = 0, int(np.argmin(np.abs(push_angles() - 1.5 * np.pi)))
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    push[(east, *GRID.to_cell(0.40, 0.0))] = 2.0
+    push[(south, *GRID.to_cell(0.45, 0.04))] = 1.0
+    selector = QMapActions(_FixedMaps(push, np.zeros_like(push)), GRID)
+    _, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), ObjectHistory(), force="PUSH")
+    assert why["q"]["rotation"] == south, why

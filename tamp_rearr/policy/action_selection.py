@@ -13,7 +13,8 @@ Two selectors with one interface (`perception.actions` in a scenario):
   the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
   the fingertips land on it and the descent stops) or whose pads would close on a neighbour
   too (`closes_on_another`), or a push whose hand, above the fingers, would sweep a
-  neighbour (the motion planner refuses those), gives way to the next best. After
+  neighbour or whose closed fingers would come down on one at its start (the motion planner
+  refuses those), gives way to the next best, up to `MAX_REJECTIONS` of them. After
   `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp of it last went down, the next
   decision takes the best grasp (the best push only if no grasp is left).
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
@@ -46,11 +47,15 @@ FAILED_RADIUS = 0.02  # m around a failed grasp that the Q-map selector leaves a
 # workspace by pushes, which training rewarded as successful pushes (the depth changed).
 PUSH_EDGE_MARGIN = 0.05
 # Q-map actions turned down in one decision (grasps whose pads would close on a neighbour too,
-# pushes whose hand would sweep one; each takes out its cell's 2 cm and its rotation) before the
-# selector falls back to the best push left. In the hand-against-arm benchmark, 12 of 15 Q-map
-# pushes were refused by the planner for the hand's sweep, and a refused Q-map push was offered
-# again at once, which ended the decision.
-MAX_REJECTIONS = 32
+# pushes whose hand would sweep one or whose closed fingers would come down on one; each takes
+# out its cell's 2 cm and its rotation) before the selector falls back to the best push left.
+# In the hand-against-arm benchmark, 12 of 15 Q-map pushes were refused by the planner for the
+# hand's sweep, and a refused Q-map push was offered again at once, which ended the decision.
+# At 32, the untrained network's first decision in the full-arm cell at 735e9c7 (10 objects,
+# episode 1) ran out of them and fell back to a push the image check had turned down; the
+# planner refused it and 37 more of that kind, and the failed plans used up the episode's step
+# budget with 12 actions done. At 128, the same image gave a clear push after 39 checks.
+MAX_REJECTIONS = 128
 # Q-map pushes executed on one object since a grasp of it last went down, after which its next
 # decision offers grasps only (pushes again if every grasp is masked or turned down). Training
 # rewards any push that changes the depth (0.5), so a push keeps a Q above a grasp the net
@@ -196,11 +201,12 @@ class QMapActions:
     def _first_clear(self, hm, net_hm, seg, g, p):
         """The highest-Q action of the masked maps `g`, `p` (changed in place) whose grasp's
         open fingers would not come down on the object's own top, nor its pads close on a
-        neighbour too, and whose push's hand would not sweep a neighbour (the heuristic's
-        rules); after MAX_REJECTIONS, the best push left. None: nothing left."""
+        neighbour too, and whose push's hand would not sweep a neighbour nor its closed fingers
+        come down on one at the start (the heuristic's rules, by which the planner refuses
+        such pushes); after MAX_REJECTIONS, the best push left. None: nothing left."""
         from scipy.ndimage import label
 
-        from tamp_rearr.policy.heuristic_actions import MIN_NEIGHBOUR_HEIGHT, _push_hand_sweeps
+        from tamp_rearr.policy.heuristic_actions import MIN_NEIGHBOUR_HEIGHT, _push_hand_sweeps, _push_start_blocked
         from tamp_rearr.policy.qnet import select_action
 
         gx, gy = self._cell_xy
@@ -220,8 +226,10 @@ class QMapActions:
             else:
                 if blobs is None:
                     blobs, _ = label(others & (hm.height > MIN_NEIGHBOUR_HEIGHT))
-                if not _push_hand_sweeps(hm, others, blobs, Proposal("PUSH", choice.x, choice.y, 0.0, choice.theta, ""),
-                                         self.fixtures, self.stroke):
+                along = np.array([np.cos(choice.theta), np.sin(choice.theta)])
+                if not _push_start_blocked(hm, choice.x, choice.y, along) and not _push_hand_sweeps(
+                        hm, others, blobs, Proposal("PUSH", choice.x, choice.y, 0.0, choice.theta, ""),
+                        self.fixtures, self.stroke):
                     return choice
                 maps = p
             near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
