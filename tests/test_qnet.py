@@ -341,10 +341,12 @@ def test_no_q_map_push_carries_its_object_into_a_standing_neighbour_beside_the_f
     assert why["q"]["rotation"] == north, why
 
 
-def _two_push_scene(neighbour: bool):
+def _two_push_scene(neighbour: bool = False, plate: bool = False):
     """A 4 cm box at (0.45, 0); its best Q-map push along +x from 5 cm behind it, the next along
     -y from 4 cm beside it; with `neighbour`, an 8 cm tall block 10 cm to the side of the +x
-    stroke, under the hand's length (which lies across the stroke) but clear of the -y push."""
+    stroke, under the hand's length (which lies across the stroke) but clear of the -y push;
+    with `plate`, a 2 cm plate 1.2 cm beside the +x push's start: clear of the start cell, under
+    the closed jaw lying across the push, and too low for the hand's body to meet."""
     from types import SimpleNamespace
 
     from tamp_rearr.policy.action_selection import QMapActions
@@ -353,7 +355,8 @@ def _two_push_scene(neighbour: bool):
     gx, gy = fine.to_world(*np.indices(fine.shape))
     box = (np.abs(gx - 0.45) <= 0.02) & (np.abs(gy) <= 0.02)
     block = (np.abs(gx - 0.45) <= 0.015) & (np.abs(gy - 0.10) <= 0.015) & neighbour
-    fine_hm, net_hm = _flat_topped((box, 0.05), (block, 0.08))
+    plate_cells = (np.abs(gx - 0.40) <= 0.015) & (gy >= 0.012) & (gy <= 0.03) & plate
+    fine_hm, net_hm = _flat_topped((box, 0.05), (block, 0.08), (plate_cells, 0.02))
     h, w = GRID.shape
     east, south = 0, int(np.argmin(np.abs(push_angles() - 1.5 * np.pi)))
     push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
@@ -448,22 +451,8 @@ def test_the_q_map_selector_finds_a_clear_push_behind_many_its_image_check_turns
 def test_the_q_map_selector_passes_over_a_push_whose_closed_fingers_would_come_down_on_a_neighbour():
     # The planner refuses such a push ("the push would start on top of an object"): 35 of the
     # Q-map cell's refused pushes at 2950081 and 73 of the untrained network's at 735e9c7.
-    from types import SimpleNamespace
+    from tamp_rearr.policy.action_selection import ObjectHistory
 
-    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
-
-    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
-    gx, gy = fine.to_world(*np.indices(fine.shape))
-    box = (np.abs(gx - 0.45) <= 0.02) & (np.abs(gy) <= 0.02)
-    # A 2 cm plate 1.2 cm beside the +x push's start: clear of the start cell, under the jaw
-    # lying across the push, and too low for the hand's body to meet.
-    plate = (np.abs(gx - 0.40) <= 0.015) & (gy >= 0.012) & (gy <= 0.03)
-    fine_hm, net_hm = _flat_topped((box, 0.05), (plate, 0.02))
-    h, w = GRID.shape
-    east, south = 0, int(np.argmin(np.abs(push_angles() - 1.5 * np.pi)))
-    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
-    push[(east, *GRID.to_cell(0.40, 0.0))] = 2.0
-    push[(south, *GRID.to_cell(0.45, 0.04))] = 1.0
-    selector = QMapActions(_FixedMaps(push, np.zeros_like(push)), GRID)
-    _, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), ObjectHistory(), force="PUSH")
+    selector, fine_hm, net_hm, seg, (east, south) = _two_push_scene(plate=True)
+    _, why = selector.decide(fine_hm, net_hm, seg, ObjectHistory(), force="PUSH")
     assert why["q"]["rotation"] == south, why
