@@ -391,8 +391,8 @@ def test_the_q_map_selector_passes_over_a_push_whose_hand_would_sweep_a_neighbou
 
 def test_after_two_pushes_of_an_object_the_q_map_selector_grasps_it_though_a_push_rates_higher():
     # Training pays 0.5 for any push that changes the depth, so a push keeps out-rating a grasp
-    # the net gives under even odds: in the full-arm benchmark at 2950081, 20 of the 24 objects
-    # left on the table had ended with six pushes and no grasp.
+    # the net gives under even odds: in the full-arm benchmark at 2950081, 25 objects were left
+    # on the table and 20 had ended with six pushes and no grasp.
     from tamp_rearr.policy.action_selection import MAX_PUSHES_BEFORE_GRASP, ObjectHistory, QMapActions
 
     pushes_only, fine_hm, net_hm, seg, (east, _) = _two_push_scene(neighbour=False)

@@ -59,8 +59,8 @@ MAX_REJECTIONS = 128
 # Q-map pushes executed on one object since a grasp of it last went down, after which its next
 # decision offers grasps only (pushes again if every grasp is masked or turned down). Training
 # rewards any push that changes the depth (0.5), so a push keeps a Q above a grasp the net
-# rates below even odds: in the full-arm benchmark at 2950081 (18 episodes, 10 objects), 20 of
-# the 24 objects left on the table ended with six pushes and no grasp, while grasps that
+# rates below even odds: in the full-arm benchmark at 2950081 (19 episodes, 10 objects), 25
+# objects were left on the table and 20 ended with six pushes and no grasp, while grasps that
 # followed one or two pushes held 17 of 19 times.
 MAX_PUSHES_BEFORE_GRASP = 2
 
