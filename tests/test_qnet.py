@@ -456,3 +456,25 @@ def test_the_q_map_selector_passes_over_a_push_whose_closed_fingers_would_come_d
     selector, fine_hm, net_hm, seg, (east, south) = _two_push_scene(plate=True)
     _, why = selector.decide(fine_hm, net_hm, seg, ObjectHistory(), force="PUSH")
     assert why["q"]["rotation"] == south, why
+
+
+def test_a_q_map_push_whose_hand_would_pass_over_the_object_itself_is_turned_down():
+    # A push starting beside a tall sequenced mug and moving away from it: the planner keeps the
+    # mug in the hand's check (it is not on the stroke's line) and refused it, in turn with the
+    # pushes like it (full-arm cell at e94a003, untrained network, 10 objects, episode 0).
+    from types import SimpleNamespace
+
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.55) <= 0.02) & (np.abs(gy) <= 0.02)  # 8 cm tall, over the hand's underside
+    fine_hm, net_hm = _flat_topped((box, 0.08))
+    h, w = GRID.shape
+    east, west = 0, NUM_ROTATIONS // 2
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    push[(west, *GRID.to_cell(0.505, 0.0))] = 2.0  # away from the box, the hand over its near side
+    push[(east, *GRID.to_cell(0.505, 0.0))] = 1.0  # into it: the box is what the fingers push
+    selector = QMapActions(_FixedMaps(push, np.zeros_like(push)), GRID)
+    _, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), ObjectHistory(), force="PUSH")
+    assert why["q"]["rotation"] == east, why

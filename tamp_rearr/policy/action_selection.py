@@ -225,10 +225,17 @@ class QMapActions:
                 maps = g
             else:
                 if blobs is None:
-                    blobs, _ = label(others & (hm.height > MIN_NEIGHBOUR_HEIGHT))
+                    # The object's own cells count for the hand too: the planner leaves out only
+                    # what lies on the stroke's line (`_push_hand_sweeps` drops the blobs that
+                    # reach it), and a Q-map push may start beside the object and move away. Over
+                    # a sequenced mug 8.2 cm tall, such pushes were refused in turn (full-arm
+                    # cell at e94a003, untrained network, 10 objects, episode 0). The band of
+                    # cells mixing it with its surroundings stays out, so it is a blob of its own.
+                    pushable = others | seg.mask
+                    blobs, _ = label(pushable & (hm.height > MIN_NEIGHBOUR_HEIGHT))
                 along = np.array([np.cos(choice.theta), np.sin(choice.theta)])
                 if not _push_start_blocked(hm, choice.x, choice.y, along) and not _push_hand_sweeps(
-                        hm, others, blobs, Proposal("PUSH", choice.x, choice.y, 0.0, choice.theta, ""),
+                        hm, pushable, blobs, Proposal("PUSH", choice.x, choice.y, 0.0, choice.theta, ""),
                         self.fixtures, self.stroke):
                     return choice
                 maps = p
