@@ -117,7 +117,7 @@ def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_fa
     grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
     grasp[4, 15, 15] = 5.0
     grasp[7, 65, 45] = 2.0  # the best on the sequenced object
-    grasp[2, 61, 41] = 1.5  # the next best, 2.2 cm away
+    grasp[2, 64, 44] = 1.5  # the next best: another rotation, well inside the object
     push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
     selector = QMapActions(_FixedMaps(push, grasp), GRID)
     seg = SimpleNamespace(mask=fine_mask)
@@ -128,7 +128,7 @@ def test_the_q_map_selector_grasps_the_sequenced_object_and_not_where_a_grasp_fa
     assert action.kind == "GRASP" and (why["q"]["rotation"], *why["q"]["cell"]) == (7, 65, 45)
     history.failed_grasps.append((action.x, action.y, why["q"]["rotation"]))
     again, why = selector.decide(fine_hm, net_hm, seg, history)
-    assert (why["q"]["rotation"], *why["q"]["cell"]) == (2, 61, 41), "the failed grasp is not repeated"
+    assert (why["q"]["rotation"], *why["q"]["cell"]) == (2, 64, 44), "the failed grasp is not repeated"
     pushed, why = selector.decide(fine_hm, net_hm, seg, history, force="PUSH")
     assert pushed.kind == "PUSH" and np.hypot(pushed.x - action.x, pushed.y - action.y) < 0.12
 
@@ -274,6 +274,38 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_fingers_would_land_on_the_
 
     assert chosen(2.0, 3.0) == ("GRASP", across)
     assert chosen(3.0, 2.0) == ("GRASP", across), "the grasp across the long side lands on the box"
+
+
+def test_the_q_map_selector_passes_over_a_grasp_whose_pads_would_close_on_the_objects_edge():
+    # Full-arm Q-map cells (10 objects, scenes rebuilt from the step logs): no grasp held whose
+    # object reached less than 5 mm past the pads' middle line to one side; they slip off the
+    # edge. A 10 x 5 cm box along x, the jaw closing along y: the best grasp's cell sits 2 mm
+    # inside the box's end (on its mask), the next best is at its middle.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.policy.action_selection import ObjectHistory, QMapActions
+    from tamp_rearr.policy.heuristic_actions import Proposal, pads_straddle
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.5) <= 0.05) & (np.abs(gy) <= 0.025)
+    fine_hm, net_hm = _flat_topped((box, 0.04))
+    h, w = GRID.shape
+    centre = GRID.to_cell(0.5, 0.0)
+    end = GRID.to_cell(0.548, 0.0)
+    end_x = float(GRID.to_world(*end)[0])
+    assert 0.545 <= end_x < 0.55  # on the box, the pads' middle line less than 5 mm from its end
+    grasp = np.zeros((NUM_ROTATIONS, h, w), np.float32)
+    grasp[0][end], grasp[0][centre] = 3.0, 2.0  # rotation 0: the jaw closes along y
+    selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
+    action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), ObjectHistory())
+    assert action.kind == "GRASP" and tuple(why["q"]["cell"]) == tuple(int(v) for v in centre)
+    # The rule itself: the pads' middle line 2 mm from the end fails it, 8 mm in passes it.
+    at = lambda x: Proposal("GRASP", x, 0.0, 0.03, 0.0, "test")
+    assert not pads_straddle(fine_hm, box, at(0.548))
+    assert pads_straddle(fine_hm, box, at(0.542)) and pads_straddle(fine_hm, box, at(0.5))
+    assert not pads_straddle(fine_hm, box, at(0.56)), "beyond the end: nothing between the pads"
 
 
 def test_no_q_map_grasp_puts_an_open_finger_off_the_heightmap():

@@ -11,8 +11,8 @@ Two selectors with one interface (`perception.actions` in a scenario):
   observation does not repeat a failed action. No grasp has an open finger off the heightmap
   (`qnet.grasps_with_fingers_on_map`). A grasp whose open fingers would come down on
   the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
-  the fingertips land on it and the descent stops) or whose pads would close on a neighbour
-  too (`closes_on_another`), or a push whose hand, above the fingers, would sweep a
+  the fingertips land on it and the descent stops), whose pads would close on a neighbour
+  too (`closes_on_another`) or on the object's edge alone (`pads_straddle`), or a push whose hand, above the fingers, would sweep a
   neighbour or whose closed fingers would come down on one at its start (the motion planner
   refuses those), gives way to the next best, up to `MAX_REJECTIONS` of them. After
   `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp of it last went down, the next
@@ -34,8 +34,8 @@ import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
 from tamp_rearr.policy.heuristic_actions import (FINGER_TO, OPEN_FINGER_INNER, Proposal, PushStroke, _others,
-                                                 closes_on_another, fingers_land_on, grasp_proposals, push_proposals,
-                                                 q_grasp_z)
+                                                 closes_on_another, fingers_land_on, grasp_proposals, pads_straddle,
+                                                 push_proposals, q_grasp_z)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 FINGER_MIDDLE = (OPEN_FINGER_INNER + FINGER_TO) / 2  # m from the TCP to an open finger's middle
@@ -220,7 +220,7 @@ class QMapActions:
                 choice.z = q_grasp_z(hm, seg.mask, Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, ""))
                 grasp = Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")
                 if not fingers_land_on(hm, seg.mask, grasp, inner=OPEN_FINGER_INNER, tolerance=0.0) and \
-                        not closes_on_another(hm, others, grasp):
+                        not closes_on_another(hm, others, grasp) and pads_straddle(hm, seg.mask, grasp):
                     return choice
                 maps = g
             else:

@@ -118,6 +118,14 @@ CAUGHT_HALF_SPAN = 0.03
 # on nothing, three times (Table 3, 20 objects, episode 0 at 36cf1b6).
 PAD_OVERLAP = 0.008
 MIN_CAUGHT_CELLS = 6
+# A Q-map grasp's pads must close on the object to both sides of their middle line, this far
+# at least (the heuristic grasps about the object's centre, so it always does). Where the
+# object ends under the pads, they close on its edge and it slips out: in the full-arm Q-map
+# cells at 735e9c7, e94a003 and 881323d (10 objects; scenes rebuilt from the step logs), no
+# executed grasp whose object reached less than 5 mm past the middle line to one side held
+# (5 distinct ones of the shipped network's 65, 26 of the untrained network's 52, against 47
+# of the other 60 and 14 of the other 26 that held); from 5 to 7 mm, 3 of 4 held.
+PAD_STRADDLE = 0.004
 # Where every proposal has a neighbour in the way: the jaw turned in steps of pi / 16 about the
 # centre (all 16 of the paper's rotations, a parallel jaw's theta and theta + pi being one),
 # the clear ones nearest the minor axis first, this many at most.
@@ -410,6 +418,21 @@ def closes_on_another(hm, other, p: Proposal) -> bool:
     near = other[rows, cols]
     high = hm.height[rows[near], cols[near]] > max(p.z - FINGERTIP_BELOW_TCP, MIN_NEIGHBOUR_HEIGHT)
     return int(np.count_nonzero(high)) >= MIN_CAUGHT_CELLS
+
+
+def pads_straddle(hm, mask, p: Proposal, margin: float = PAD_STRADDLE) -> bool:
+    """Whether the object (`mask`) stands between grasp `p`'s open fingers higher than the
+    fingertips on both sides of the pads' middle line, at least `margin` out to each side
+    within the pads' width: at least MIN_CAUGHT_CELLS such cells each side."""
+    close = np.array([np.sin(p.theta), -np.cos(p.theta)])
+    tip = p.z - FINGERTIP_BELOW_TCP
+    for side in ((margin, FINGER_HALF_ALONG), (-FINGER_HALF_ALONG, -margin)):
+        rows, cols, keep = _rectangle_cells(hm.grid, p.x, p.y, close, (-OPEN_FINGER_INNER, OPEN_FINGER_INNER), side)
+        rows, cols = rows[keep], cols[keep]
+        on = mask[rows, cols]
+        if np.count_nonzero(hm.height[rows[on], cols[on]] > tip) < MIN_CAUGHT_CELLS:
+            return False
+    return True
 
 
 def _push_hand_sweeps(hm, others, blobs, p: Proposal, fixtures, stroke: PushStroke = PushStroke()) -> bool:
