@@ -308,6 +308,45 @@ def test_the_q_map_selector_passes_over_a_grasp_whose_pads_would_close_on_the_ob
     assert not pads_straddle(fine_hm, box, at(0.56)), "beyond the end: nothing between the pads"
 
 
+def test_a_q_map_grasp_whose_finger_would_meet_a_neighbour_goes_last():
+    # Full-arm Q-map cells (10 objects, scenes rebuilt): the planner refused 32 Q-map grasps,
+    # every one with a finger or the hand against a neighbour by the heuristic's check
+    # (`_grasp_meets`), which also flagged 15 executed grasps, 7 of them held (67 of the other
+    # 84 held). A box 10 x 5 cm along x, the jaw closing
+    # along y; a 3 cm post stands where the +y finger of a grasp at its middle comes down.
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import WorldConfig
+    from tamp_rearr.policy.action_selection import MAX_PUSHES_BEFORE_GRASP, ObjectHistory, QMapActions
+
+    fine = HeightmapGrid.for_world(WorldConfig())
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    box = (np.abs(gx - 0.5) <= 0.05) & (np.abs(gy) <= 0.025)
+    post = (np.abs(gx - 0.5) <= 0.01) & (gy >= 0.047) & (gy <= 0.065)
+    fine_hm, net_hm = _flat_topped((box, 0.04), (post, 0.03))
+    h, w = GRID.shape
+    middle, aside = GRID.to_cell(0.5, 0.0), GRID.to_cell(0.53, 0.0)  # aside: the fingers 2 cm clear of the post
+
+    def decide(cells, **kwargs):  # grasps at `cells` only, pushes everywhere at Q -1
+        grasp = np.full((NUM_ROTATIONS, h, w), -np.inf, np.float32)
+        for cell, q in cells:
+            grasp[0][cell] = q
+        selector = QMapActions(_FixedMaps(np.full_like(grasp, -1.0), grasp), GRID)
+        history = ObjectHistory()
+        history.pushes_since_grasp = kwargs.pop("pushes", 0)
+        action, why = selector.decide(fine_hm, net_hm, SimpleNamespace(mask=box), history, **kwargs)
+        return action.kind, tuple(why["q"]["cell"]) if action.kind == "GRASP" else None
+
+    cell = lambda rc: tuple(int(v) for v in rc)
+    assert decide([(middle, 3.0), (aside, 2.0)]) == ("GRASP", cell(aside))
+    # With no other grasp: any clear push first (Q -1 here), the held-back grasp when pushes are
+    # not wanted, and after two pushes a clear grasp only, so another push makes room.
+    assert decide([(middle, 3.0)])[0] == "PUSH"
+    assert decide([(middle, 3.0)], force="GRASP") == ("GRASP", cell(middle))
+    assert decide([(middle, 3.0)], pushes=MAX_PUSHES_BEFORE_GRASP)[0] == "PUSH"
+    assert decide([(middle, 3.0), (aside, 2.0)], pushes=MAX_PUSHES_BEFORE_GRASP) == ("GRASP", cell(aside))
+
+
 def test_no_q_map_grasp_puts_an_open_finger_off_the_heightmap():
     # Full-arm benchmark, 10 objects, shipped weights (97d439e): of 20 executed grasps with one
     # open finger beyond the heightmap's edge, 15 landed on what the map could not show or

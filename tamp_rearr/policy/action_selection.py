@@ -16,7 +16,9 @@ Two selectors with one interface (`perception.actions` in a scenario):
   neighbour or whose closed fingers would come down on one at its start (the motion planner
   refuses those), gives way to the next best, up to `MAX_REJECTIONS` of them. After
   `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp of it last went down, the next
-  decision takes the best grasp (the best push only if no grasp is left).
+  decision takes the best grasp (the best push only if no grasp is left). A grasp whose
+  fingers or hand would meet a neighbour (`heuristic_actions._grasp_meets`, the heuristic's
+  ranking check) is taken only when no other action passes.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.
@@ -174,7 +176,8 @@ class QMapActions:
         p = np.where(push_ok, push_q, -np.inf)
         choice, rule = None, ""
         if force is None and history.pushes_since_grasp >= MAX_PUSHES_BEFORE_GRASP and np.isfinite(g).any():
-            choice = self._first_clear(hm, net_hm, seg, g.copy(), np.full_like(p, -np.inf))
+            # A clear grasp only: where neighbours are in the way of every grasp, a push may make room.
+            choice = self._first_clear(hm, net_hm, seg, g.copy(), np.full_like(p, -np.inf), hold_back=False)
             if choice is not None:
                 choice.best_push = float(p.max())  # the push it passed over, for the record
                 rule = f"; a grasp after {history.pushes_since_grasp} pushes"
@@ -198,22 +201,27 @@ class QMapActions:
         for k in range(n) if rotation is None else [(rotation + j) % n for j in (-1, 0, 1)]:
             ok[k] &= ~near
 
-    def _first_clear(self, hm, net_hm, seg, g, p):
+    def _first_clear(self, hm, net_hm, seg, g, p, hold_back: bool = True):
         """The highest-Q action of the masked maps `g`, `p` (changed in place) whose grasp's
         open fingers would not come down on the object's own top, nor its pads close on a
-        neighbour too, and whose push's hand would not sweep a neighbour nor its closed fingers
-        come down on one at the start (the heuristic's rules, by which the planner refuses
-        such pushes); after MAX_REJECTIONS, the best push left. None: nothing left."""
+        neighbour too or on the object's edge alone, and whose push's hand would not sweep a
+        neighbour nor its closed fingers come down on one at the start (the heuristic's rules,
+        by which the planner refuses such pushes). A grasp whose fingers or hand would meet a
+        neighbour is held back: the best of those is taken only when nothing else is left, or
+        after MAX_REJECTIONS, where otherwise the best push left is (`hold_back` False: never).
+        None: nothing left."""
         from scipy.ndimage import label
 
-        from tamp_rearr.policy.heuristic_actions import MIN_NEIGHBOUR_HEIGHT, _push_hand_sweeps, _push_start_blocked
+        from tamp_rearr.policy.heuristic_actions import (MIN_NEIGHBOUR_HEIGHT, _grasp_meets, _push_hand_sweeps,
+                                                         _push_start_blocked)
         from tamp_rearr.policy.qnet import select_action
 
         gx, gy = self._cell_xy
         others, blobs = _others(hm, seg.mask), None
+        held_back = None  # the best grasp that passed all but the neighbour check
         for _ in range(MAX_REJECTIONS):
             if not np.isfinite(g).any() and not np.isfinite(p).any():
-                return None
+                return held_back
             choice = select_action(p, g, None, net_hm.height, self.net_grid)
             if choice.kind == "GRASP":
                 # Above a fruit's middle, low enough for the pads to reach a shaft (as in training).
@@ -221,7 +229,13 @@ class QMapActions:
                 grasp = Proposal("GRASP", choice.x, choice.y, choice.z, choice.theta, "")
                 if not fingers_land_on(hm, seg.mask, grasp, inner=OPEN_FINGER_INNER, tolerance=0.0) and \
                         not closes_on_another(hm, others, grasp) and pads_straddle(hm, seg.mask, grasp):
-                    return choice
+                    # Fingers or hand against a neighbour as the heightmap shows it: the planner
+                    # refuses most such grasps, so any clear action goes first (the heuristic
+                    # ranks them last the same way).
+                    if not _grasp_meets(hm, others, grasp, self.fixtures):
+                        return choice
+                    if held_back is None and hold_back:
+                        held_back = choice
                 maps = g
             else:
                 if blobs is None:
@@ -241,8 +255,8 @@ class QMapActions:
                 maps = p
             near = np.hypot(gx - choice.x, gy - choice.y) <= FAILED_RADIUS
             maps[choice.rotation] = np.where(near, -np.inf, maps[choice.rotation])
-        if not np.isfinite(p).any():
-            return None
+        if held_back is not None or not np.isfinite(p).any():
+            return held_back
         return select_action(p, np.full_like(g, -np.inf), None, net_hm.height, self.net_grid)
 
 
