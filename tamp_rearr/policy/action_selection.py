@@ -12,9 +12,10 @@ Two selectors with one interface (`perception.actions` in a scenario):
   (`qnet.grasps_with_fingers_on_map`). A grasp whose open fingers would come down on
   the object's own top (`heuristic_actions.fingers_land_on`, from the fingers' inner faces:
   the fingertips land on it and the descent stops), whose pads would close on a neighbour
-  too (`closes_on_another`) or on the object's edge alone (`pads_straddle`), or a push whose hand, above the fingers, would sweep a
-  neighbour or whose closed fingers would come down on one at its start (the motion planner
-  refuses those), gives way to the next best, up to `MAX_REJECTIONS` of them. After
+  too (`closes_on_another`) or on the object's edge alone (`pads_straddle`), or a push whose
+  hand, above the fingers, would sweep a neighbour or whose closed fingers would come down on
+  one at its start (the motion planner refuses those), gives way to the next best, up to
+  `MAX_REJECTIONS` of them. After
   `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp of it last went down, the next
   decision takes the best grasp (the best push only if no grasp is left). A grasp whose
   fingers or hand would meet a neighbour (`heuristic_actions._grasp_meets`, the heuristic's

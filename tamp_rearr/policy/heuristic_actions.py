@@ -122,9 +122,9 @@ MIN_CAUGHT_CELLS = 6
 # at least (the heuristic grasps about the object's centre, so it always does). Where the
 # object ends under the pads, they close on its edge and it slips out: in the full-arm Q-map
 # cells at 735e9c7, e94a003 and 881323d (10 objects; scenes rebuilt from the step logs), no
-# executed grasp whose object reached less than 5 mm past the middle line to one side held
-# (5 distinct ones of the shipped network's 65, 26 of the untrained network's 52, against 47
-# of the other 60 and 14 of the other 26 that held); from 5 to 7 mm, 3 of 4 held.
+# executed grasp whose object reached less than 5 mm past the middle line to one side held.
+# This check flags 5 of the shipped network's 65 distinct grasps there (none held) and 27 of
+# the untrained network's 52 (1 held); of the others, 47 of 60 and 13 of 25 held.
 PAD_STRADDLE = 0.004
 # Where every proposal has a neighbour in the way: the jaw turned in steps of pi / 16 about the
 # centre (all 16 of the paper's rotations, a parallel jaw's theta and theta + pi being one),
