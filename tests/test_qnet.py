@@ -312,8 +312,8 @@ def test_a_q_map_grasp_whose_finger_would_meet_a_neighbour_goes_last():
     # Full-arm Q-map cells (10 objects, scenes rebuilt): the planner refused 32 Q-map grasps,
     # every one with a finger or the hand against a neighbour by the heuristic's check
     # (`_grasp_meets`), which also flagged 15 executed grasps, 7 of them held (67 of the other
-    # 84 held). A box 10 x 5 cm along x, the jaw closing
-    # along y; a 3 cm post stands where the +y finger of a grasp at its middle comes down.
+    # 84 held). A box 10 x 5 cm along x, the jaw closing along y; a 3 cm post stands where the
+    # +y finger of a grasp at its middle comes down.
     from types import SimpleNamespace
 
     from tamp_rearr.config import WorldConfig

@@ -15,11 +15,11 @@ Two selectors with one interface (`perception.actions` in a scenario):
   too (`closes_on_another`) or on the object's edge alone (`pads_straddle`), or a push whose
   hand, above the fingers, would sweep a neighbour or whose closed fingers would come down on
   one at its start (the motion planner refuses those), gives way to the next best, up to
-  `MAX_REJECTIONS` of them. After
-  `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp of it last went down, the next
-  decision takes the best grasp (the best push only if no grasp is left). A grasp whose
-  fingers or hand would meet a neighbour (`heuristic_actions._grasp_meets`, the heuristic's
-  ranking check) is taken only when no other action passes.
+  `MAX_REJECTIONS` of them. After `MAX_PUSHES_BEFORE_GRASP` pushes of the object since a grasp
+  of it last went down, the next decision takes the best grasp (the best push only if no
+  grasp is left). A grasp whose fingers or hand would meet a neighbour
+  (`heuristic_actions._grasp_meets`, the heuristic's ranking check) is taken only when no
+  other action passes.
 - `HeuristicActions`: the image-geometry baseline (policy/heuristic_actions.py): grasp
   proposals in turn (all of them while they fail to plan), a push after `MAX_GRASP_FAILURES`
   grasps that closed on nothing or once every proposal has failed.
