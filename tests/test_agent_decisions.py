@@ -1154,6 +1154,9 @@ class CrowdedGoalSpot(StillImages):
     def _at(self, what, goal):
         return np.hypot(*np.subtract(self.where[what], goal.world_xy)) < 0.01
 
+    def _box_in_the_way(self):
+        return self._at("box", self.box_goal)
+
     def execute(self, action, decision):
         near = lambda xy: np.hypot(action.x - xy[0], action.y - xy[1]) < 0.03  # noqa: E731
         executed, what = True, self.holding
@@ -1161,7 +1164,7 @@ class CrowdedGoalSpot(StillImages):
             what = next((w for w, xy in self.where.items() if near(xy)), None)
             self.holding = what
         elif action.kind == "PLACE":
-            executed = not (what == "target" and near(self.target_goal.world_xy) and self._at("box", self.box_goal))
+            executed = not (what == "target" and near(self.target_goal.world_xy) and self._box_in_the_way())
             if executed:
                 self.where[what], self.holding = (action.x, action.y), None
                 if what == "box" and not self._at("box", self.box_goal):
@@ -1199,6 +1202,65 @@ def test_a_neighbour_in_the_way_of_a_goal_placement_is_moved_aside_and_comes_bac
     assert np.hypot(x - 0.55, y - 0.10) >= agent_module.MAKE_ROOM_CLEAR - 0.01
     assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
     assert agent.stop_reason.startswith("done")
+
+
+class BoxOverTheGoalSpot(CrowdedGoalSpot):
+    """As CrowdedGoalSpot, but the tall box stands beside the target's goal only at the start:
+    its own goal is 23 cm away, and nowhere else on the table is free for setting it down."""
+
+    def __init__(self, grid):
+        super().__init__(grid)
+        self.box_goal = replace(_segment(grid, 1, 0.35, 0.22, (40.0, 40.0, 200.0)), max_height=0.09)
+        self.where["box"] = (0.55, 0.17)
+
+    def _box_in_the_way(self):
+        return np.hypot(*np.subtract(self.where["box"], (0.55, 0.17))) < 0.01
+
+
+def test_a_neighbour_asked_to_make_room_with_no_buffer_spot_free_goes_to_its_own_goal(monkeypatch):
+    # Table 3, 20 objects, accessibility graph, episode 5 at 1baf4ae: a mug's handle lay over a
+    # plum's goal spot, and the plum was refused there 32 times. Room was asked of the mug, but
+    # no buffer spot was free for it, so it was left where it stood (the request lapsed with no
+    # step taken) until the agent gave the plum up. Its own goal was free, 40 cm away.
+    agent, scene = agent_in(monkeypatch, BoxOverTheGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda *args, **kwargs: None)  # nowhere free
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "target"), ("PLACE", "target"),  # put back where it was
+                    ("GRASP", "box"), ("PLACE", "box"),  # home: out of the way
+                    ("GRASP", "target"), ("PLACE", "target")], scene.log  # home
+    assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
+    assert agent.stop_reason.startswith("done")
+
+
+def test_a_neighbour_that_could_not_make_room_is_asked_again_once_it_can(monkeypatch):
+    # The same episode: the mug's own goal was taken too (a lemon lay on it), so the mug had
+    # nowhere to go; asked once only, it was not asked again after the lemon had gone.
+    agent, scene = agent_in(monkeypatch, BoxOverTheGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
+    grasps = []
+    execute = scene.execute
+
+    def counting(action, decision):
+        grasps.append(action.kind == "GRASP" and np.hypot(action.x - 0.40, action.y + 0.15) < 0.03)
+        return execute(action, decision)
+
+    scene.execute = counting
+    free = lambda: sum(grasps) >= 2  # noqa: E731  (the box's goal is free from the target's second grasp on)
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE" if seg.index == 0 or free() else "BUFFER", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1),
+        np.zeros(1)))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda *args, **kwargs: None)  # nowhere free
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "target"), ("PLACE", "target"),  # put back; the box has nowhere to go
+                    ("GRASP", "target"), ("PLACE", "target"),  # put back again; the box's goal is free now
+                    ("GRASP", "box"), ("PLACE", "box"),  # home
+                    ("GRASP", "target"), ("PLACE", "target")], scene.log  # home
+    assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
 
 
 def test_room_is_not_asked_back_of_an_object_that_made_room_nor_twice_of_one_neighbour(monkeypatch):

@@ -413,9 +413,11 @@ class SelectiveRearrangementAgent:
             history = memory.history(key)
             if (history.plan_failures or history.failed_pushes) and room_for is None:
                 no_grasp_left()
+            self._room_not_made(room_for, key, memory)
             return None
         if action.kind == "PUSH" and room_for is not None:
             memory.attempts[key] -= 1  # a push could shove it into the object it makes room for
+            self._room_not_made(room_for, key, memory)
             return None
         if action.kind == "PUSH":
             # A push because its grasps failed to plan in an earlier look: the next object first.
@@ -424,10 +426,10 @@ class SelectiveRearrangementAgent:
             return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
         goal_segments = {g.index: g for g in nxt.goal_segments}
 
-        def place_for(i, s, g):
+        def place_for(i, s, g, aside=True):
             goal = nxt.goal_of.get(i)
             place = self._place_decision(net_hm, s, g, goal_segments.get(goal), goal is not None)
-            if room_for is not None and i == index and place.kind != "BIN" and not (
+            if aside and room_for is not None and i == index and place.kind != "BIN" and not (
                     room_why == RESTS_ON_IT and place.kind == "PLACE"
                     and np.hypot(place.x - room_xy[0], place.y - room_xy[1]) >= MAKE_ROOM_CLEAR):
                 # Aside, even from its goal. Taken off an object it rested on, it may go to its
@@ -507,11 +509,24 @@ class SelectiveRearrangementAgent:
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
                                    may_intrude=key in memory.yielded, avoid=avoid, keep_off=keep_off)
+            if plan[0][0] == "RETURN" and room_for is not None and seg_index == index:
+                # Asked to make room and no buffer spot is free: a goal object goes to its own
+                # goal instead, if that is free and well away from the spot it makes room at.
+                # 15 of the 64 requests in the Table 3 20-object records at 1baf4ae led to no
+                # step; rebuilt there, 13 neighbours had no buffer spot, and 2 of them a free
+                # goal (the other 11: `_room_not_made`).
+                home_place = place_for(index, seg, grasp, aside=False)
+                if home_place.kind == "PLACE" and np.hypot(home_place.x - room_xy[0],
+                                                           home_place.y - room_xy[1]) >= MAKE_ROOM_CLEAR:
+                    place = home_place
+                    plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
+                                           may_intrude=key in memory.yielded, avoid=avoid, keep_off=keep_off)
             if plan[0][0] == "RETURN":
                 # Its goal spot is taken and no buffer spot is free: picking it up would only
                 # put it back. It waits until some action changes the scene.
                 memory.attempts[key] -= 1
                 memory.deferred.add(key)
+                self._room_not_made(room_for, key, memory)
                 return None
             if room_for is None and self._risky_refinement(grasp, seg, key, nxt, memory):
                 # (Not one asked to make room: settling it would drop the request.)
@@ -657,7 +672,8 @@ class SelectiveRearrangementAgent:
                 memory.goal_placements[held.object_key] = memory.goal_placements.get(held.object_key, 0) + 1
                 if held.place is not None:
                     memory.goal_overlap[held.object_key] = held.place.occupied_fraction
-            if kind in ("BUFFER", "RETURN") and held.room_for is not None:
+            if kind in ("BUFFER", "RETURN", "PLACE", "PLACE_TURNED") and held.room_for is not None:
+                # (Home, when no buffer spot was free: the object it made room for goes next.)
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
             if kind in ("BUFFER", "RETURN") and held.crowded and held.room_for is None:
                 self._ask_for_room_at_goal(held, memory)
@@ -946,6 +962,16 @@ class SelectiveRearrangementAgent:
     def _make_room(neighbour: str, key: str, xy, memory, why: str = ROOM_FOR_HAND) -> None:
         memory.make_room[neighbour] = (key, tuple(float(v) for v in xy), why)
         memory.room_asked.setdefault(key, set()).add(neighbour)
+
+    @staticmethod
+    def _room_not_made(room_for, key, memory) -> None:
+        """The neighbour `key`, asked to make room for `room_for`, could not (no buffer spot
+        free and its own goal taken, only a push to offer, or nothing): it may be asked again,
+        the next time that object's grasps or placements are refused. Asked once only, a mug whose handle lay over a plum's goal, with a
+        lemon on its own goal, was never asked again after the lemon had gone to the bin; the
+        plum was given up (Table 3, 20 objects, accessibility graph, episode 5 at 1baf4ae)."""
+        if room_for is not None:
+            memory.room_asked.get(room_for, set()).discard(key)
 
     @staticmethod
     def _may_make_room(k, key, memory) -> bool:
