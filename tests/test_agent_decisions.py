@@ -826,6 +826,20 @@ class PushesUntilItMoves:
         return Proposal("GRASP", seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": "GRASP"}
 
 
+class NothingWhileBoxedIn:
+    """Like the heuristic on a large marker lying against a bowl at its goal: for the object
+    (segment 0), nothing at all while the box stands at its goal (every grasp would close on the
+    box too, no push is offered), so nothing is ever tried; a grasp once the box has moved."""
+
+    name = "scripted"
+    scene = None  # the scripted scene, set by the test
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        if seg.index == 0 and self.scene._box_home():
+            return None, {"proposal": "nothing to push"}
+        return Proposal("GRASP", seg.world_xy[0], seg.world_xy[1], 0.03, 0.0, "scripted"), {"proposal": "GRASP"}
+
+
 @pytest.mark.parametrize("scene_class, selector", [
     # 16-20 selective episode 13 at db84833: a Rubik's cube among goal objects at their goals.
     # The selector offered a few grasps, all refused, then pushes, all refused; room was only
@@ -842,9 +856,14 @@ class PushesUntilItMoves:
     # decision found nothing to push and spent an attempt, five in all without a step logged,
     # and it was left on the table: room is asked for once a push of it was refused, too.
     (BoxedInAndUnpushable, PushesUntilItMoves()),
-], ids=["pushes refused", "nothing to push", "no grasp, its push refused"])
+    # Table 3, 20 objects, graph none and accessibility, episode 5 at 1baf4ae: a large marker
+    # against a bowl at its goal was offered nothing from the first look on, spent its attempts
+    # in decisions that logged no step, and was given up.
+    (BoxedInBesideAHomeBox, NothingWhileBoxedIn()),
+], ids=["pushes refused", "nothing to push", "no grasp, its push refused", "nothing offered at all"])
 def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room(monkeypatch, scene_class, selector):
     agent, scene = agent_in(monkeypatch, scene_class, selector, "PLACE", place_xy=(0.60, -0.23))
+    selector.scene = scene
     monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
         "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
     agent.run(scene)

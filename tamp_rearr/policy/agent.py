@@ -409,9 +409,11 @@ class SelectiveRearrangementAgent:
             # mustard bottle spent its remaining attempts on "nothing to push" and was given up
             # (Table 3, 20 objects, accessibility graph, episode 0, replayed at ef4aa37), and so
             # did a pudding box with no grasp whose push started on a neighbour (graph none,
-            # episode 1 at 1baf4ae).
-            history = memory.history(key)
-            if (history.plan_failures or history.failed_pushes) and room_for is None:
+            # episode 1 at 1baf4ae). Nothing offered from the first look on is no different: a
+            # large marker lying against a bowl at its goal (every grasp would close on the bowl
+            # too, no push offered) spent its six attempts in six decisions, no step logged, and
+            # was given up (graph none and accessibility, episode 5 at 1baf4ae).
+            if room_for is None:
                 no_grasp_left()
             self._room_not_made(room_for, key, memory)
             return None
