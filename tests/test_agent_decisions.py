@@ -579,6 +579,24 @@ def test_a_goal_object_is_binned_only_after_other_buffer_spots_and_turns_were_re
     assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "SET_DOWN", "RETURN"]
 
 
+def test_a_goal_object_with_no_spot_free_as_it_lies_is_set_aside_turned_before_it_goes_back(monkeypatch):
+    # Table 3, 20 objects, position graph, episode 6 at 1baf4ae: a banana's goal, every turn of
+    # it and its pick-up spot were refused; no buffer spot fitted its outline as it lay, and it
+    # went to the bin. Turned end for end, its curved outline fitted one.
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    grasp = Proposal("GRASP", 0.45, 0.1, 0.05, 0.3, "scripted")
+    home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
+
+    def spot(net_hm, seg, grasp, avoid=(), turn=0.0, keep_off=None):
+        fits = np.isclose(turn, np.pi) and all(np.hypot(0.4 - x, -0.2 - y) >= r for x, y, r in avoid)
+        return (0.4, -0.2) if fits else None
+
+    monkeypatch.setattr(agent, "_buffer_spot", spot)
+    plan = agent._held_plan(home, grasp, None, scene.target)
+    assert [kind for kind, _ in plan][-3:] == ["BUFFER", "RETURN", "DISCARD"]
+    assert plan[-3][1] == pytest.approx(("place", 0.4, -0.2, 0.3 + np.pi))  # set aside end for end
+
+
 def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_the_spot(monkeypatch):
     # 16-20 selective episode 4 at dc228ca: a gelatin box held 3-4 cm off its centre, placed
     # turned by 45 degrees about the grasp point, landed 5.4 cm from its goal.

@@ -786,11 +786,19 @@ class SelectiveRearrangementAgent:
         # back where it was picked up (that spot is free now), unturned.
         aside, elsewhere = [], []
         if place.kind in ("PLACE", "BUFFER", "BIN"):
-            spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=0.0 if place.kind == "BIN" else turn,
-                                     keep_off=keep_off)
+            spot_turn = 0.0 if place.kind == "BIN" else turn
+            spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=spot_turn, keep_off=keep_off)
+            # No spot for its outline as it would lie: one for it turned a quarter or end for end.
+            # Without one, a banana whose goal and every turn were refused, and its pick-up spot
+            # too, went to the bin (Table 3, 20 objects, position graph, episode 6 at 1baf4ae).
+            for extra in OTHER_SPOT_TURNS if spot is None and place.kind != "BIN" else ():
+                spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=turn + extra, keep_off=keep_off)
+                if spot is not None:
+                    spot_turn = turn + extra
+                    break
             if spot is not None:
                 aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
-                             else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + turn)))
+                             else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + spot_turn)))
             aside.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
             if place.kind != "BIN" and spot is not None:
                 # A goal object is binned only when nothing else can be planned: other spots
@@ -800,7 +808,7 @@ class SelectiveRearrangementAgent:
                 # bin, and the episode was lost (Table 3, 20 objects, position graph, episode 1
                 # at 3733d4c).
                 refused = [*avoid, (spot[0], spot[1], OTHER_SPOT_APART)]
-                for extra in OTHER_SPOT_TURNS:
+                for extra in OTHER_SPOT_TURNS:  # (from the goal's turn, as before)
                     other = self._buffer_spot(net_hm, seg, grasp, avoid=refused, turn=turn + extra, keep_off=keep_off)
                     if other is not None:
                         elsewhere.append(("BUFFER", ("place", other[0], other[1], grasp.theta + turn + extra)))
