@@ -891,6 +891,30 @@ def test_an_object_the_selector_runs_out_of_grasps_for_and_cannot_push_gets_room
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
 
 
+def test_a_neighbour_that_cannot_make_room_is_not_asked_again_until_the_scene_changes(monkeypatch):
+    # Replayed from Table 3, 20 objects, graph none, episode 5 at 1baf4ae: a large marker offered
+    # nothing asked a sugar box with nowhere to go to make room, and, the request not counting
+    # as made, asked it again every other decision, an attempt spent each round, the scene
+    # unchanged, until the marker was out of attempts.
+    selector = NothingWhileBoxedIn()
+    agent, scene = agent_in(monkeypatch, BoxedInBesideAHomeBox, selector, "PLACE", place_xy=(0.60, -0.23))
+    selector.scene = scene
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index == 0 else "PLACE", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda *args, **kwargs: None)  # nowhere for the box
+    decide, box_decisions = selector.decide, []
+
+    def counting(hm, net_hm, seg, history, force=None, protected=None):
+        box_decisions.append(seg.index == 1)
+        return decide(hm, net_hm, seg, history, force, protected)
+
+    selector.decide = counting
+    agent.run(scene)
+    assert sum(box_decisions) == 1, box_decisions  # asked once: nothing has changed since
+    assert not scene.log and not scene.gone  # nothing could be done
+    assert agent.stop_reason.startswith("gave up: every object left"), agent.stop_reason
+
+
 class BlockedByATallNeighbourBeyondALowOne(StillImages):
     """A non-target (a pudding box) between two goal objects at their goals: a low marker 3 mm
     from it and a tall mustard bottle 1.8 cm from it. No grasp of it can be planned while the

@@ -289,6 +289,7 @@ class SelectiveRearrangementAgent:
             idle = 0 if len(self.trace) > seen else idle + 1
             if self._scene_changes > changes:
                 memory.deferred.clear()  # the scene changed: a blocked goal spot may be free now
+                memory.could_not_make_room.clear()  # and a neighbour may have somewhere to go
                 memory.grasp_blocked.clear()  # and a blocked grasp may be clear
                 for key, history in memory.histories.items():
                     history.failed_pushes.clear()  # and a push that could not be planned may be
@@ -976,19 +977,24 @@ class SelectiveRearrangementAgent:
     @staticmethod
     def _room_not_made(room_for, key, memory) -> None:
         """The neighbour `key`, asked to make room for `room_for`, could not (no buffer spot
-        free and its own goal taken, only a push to offer, or nothing): it may be asked again,
-        the next time that object's grasps or placements are refused. Asked once only, a mug whose handle lay over a plum's goal, with a
-        lemon on its own goal, was never asked again after the lemon had gone to the bin; the
-        plum was given up (Table 3, 20 objects, accessibility graph, episode 5 at 1baf4ae)."""
+        free and its own goal taken, only a push to offer, or nothing): it may be asked again
+        once the scene has changed (`AgentMemory.could_not_make_room` until then; asked again at
+        once, the same decision came round: a large marker asked a sugar box five times over,
+        spending an attempt each time, replayed from Table 3, 20 objects, graph none, episode 5
+        at 1baf4ae). Asked once only, a mug whose handle lay over a plum's goal, with a lemon
+        on its own goal, was never asked again after the lemon had gone to the bin; the plum
+        was given up (accessibility graph, episode 5 at 1baf4ae)."""
         if room_for is not None:
             memory.room_asked.get(room_for, set()).discard(key)
+            memory.could_not_make_room.add(key)
 
     @staticmethod
     def _may_make_room(k, key, memory) -> bool:
         """May the object keyed `k` be asked to make room for `key`? Not one already moved aside
-        for something, out of attempts, asked to make room for this object before, or one this
-        object made room for."""
+        for something, out of attempts, asked to make room for this object before, one this
+        object made room for, or one that could not make room in this scene."""
         return not (k in memory.aside_for or memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or
+                    k in memory.could_not_make_room or
                     k in memory.room_asked.get(key, ()) or key in memory.room_asked.get(k, ()))
 
     def _neighbour_in_the_way(self, key, mask, height, own, segments, keys, memory, near=0.0) -> int | None:

@@ -45,6 +45,9 @@ class AgentMemory:
     # next decision).
     make_room: dict = field(default_factory=dict)
     room_asked: dict = field(default_factory=dict)  # object key -> neighbour keys asked to make room
+    # Keys of neighbours that could not make room when asked (no buffer spot free, only a push
+    # to offer, or nothing): not asked again until some action changes the scene.
+    could_not_make_room: set = field(default_factory=set)
     # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
     # then): it waits until that object has moved.
     aside_for: dict = field(default_factory=dict)
