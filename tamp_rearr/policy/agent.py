@@ -512,7 +512,7 @@ class SelectiveRearrangementAgent:
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
                                    may_intrude=key in memory.yielded, avoid=avoid, keep_off=keep_off)
-            if plan[0][0] == "RETURN" and room_for is not None and seg_index == index:
+            if plan[0][0] == "RETURN" and room_for is not None:  # (never redirected to an occupant)
                 # Asked to make room and no buffer spot is free: a goal object goes to its own
                 # goal instead, if that is free and well away from the spot it makes room at.
                 # 15 of the 64 requests in the Table 3 20-object records at 1baf4ae led to no
@@ -792,11 +792,13 @@ class SelectiveRearrangementAgent:
             # No spot for its outline as it would lie: one for it turned a quarter or end for end.
             # Without one, a banana whose goal and every turn were refused, and its pick-up spot
             # too, went to the bin (Table 3, 20 objects, position graph, episode 6 at 1baf4ae).
+            no_spot = set()  # turns found with no spot: none with more discs to avoid either
             for extra in OTHER_SPOT_TURNS if spot is None and place.kind != "BIN" else ():
                 spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=turn + extra, keep_off=keep_off)
                 if spot is not None:
                     spot_turn = turn + extra
                     break
+                no_spot.add(extra)
             if spot is not None:
                 aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
                              else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + spot_turn)))
@@ -809,7 +811,7 @@ class SelectiveRearrangementAgent:
                 # bin, and the episode was lost (Table 3, 20 objects, position graph, episode 1
                 # at 3733d4c).
                 refused = [*avoid, (spot[0], spot[1], OTHER_SPOT_APART)]
-                for extra in OTHER_SPOT_TURNS:  # (from the goal's turn, as before)
+                for extra in (e for e in OTHER_SPOT_TURNS if e not in no_spot):  # (from the goal's turn)
                     other = self._buffer_spot(net_hm, seg, grasp, avoid=refused, turn=turn + extra, keep_off=keep_off)
                     if other is not None:
                         elsewhere.append(("BUFFER", ("place", other[0], other[1], grasp.theta + turn + extra)))
