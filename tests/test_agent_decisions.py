@@ -597,6 +597,59 @@ def test_a_goal_object_with_no_spot_free_as_it_lies_is_set_aside_turned_before_i
     assert plan[-3][1] == pytest.approx(("place", 0.4, -0.2, 0.3 + np.pi))  # set aside end for end
 
 
+def test_a_goal_object_set_aside_turned_is_set_aside_as_it_lies_before_it_goes_back(monkeypatch):
+    # Table 3, 20 objects, no graph, episode 8 at 1baf4ae: a flat screwdriver was carried to a
+    # buffer spot at its goal's turn, where the hand's yaw was beyond the joint limits, and put
+    # back, four times over. As it lies, the hand keeps the yaw it picked the object up with.
+    agent, scene = scripted_agent(monkeypatch, "BUFFER")
+    grasp = Proposal("GRASP", 0.45, 0.1, 0.05, 0.3, "scripted")
+    spots = {1.2: (0.3, -0.1), 1.2 + np.pi: (0.31, -0.1)}  # any other turn: (0.32, -0.12)
+    monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, avoid=(), turn=0.0, keep_off=None: next(
+        (xy for t, xy in spots.items() if np.isclose(t, turn)), (0.32, -0.12)))
+    turned = PlaceDecision("BUFFER", 0.5, 0.0, 1.2, 0.9, 0.4, np.zeros(1), np.zeros(1))
+    plan = agent._held_plan(turned, grasp, None, scene.target)
+    assert [kind for kind, _ in plan][:4] == ["BUFFER", "BUFFER", "BUFFER", "RETURN"]
+    assert plan[0][1] == pytest.approx(("place", 0.3, -0.1, 0.3 + 1.2))
+    assert plan[1][1] == pytest.approx(("place", 0.32, -0.12, 0.3))  # the grasp's own yaw
+    assert plan[2][1] == pytest.approx(("place", 0.31, -0.1, 0.3 + 1.2 + np.pi))  # the wrist the other way
+    level = PlaceDecision("BUFFER", 0.5, 0.0, 0.02, 0.9, 0.4, np.zeros(1), np.zeros(1))  # as good as unturned
+    assert [kind for kind, _ in agent._held_plan(level, grasp, None, scene.target)][:2] == ["BUFFER", "RETURN"]
+
+
+class RefusesOneBufferSpot(ScriptedScene):
+    """The target's goal is held by the stuck occupant; the planner refuses every placement at
+    one buffer spot (the hand's yaw there beyond the joint limits)."""
+
+    refused = (0.30, -0.30)
+
+    def __init__(self, grid, **kw):
+        super().__init__(grid, **kw)
+        self.places = []
+
+    def execute(self, action, decision):
+        if action.kind == "PLACE":
+            self.places.append((round(action.x, 3), round(action.y, 3)))
+            if np.hypot(action.x - self.refused[0], action.y - self.refused[1]) < 0.01:
+                self.log.append((action.kind, "target", decision.get("why"), False, self.observations))
+                return SimpleNamespace(executed=False, success=False, decision=decision,
+                                       reason="place pose beyond the joint limits")
+        return super().execute(action, decision)
+
+
+def test_a_buffer_spot_the_planner_refused_is_not_chosen_again_for_the_same_object(monkeypatch):
+    # The same episode: with nothing remembered, each decision found the same buffer spot first.
+    agent, scene = agent_in(monkeypatch, RefusesOneBufferSpot, GraspThenPush(), "BUFFER")
+    free = [RefusesOneBufferSpot.refused, (0.30, 0.25), (0.62, -0.28)]
+
+    def spot(net_hm, seg, grasp, avoid=(), turn=0.0, keep_off=None):
+        return next((c for c in free if all(np.hypot(c[0] - x, c[1] - y) >= r for x, y, r in avoid)), None)
+
+    monkeypatch.setattr(agent, "_buffer_spot", spot)
+    agent.run(scene)
+    assert scene.places.count(RefusesOneBufferSpot.refused) == 1, scene.places
+    assert (0.30, 0.25) in scene.places, scene.places  # set aside elsewhere instead
+
+
 def test_a_goal_placement_turned_to_dodge_a_limit_keeps_the_objects_centre_on_the_spot(monkeypatch):
     # 16-20 selective episode 4 at dc228ca: a gelatin box held 3-4 cm off its centre, placed
     # turned by 45 degrees about the grasp point, landed 5.4 cm from its goal.

@@ -146,6 +146,7 @@ WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # spots, each this far from those tried, the object turned by these angles from its goal yaw.
 OTHER_SPOT_APART = 0.08  # m
 OTHER_SPOT_TURNS = (np.pi / 2, np.pi)
+UNTURNED_DEG = 5.0  # a turn of a set-aside object this small is no turn (the hand keeps its yaw)
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
 # at least this, and better than the overlap at the placer's turn by the margin.
 REGISTRATION_MIN_OVERLAP = 0.5
@@ -509,6 +510,7 @@ class SelectiveRearrangementAgent:
         goal = _goal_index(key)
         goal_spots = self._other_goal_spots(goal, nxt)
         avoid = () if room_xy is None else ((*room_xy, MAKE_ROOM_CLEAR),)
+        avoid += tuple((x, y, OTHER_SPOT_APART) for x, y in memory.refused_spots.get(key, ()))
         for _ in range(MAX_PLANS_PER_DECISION):
             plan = self._held_plan(place, grasp, net_hm, seg, goal_spots=goal_spots,
                                    may_intrude=key in memory.yielded, avoid=avoid, keep_off=keep_off)
@@ -667,6 +669,8 @@ class SelectiveRearrangementAgent:
         if kind in ("PLACE", "PLACE_TURNED") and not record.executed and \
                 "neighbour is in the way" in getattr(record, "reason", ""):
             held.crowded = True
+        if kind in ("BUFFER", "SET_DOWN") and not record.executed:
+            memory.refused_spots.setdefault(held.object_key, []).append((float(action.x), float(action.y)))
         if record.success:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
             if kind in ("BUFFER", "RETURN") and held.yields_to:
@@ -802,6 +806,21 @@ class SelectiveRearrangementAgent:
             if spot is not None:
                 aside.append(("SET_DOWN", ("place", spot[0], spot[1], grasp.theta)) if place.kind == "BIN"
                              else ("BUFFER", ("place", spot[0], spot[1], grasp.theta + spot_turn)))
+            if place.kind != "BIN" and spot is not None and _turned(spot_turn):
+                # Set aside turned (as it lies at its goal), the hand's yaw may be beyond what
+                # the arm can reach there. As it lies now, the hand keeps the yaw it picked the
+                # object up with; turned the other way round, the wrist turns the other way. A
+                # flat screwdriver was carried to a buffer spot at its goal's turn four times
+                # ("place pose beyond the joint limits"), put back each time, and the fifth
+                # time, put back refused too, went to the bin (Table 3, 20 objects, no graph,
+                # episode 8 at 1baf4ae).
+                tried = [spot_turn, *([] if spot_turn == turn else [turn]), *(turn + e for e in no_spot)]
+                for other_way in (0.0, spot_turn + np.pi):
+                    if not any(not _turned(other_way - t) for t in tried):
+                        tried.append(other_way)
+                        level = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=other_way, keep_off=keep_off)
+                        if level is not None:
+                            aside.append(("BUFFER", ("place", level[0], level[1], grasp.theta + other_way)))
             aside.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
             if place.kind != "BIN" and spot is not None:
                 # A goal object is binned only when nothing else can be planned: other spots
@@ -1179,6 +1198,11 @@ def _turned_offset(seg, grasp, turn: float, about=None) -> np.ndarray:
     the object, held at the grasp point, has turned by `turn`."""
     point = seg.world_xy if about is None else about
     return place_footprint(np.subtract(point, (grasp.x, grasp.y))[None], 0.0, 0.0, turn)[0]
+
+
+def _turned(angle: float) -> bool:
+    """Whether `angle` (rad) is more than a few degrees from no turn at all."""
+    return abs(float(np.arctan2(np.sin(angle), np.cos(angle)))) > np.radians(UNTURNED_DEG)
 
 
 def _outline_centre(seg, grid) -> np.ndarray:

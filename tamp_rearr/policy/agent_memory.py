@@ -51,6 +51,11 @@ class AgentMemory:
     # Neighbour key -> (the key it was moved aside for, that object's executed grasps and pushes
     # then): it waits until that object has moved.
     aside_for: dict = field(default_factory=dict)
+    # Object key -> the (x, y) of the spots it was to be set aside at that the planner refused
+    # (a place pose beyond the joint limits, the hand against a neighbour): later buffer spots
+    # for it keep away from them. Without it, the same refused spot came first in each decision
+    # and the object went there and back four times.
+    refused_spots: dict = field(default_factory=dict)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
     # Object key -> the placer's occupied fraction at its last placement at its goal.
     goal_overlap: dict = field(default_factory=dict)
