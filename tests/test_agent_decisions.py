@@ -858,6 +858,57 @@ def test_a_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_the_obj
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
 
 
+class BoxedInAmongOthers(BoxedInBesideAHomeBox):
+    """As BoxedInBesideAHomeBox, with three pears elsewhere on the table, each grasped at once
+    and binned: there is always another object for the boxed-in one to give way to."""
+
+    def __init__(self, grid, **kw):
+        super().__init__(grid, **kw)
+        self.pears = {2 + i: _segment(grid, 2 + i, 0.35, 0.05 + 0.1 * i, (40.0, 200.0, 40.0)) for i in range(3)}
+        self.binned = []
+
+    def execute(self, action, decision):
+        if action.kind == "GRASP":
+            pear = next((i for i, p in self.pears.items() if np.hypot(action.x - p.world_xy[0],
+                                                                       action.y - p.world_xy[1]) < 0.03), None)
+            if pear is not None:
+                self.holding = pear
+                self.log.append((action.kind, "pear", decision.get("why"), True))
+                return SimpleNamespace(executed=True, success=True, decision=decision)
+        if action.kind == "DISCARD" and self.holding in self.pears:
+            self.binned.append(self.pears.pop(self.holding))
+            self.holding = None
+            self.log.append((action.kind, "pear", decision.get("why"), True))
+            return SimpleNamespace(executed=True, success=True, decision=decision)
+        return super().execute(action, decision)
+
+    def next_object(self, *args, **kwargs):
+        nxt = super().next_object()
+        if nxt.chosen is None and not self.pears:
+            return nxt
+        scores = {**nxt.scores, **{i: 0.3 - 0.05 * i for i in self.pears}}
+        return replace(nxt, chosen=min(nxt.scores) if nxt.scores else min(self.pears),
+                       current_segments=nxt.current_segments + list(self.pears.values()), scores=scores,
+                       goal_of={**nxt.goal_of, **{i: None for i in self.pears}})
+
+
+def test_an_object_that_keeps_giving_way_gets_room_asked_for_it(monkeypatch):
+    # Table 3, 20 objects, position graph, episode 7 at 1baf4ae: a plum whose grasps all met a
+    # foam brick and a pudding box gave way to the next object in each of six decisions, some
+    # other object moving in between, and room was never asked for it.
+    # (The selector's proposals run out within a decision, as the heuristic's eight did.)
+    agent, scene = agent_in(monkeypatch, BoxedInAmongOthers, GraspsThenNothing(), "PLACE", place_xy=(0.60, -0.23))
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE" if seg.index == 1 else "BIN", 0.60, -0.23, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    # Given way once (a pear goes), then, boxed in as before, room is asked: the box is set
+    # aside, the peach goes to the bin, the box goes home; then the other pears.
+    assert done[:8] == [("GRASP", "pear"), ("DISCARD", "pear"), ("GRASP", "box"), ("PLACE", "box"),
+                        ("GRASP", "peach"), ("DISCARD", "peach"), ("GRASP", "box"), ("PLACE", "box")], scene.log
+    assert scene.gone and scene._box_home() and not scene.pears, scene.log
+
+
 class BoxedInAndUnpushable(BoxedInBesideAHomeBox):
     """As BoxedInBesideAHomeBox, and no push of the object can be planned while the box is home
     (every push would start on top of a neighbour)."""

@@ -381,11 +381,15 @@ class SelectiveRearrangementAgent:
             decisions). True: this decision ends here. Without the second, a Rubik's cube
             boxed in by goal objects at their goals, its grasps all refused and every push
             starting on a neighbour, was left on the table (16-20 selective episode 13 at
-            db84833)."""
-            if give_way(key):
+            db84833). A decision in which it gave way counts towards asking, as one whose
+            proposals outlast the plans a decision may try: a plum whose eight grasps all met a
+            foam brick and a pudding box gave way in each of its decisions, some other object
+            moving in between, and room was never asked for it (Table 3, 20 objects, position
+            graph, episode 7 at 1baf4ae)."""
+            if room_for is None and self._ask_for_room(key, seg, segments, keys, memory,
+                                                       memory.history(key).in_the_way):
                 return True
-            return room_for is None and self._ask_for_room(key, seg, segments, keys, memory,
-                                                           memory.history(key).in_the_way)
+            return give_way(key)
 
         seg = segments[index]
         base = {"policy": "agent", "chosen_segment": int(index), "sequenced": int(nxt.chosen),
