@@ -909,6 +909,35 @@ def test_an_object_that_keeps_giving_way_gets_room_asked_for_it(monkeypatch):
     assert scene.gone and scene._box_home() and not scene.pears, scene.log
 
 
+def test_objects_not_in_the_goal_keep_their_keys_across_looks_and_alike_ones_get_their_own(monkeypatch):
+    # Table 3, 20 objects at 1baf4ae: by look alone, a plum's key changed when its mean colour
+    # crossed a step of the coarse code (what had been tried on it was forgotten), and a lemon
+    # and a banana shared a key (each had the other's attempts).
+    from tamp_rearr.policy.agent_memory import AgentMemory
+
+    agent, _ = scripted_agent(monkeypatch, "BIN")
+    grid = HeightmapGrid.for_world(agent.scenario.world)
+    lemon = _segment(grid, 0, 0.40, 0.10, (170.0, 160.0, 60.0))
+    banana = _segment(grid, 1, 0.55, -0.10, (165.0, 165.0, 65.0))  # the same coarse look
+    plum = _segment(grid, 2, 0.60, 0.20, (100.0, 59.0, 60.0))
+
+    def look(*segs):
+        return NextObject(chosen=0, mask=None, current_segments=list(segs), goal_segments=[], goal_of={},
+                          scores={s.index: 0.5 for s in segs}, heightmap="heightmap")
+
+    memory = AgentMemory()
+    _, first = agent._keyed_segments(look(lemon, banana, plum), memory)
+    assert agent._key(lemon, None) == agent._key(banana, None) and first[0] != first[1]
+    assert len(set(first.values())) == 3
+    # Next look: the banana was pushed 8 cm, the plum is seen a little redder (across a step),
+    # and the segments come in another order.
+    pushed = replace(banana, index=0, world_xy=(0.55, -0.02))
+    redder = replace(plum, index=1, mean_color=(101.0, 61.0, 60.0))
+    _, second = agent._keyed_segments(look(pushed, redder, replace(lemon, index=2)), memory)
+    assert agent._key(redder, None) != agent._key(plum, None)
+    assert (second[0], second[1], second[2]) == (first[1], first[2], first[0])
+
+
 class BoxedInAndUnpushable(BoxedInBesideAHomeBox):
     """As BoxedInBesideAHomeBox, and no push of the object can be planned while the box is home
     (every push would start on top of a neighbour)."""

@@ -146,6 +146,12 @@ WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # spots, each this far from those tried, the object turned by these angles from its goal yaw.
 OTHER_SPOT_APART = 0.08  # m
 OTHER_SPOT_TURNS = (np.pi / 2, np.pi)
+# An object not in the goal keeps its key across looks (`_track_keys`) while seen within this
+# of where it was last seen (a push moves it PUSH_LENGTH at most), and as like it as this: mean
+# colour (RGB, 0-255) and height, which change a little as neighbours hide more or less of it.
+TRACK_RADIUS = 0.12  # m
+TRACK_COLOUR = 80.0
+TRACK_HEIGHT = 0.04  # m
 UNTURNED_DEG = 5.0  # a turn of a set-aside object this small is no turn (the hand keeps its yaw)
 # A turn from mask registration replaces the placer's when its overlap with the goal mask is
 # at least this, and better than the overlap at the placer's turn by the margin.
@@ -214,6 +220,7 @@ class SelectiveRearrangementAgent:
         self.segmenter = make_segmenter(scenario.perception.segmentation)
         self._nxt = None  # the latest look (NextObject): its segments, matching and sequencing
         self._segment_cells_of, self._segment_cells_cache = None, {}  # (`_segment_cells`)
+        self._keys_of, self._keys_cache = None, {}  # the latest look's object keys (`_keyed_segments`)
         self.graph_kind = scenario.sequencing.scene_graph
         self.similarity = similarity or make_similarity(scenario.sequencing.similarity, models_dir)
         self.placer = placer or load_placer(Path(models_dir) / "placer.pt")
@@ -329,7 +336,7 @@ class SelectiveRearrangementAgent:
     # -- one decision -----------------------------------------------------------------------
     def _act(self, env, obs, nxt, memory):
         # (Every segment's key: a neighbour moved aside to make room may be a goal object at its goal.)
-        segments, keys = self._keyed_segments(nxt)
+        segments, keys = self._keyed_segments(nxt, memory)
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
         # An object that stepped aside for other goal objects' spots waits until they are home,
         # and a tall one whose goal stands beside a lower one's waits until that one is home.
@@ -465,7 +472,7 @@ class SelectiveRearrangementAgent:
         grasp, seg_index = action, index
         place = place_for(index, seg, grasp)
         occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" and room_for is None else None
-        okey = None if occupant is None else self._key(segments[occupant], nxt.goal_of.get(occupant))
+        okey = None if occupant is None else keys[occupant]
         keep_off = None  # cells a buffer spot keeps clear of (the goal spot an occupant is cleared from)
         if place.kind == "BUFFER":
             base = {**base, "occupant": None if occupant is None else int(occupant), "occupant_key": okey}
@@ -588,10 +595,54 @@ class SelectiveRearrangementAgent:
         decision = {**base, "place": place.summary(), **({"yields_to": sorted(yields_to)} if yields_to else {})}
         return HeldPlan(actions, decision, key, place, yields_to, room_for)
 
-    def _keyed_segments(self, nxt) -> tuple[dict, dict]:
-        """The look's segments by index, and each one's object key."""
+    def _keyed_segments(self, nxt, memory: AgentMemory) -> tuple[dict, dict]:
+        """The look's segments by index, and each one's object key (`_key`; an object not in
+        the goal keeps the key of the one it was last seen as, `_track_keys`)."""
         segments = {s.index: s for s in nxt.current_segments}
-        return segments, {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
+        if self._keys_of is not nxt:
+            keys = {i: self._key(s, nxt.goal_of.get(i)) for i, s in segments.items()}
+            keys.update(self._track_keys([i for i in segments if nxt.goal_of.get(i) is None], segments, keys, memory))
+            self._keys_of, self._keys_cache = nxt, keys
+        return segments, self._keys_cache
+
+    @staticmethod
+    def _track_keys(loose, segments, keys, memory: AgentMemory) -> dict:
+        """Keys for the segments `loose` (objects not in the goal) that follow each object
+        across looks: a segment takes the key of the object last seen (`AgentMemory.looks`)
+        nearest to it and like it, within TRACK_RADIUS; one with none near takes its look's
+        key (`_key`), numbered where another object has that key. By look alone, a plum's key
+        changed when its mean colour crossed a step of the coarse code, and what the agent had
+        tried on it was forgotten; a lemon and a banana shared one key, and each had the
+        other's attempts (Table 3, 20 objects at 1baf4ae: 12 of 232 objects had two keys,
+        and 11 keys were shared, counted by the nearest object to each action)."""
+        def look(s):
+            return np.array([*s.mean_color, s.max_height])
+
+        pairs = []
+        for i in loose:
+            x, y = segments[i].world_xy
+            for k, (kx, ky, *seen) in memory.looks.items():
+                near = float(np.hypot(x - kx, y - ky))
+                colour = float(np.linalg.norm(np.subtract(seen[:3], look(segments[i])[:3])))
+                height = abs(seen[3] - float(segments[i].max_height))
+                if near <= TRACK_RADIUS and colour <= TRACK_COLOUR and height <= TRACK_HEIGHT:
+                    pairs.append((near / TRACK_RADIUS + colour / TRACK_COLOUR + height / TRACK_HEIGHT, i, k))
+        tracked, taken = {}, set()
+        for _, i, k in sorted(pairs):
+            if i not in tracked and k not in taken:
+                tracked[i], taken = k, taken | {k}
+        for i in loose:
+            if i not in tracked:
+                base, n = keys[i], 1
+                key = base
+                while key in memory.looks or key in taken:
+                    n += 1
+                    key = f"{base}#{n}"
+                tracked[i] = key
+                taken.add(key)
+        for i, k in tracked.items():
+            memory.looks[k] = (*segments[i].world_xy, *look(segments[i]).tolist())
+        return tracked
 
     def _take_off_first(self, record, segments, own, keys, key, seg, memory) -> bool:
         """A grasp or push of `key` (segment `own`) refused because something rests on what it
@@ -620,7 +671,7 @@ class SelectiveRearrangementAgent:
             action = Action("PUSH", push.x, push.y, 0.0, push.theta, disturb=key in memory.may_disturb)
             record = self._execute(env, action, {**base, "action": "PUSH", **_loggable(why)}, None, why.get("qchoice"))
             if not record.executed and record.decision.get("rests_on_it"):
-                segments, keys = self._keyed_segments(self._nxt)
+                segments, keys = self._keyed_segments(self._nxt, memory)
                 if self._take_off_first(record, segments, seen[2].index, keys, key, seen[2], memory):
                     return None
                 continue  # pushed anyway
@@ -677,6 +728,8 @@ class SelectiveRearrangementAgent:
             memory.refused_spots.setdefault(held.object_key, []).append((float(action.x), float(action.y)))
         if record.success:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
+            if action.kind == "PLACE" and held.object_key in memory.looks:  # set down elsewhere: seen there next
+                memory.looks[held.object_key] = (float(action.x), float(action.y), *memory.looks[held.object_key][2:])
             if kind in ("BUFFER", "RETURN") and held.yields_to:
                 memory.yielded[held.object_key] = set(held.yields_to)
             if kind in ("PLACE", "PLACE_TURNED"):
@@ -986,7 +1039,7 @@ class SelectiveRearrangementAgent:
         goal = _goal_index(held.object_key)
         spot = None if nxt is None else next((g for g in nxt.goal_segments if g.index == goal), None)
         own = held.decision.get("chosen_segment")
-        segments, keys = ({}, {}) if nxt is None else self._keyed_segments(nxt)
+        segments, keys = ({}, {}) if nxt is None else self._keyed_segments(nxt, memory)
         if spot is None or own not in segments:
             return
         neighbour = self._neighbour_in_the_way(held.object_key, spot.mask, segments[own].max_height, own, segments,

@@ -56,6 +56,9 @@ class AgentMemory:
     # for it keep away from them. Without it, the same refused spot came first in each decision
     # and the object went there and back four times.
     refused_spots: dict = field(default_factory=dict)
+    # Key of an object not in the goal -> (x, y, mean red, green, blue, height) where and as it
+    # was last seen (or set down by the agent): whose key a segment takes at the next look.
+    looks: dict = field(default_factory=dict)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
     # Object key -> the placer's occupied fraction at its last placement at its goal.
     goal_overlap: dict = field(default_factory=dict)
