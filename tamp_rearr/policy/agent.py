@@ -628,16 +628,16 @@ class SelectiveRearrangementAgent:
                 if near <= TRACK_RADIUS and colour <= TRACK_COLOUR and height <= TRACK_HEIGHT:
                     pairs.append((near / TRACK_RADIUS + colour / TRACK_COLOUR + height / TRACK_HEIGHT, i, k))
         tracked, taken = {}, set()
-        for _, i, k in sorted(pairs):
+        for _, i, k in sorted(pairs):  # the closest pairs first, each segment and key once
             if i not in tracked and k not in taken:
-                tracked[i], taken = k, taken | {k}
+                tracked[i] = k
+                taken.add(k)
         for i in loose:
             if i not in tracked:
-                base, n = keys[i], 1
-                key = base
+                key, n = keys[i], 1
                 while key in memory.looks or key in taken:
                     n += 1
-                    key = f"{base}#{n}"
+                    key = f"{keys[i]}#{n}"
                 tracked[i] = key
                 taken.add(key)
         for i, k in tracked.items():
@@ -875,9 +875,10 @@ class SelectiveRearrangementAgent:
                 for other_way in (0.0, spot_turn + np.pi):
                     if not any(not _turned(other_way - t) for t in tried):
                         tried.append(other_way)
-                        level = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=other_way, keep_off=keep_off)
-                        if level is not None:
-                            aside.append(("BUFFER", ("place", level[0], level[1], grasp.theta + other_way)))
+                        turned_spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=other_way,
+                                                        keep_off=keep_off)
+                        if turned_spot is not None:
+                            aside.append(("BUFFER", ("place", *turned_spot, grasp.theta + other_way)))
             aside.append(("RETURN", ("place", grasp.x, grasp.y, grasp.theta)))
             if place.kind != "BIN" and spot is not None:
                 # A goal object is binned only when nothing else can be planned: other spots
