@@ -147,8 +147,9 @@ WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 OTHER_SPOT_APART = 0.08  # m
 OTHER_SPOT_TURNS = (np.pi / 2, np.pi)
 # An object not in the goal keeps its key across looks (`_track_keys`) while seen within this
-# of where it was last seen (a push moves it PUSH_LENGTH at most), and as like it as this: mean
-# colour (RGB, 0-255) and height, which change a little as neighbours hide more or less of it.
+# of where it was last seen (a push moves it `motion.push_length`, 10 cm, at most), and as
+# like it as this: mean colour (RGB, 0-255) and height, which change a little as neighbours
+# hide more or less of it.
 TRACK_RADIUS = 0.12  # m
 TRACK_COLOUR = 80.0
 TRACK_HEIGHT = 0.04  # m
@@ -615,16 +616,13 @@ class SelectiveRearrangementAgent:
         tried on it was forgotten; a lemon and a banana shared one key, and each had the
         other's attempts (Table 3, 20 objects at 1baf4ae: 12 of 232 objects had two keys,
         and 11 keys were shared, counted by the nearest object to each action)."""
-        def look(s):
-            return np.array([*s.mean_color, s.max_height])
-
         pairs = []
         for i in loose:
-            x, y = segments[i].world_xy
+            (x, y), rgb, h = segments[i].world_xy, np.asarray(segments[i].mean_color), float(segments[i].max_height)
             for k, (kx, ky, *seen) in memory.looks.items():
                 near = float(np.hypot(x - kx, y - ky))
-                colour = float(np.linalg.norm(np.subtract(seen[:3], look(segments[i])[:3])))
-                height = abs(seen[3] - float(segments[i].max_height))
+                colour = float(np.linalg.norm(np.subtract(seen[:3], rgb)))
+                height = abs(seen[3] - h)
                 if near <= TRACK_RADIUS and colour <= TRACK_COLOUR and height <= TRACK_HEIGHT:
                     pairs.append((near / TRACK_RADIUS + colour / TRACK_COLOUR + height / TRACK_HEIGHT, i, k))
         tracked, taken = {}, set()
@@ -641,7 +639,8 @@ class SelectiveRearrangementAgent:
                 tracked[i] = key
                 taken.add(key)
         for i, k in tracked.items():
-            memory.looks[k] = (*segments[i].world_xy, *look(segments[i]).tolist())
+            s = segments[i]
+            memory.looks[k] = (*s.world_xy, *(float(c) for c in s.mean_color), float(s.max_height))
         return tracked
 
     def _take_off_first(self, record, segments, own, keys, key, seg, memory) -> bool:
@@ -873,7 +872,7 @@ class SelectiveRearrangementAgent:
                 # episode 8 at 1baf4ae).
                 tried = [spot_turn, *([] if spot_turn == turn else [turn]), *(turn + e for e in no_spot)]
                 for other_way in (0.0, spot_turn + np.pi):
-                    if not any(not _turned(other_way - t) for t in tried):
+                    if all(_turned(other_way - t) for t in tried):  # a turn not tried yet
                         tried.append(other_way)
                         turned_spot = self._buffer_spot(net_hm, seg, grasp, avoid=avoid, turn=other_way,
                                                         keep_off=keep_off)
