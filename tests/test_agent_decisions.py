@@ -537,6 +537,29 @@ def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
     assert selector.protected and all(p is not None and np.array_equal(p, home.mask) for p in selector.protected)
 
 
+def test_pushes_keep_out_of_a_neighbour_standing_tall_for_its_width(monkeypatch):
+    # An object pushed into a sugar box standing on its side tips it over (Table 3, 20 objects,
+    # episode 10 at 1baf4ae): its cells go to the selector with those of objects at their goal.
+    # A can, wider for its height, does not.
+    selector = RecordingPushes()
+    agent, scene = scripted_agent(monkeypatch, "PLACE")
+    agent.actions = selector
+    grid = HeightmapGrid.for_world(agent.scenario.world)
+    box = replace(_segment(grid, 2, 0.40, 0.15, (240.0, 240.0, 190.0)), max_height=0.089, narrowest=0.038)
+    can = replace(_segment(grid, 3, 0.30, -0.20, (40.0, 60.0, 150.0)), max_height=0.0815, narrowest=0.050)
+    monkeypatch.setattr(scene, "next_object", lambda *a, **k: NextObject(
+        chosen=0, mask=scene.target.mask, current_segments=[scene.target, scene.occupant, box, can],
+        goal_segments=[scene.goal], goal_of={0: 0, 1: None, 2: None, 3: None}, scores={0: 0.9, 1: 0.5},
+        heightmap="heightmap"))
+    monkeypatch.setattr(agent_module, "next_object", scene.next_object)
+    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
+    from tamp_rearr.policy.agent import AgentMemory
+
+    agent._act(scene, "current image", scene.next_object(), AgentMemory())
+    assert scene.log and scene.log[0][0] == "PUSH"
+    assert selector.protected and all(p is not None and np.array_equal(p, box.mask) for p in selector.protected)
+
+
 def test_an_object_with_no_path_to_the_bin_is_set_down_in_free_space_or_put_back_not_let_go_in_the_air(monkeypatch):
     # 16-20 selective episode 2: a sugar box held near its end had no collision-free path to the
     # bin; the jaw opened at the lift height, and the box fell over, wider than the jaw. Put back

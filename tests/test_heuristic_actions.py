@@ -1,5 +1,7 @@
 """The image-geometry grasp/push baseline on synthetic heightmaps (no simulator)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -414,6 +416,26 @@ def test_no_push_is_offered_that_would_shove_the_object_into_a_tall_neighbour():
     _add_box(hm, 0.56, 0.0, 0.05, 0.06, TOPPLE_HEIGHT + 0.05)  # a standing bottle there instead
     kept = directions(push_proposals(hm, seg))
     assert 0 not in kept and {135, 180, 225} <= kept
+
+
+def test_a_neighbour_standing_tall_for_its_width_is_one_a_push_would_tip_over():
+    # Table 3, 20 objects, episode 10 at 1baf4ae: an apple pushed into a sugar box standing on
+    # its side tipped it onto its face, wider than the jaw, under two graphs. The width is
+    # the seen part's narrowest, whichever way the object is turned.
+    from tamp_rearr.policy.heuristic_actions import topples_when_pushed_into
+
+    def standing(width, length, height, yaw=0.7):
+        return topples_when_pushed_into(box_scene(width, length, height, yaw=yaw)[1])
+
+    assert standing(0.038, 0.175, 0.089) and standing(0.038, 0.175, 0.089, yaw=-1.2)  # sugar box on its side
+    assert standing(0.035, 0.110, 0.089)  # pudding box
+    assert not standing(0.050, 0.097, 0.0815)  # potted meat can
+    assert not standing(0.050, 0.075, 0.050)  # foam brick
+    assert not standing(0.073, 0.085, 0.028)  # gelatin box lying flat
+    assert not standing(0.012, 0.12, 0.020)  # a lying marker: narrow, but lower than the fingers' contact
+    seg = box_scene(0.038, 0.175, 0.089)[1]
+    assert seg.narrowest == pytest.approx(0.038, abs=0.005)
+    assert not topples_when_pushed_into(replace(seg, narrowest=None))  # not measured: not assumed
 
 
 def test_a_grasp_whose_jaw_would_close_on_a_neighbour_lying_beside_the_object_is_not_offered():

@@ -21,6 +21,7 @@ import numpy as np
 from tamp_rearr.perception.heightmap import Heightmap
 
 MIN_HEIGHT = 0.006  # m above the table: anything lower is table (tape, shadows)
+NARROWEST_DIRECTIONS = 120  # 1.5 degrees apart: within 0.5 cm of a 17.5 cm box's width
 MIN_AREA_CELLS = 80  # 80 cells of 2 mm = 3.2 cm^2; smaller pieces are noise or slivers
 
 
@@ -38,6 +39,37 @@ class Segment:
     color_hist: np.ndarray = field(repr=False)  # normalised hue-saturation histogram
     mean_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
     label: int | None = None  # oracle only: the render label it came from
+    # m: the smallest width of the part the camera saw, over 120 directions (`narrowest_width`);
+    # None where it was not measured (a segment built by hand).
+    narrowest: float | None = None
+
+
+def seen_cells(hm: Heightmap, mask: np.ndarray):
+    """World (x, y) of the mask's cells that the camera saw. Spans come from these: the
+    heightmap fills an object's occlusion shadow from its top, which widens the mask away
+    from the camera by up to a centimetre or two."""
+    rows, cols = np.nonzero(mask)
+    if hm.observed is not None and len(rows):
+        from scipy.ndimage import binary_closing
+
+        # On the mask's bounding box (and a margin the closing needs), not the whole grid.
+        r0, c0 = max(rows.min() - 2, 0), max(cols.min() - 2, 0)
+        box = np.s_[r0:rows.max() + 3, c0:cols.max() + 3]
+        closed = binary_closing(mask[box] & hm.observed[box], iterations=1)  # gaps between pixels
+        if closed.sum() >= 0.5 * len(rows):
+            rows, cols = np.nonzero(closed)
+            rows, cols = rows + r0, cols + c0
+    return hm.grid.to_world(rows, cols)
+
+
+def narrowest_width(hm: Heightmap, mask: np.ndarray, directions: int = 12) -> float:
+    """The seen part's smallest width over `directions` directions (m). Twelve (15 degrees
+    apart) read a long box's width 1.5 cm wide when it is turned 5 degrees off them."""
+    xs, ys = seen_cells(hm, mask)
+    pts = np.stack([xs, ys], axis=1)
+    angles = np.arange(directions) * np.pi / directions
+    spans = np.ptp(pts @ np.stack([np.cos(angles), np.sin(angles)]), axis=0)
+    return float(spans.min()) + hm.grid.resolution
 
 
 def describe(index: int, mask: np.ndarray, hm: Heightmap, label: int | None = None) -> Segment:
@@ -59,7 +91,8 @@ def describe(index: int, mask: np.ndarray, hm: Heightmap, label: int | None = No
                    world_xy=(float(x), float(y)), max_height=float(heights.max()),
                    mean_height=float(heights.mean()), axes=axes,
                    angle=float(np.arctan2(major[1], major[0])), color_hist=hist,
-                   mean_color=tuple(float(v) for v in hm.color[mask].mean(axis=0)), label=label)
+                   mean_color=tuple(float(v) for v in hm.color[mask].mean(axis=0)), label=label,
+                   narrowest=narrowest_width(hm, mask, NARROWEST_DIRECTIONS))
 
 
 class OracleSegmenter:

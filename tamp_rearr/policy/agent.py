@@ -50,7 +50,8 @@ from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
 from tamp_rearr.policy.agent_memory import AgentMemory, memory_from_json, memory_to_json
 from tamp_rearr.policy.heuristic_actions import (CLOSED_JAW_HALF_WIDTH, FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO,
-                                                 HAND_ABOVE_TCP, HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points)
+                                                 HAND_ABOVE_TCP, HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points,
+                                                 topples_when_pushed_into)
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
 from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
@@ -411,11 +412,11 @@ class SelectiveRearrangementAgent:
         if room_for is not None:
             base = {**base, "room_for": room_for, "why": MAKE_ROOM_WHY[room_why]}
         net_hm = make_heightmap(obs, self.net_grid)
-        home = _home_cells(nxt)
+        keep_out = _push_keep_out(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
         force = _grasp_only(seg, nxt)
         action, why = self.actions.decide(nxt.heightmap, net_hm, seg, memory.history(key), force=force,
-                                          protected=home)
+                                          protected=keep_out)
         if action is None:
             # Its grasps used up in earlier looks, all refused, or a push of it refused, and no
             # push to offer: the neighbour in the way is asked to make room, as when the
@@ -439,7 +440,7 @@ class SelectiveRearrangementAgent:
             # A push because its grasps failed to plan in an earlier look: the next object first.
             if memory.history(key).plan_failures and no_grasp_left():
                 return None
-            return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
+            return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), keep_out)
         goal_segments = {g.index: g for g in nxt.goal_segments}
 
         def place_for(i, s, g, aside=True):
@@ -488,12 +489,12 @@ class SelectiveRearrangementAgent:
             memory.attempts[key] -= 1
             if okey is not None and okey not in memory.deferred and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
                 push, why = self.actions.decide(nxt.heightmap, net_hm, segments[occupant], memory.history(okey),
-                                                force="PUSH", protected=home)
+                                                force="PUSH", protected=keep_out)
                 if push is not None:
                     base = {**base, "chosen_segment": int(occupant), "object_key": okey, "redirected_from": int(index),
                             "why": "push the occupant that grasps could not move off a buffered object's goal spot"}
                     return self._push(env, push, why, base, memory, okey,
-                                      (nxt.heightmap, net_hm, segments[occupant]), home)
+                                      (nxt.heightmap, net_hm, segments[occupant]), keep_out)
             memory.deferred.add(key)
             return None
         if occupant is not None and okey not in memory.deferred:
@@ -507,11 +508,11 @@ class SelectiveRearrangementAgent:
                         "redirected_from": int(index), "why": "clear the goal spot of the sequenced object first"}
                 force = _grasp_only(oseg, nxt)
                 action, why = self.actions.decide(nxt.heightmap, net_hm, oseg, memory.history(okey), force=force,
-                                                  protected=home)
+                                                  protected=keep_out)
                 if action is None:
                     return None
                 if action.kind == "PUSH":
-                    return self._push(env, action, why, base, memory, okey, (nxt.heightmap, net_hm, oseg), home)
+                    return self._push(env, action, why, base, memory, okey, (nxt.heightmap, net_hm, oseg), keep_out)
                 grasp, seg, key, seg_index = action, oseg, okey, occupant
                 place = place_for(occupant, seg, grasp)
                 # Set aside, it must not go back onto the spot it is cleared from (a buffer
@@ -572,14 +573,14 @@ class SelectiveRearrangementAgent:
             if record.executed or env.budget_left <= 0:
                 return None  # the hand went down and came back empty: look again
             # Planning failed before anything moved: the selector's next proposal, same image.
-            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history, force=force, protected=home)
+            action, why = self.actions.decide(nxt.heightmap, net_hm, seg, history, force=force, protected=keep_out)
             if action is None:
                 no_grasp_left()
                 return None
             if action.kind == "PUSH":
                 if no_grasp_left():
                     return None
-                return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), home)
+                return self._push(env, action, why, base, memory, key, (nxt.heightmap, net_hm, seg), keep_out)
             grasp = action
             place = place_for(seg_index, seg, grasp)
         else:
@@ -1306,14 +1307,15 @@ def _grasp_only(seg, nxt) -> str | None:
     return "GRASP" if _near_goal(seg, nxt) else None
 
 
-def _home_cells(nxt) -> np.ndarray | None:
-    """Heightmap cells of the objects at or near their goal (matched within SETTLE_TOLERANCE),
-    which pushes keep out of (None: none)."""
-    home = None
+def _push_keep_out(nxt) -> np.ndarray | None:
+    """Heightmap cells that pushes keep out of (None: none): the objects at or near their goal
+    (matched within SETTLE_TOLERANCE), and those standing so tall for their width that an
+    object pushed into them would tip them over (`topples_when_pushed_into`)."""
+    keep_out = None
     for s in nxt.current_segments:
-        if s.index in nxt.at_goal or _near_goal(s, nxt):
-            home = s.mask.copy() if home is None else home | s.mask
-    return home
+        if s.index in nxt.at_goal or _near_goal(s, nxt) or topples_when_pushed_into(s):
+            keep_out = s.mask.copy() if keep_out is None else keep_out | s.mask
+    return keep_out
 
 
 def _goal_index(key: str) -> int | None:

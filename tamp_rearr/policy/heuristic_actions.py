@@ -15,6 +15,7 @@ from itertools import zip_longest
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
+from tamp_rearr.perception.segmentation import narrowest_width, seen_cells
 
 # m: the widest span measured in the heightmap that the open jaw (80 mm between the pads) is
 # sent around. Spans read from the heightmap run 2-4 mm over the true width (cell size, the
@@ -46,6 +47,15 @@ HOME_MARGIN = 0.01
 # no room ahead knocked a standing mustard bottle over, which no grasp could then take (16-20
 # selective episode 2). Pushes keep out of such neighbours as out of home objects.
 PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
+# A neighbour lower than that topples too where it stands more than TIP_ASPECT times as tall as
+# it is narrow: a box pushed into at height h tips once PUSH_FRICTION * h passes half its
+# width, and a fruit pushed into it presses at 2.5-3.5 cm. Table 3, 20 objects, at 1baf4ae:
+# an apple pushed with no room ahead into a sugar box standing on its side (8.9 cm tall, 3.8
+# cm across) tipped it onto its face, 8.9 cm wide, wider than the jaw (episode 10, under two
+# graphs; it ended 36 and 49 cm from its goal), and a plum pushed into a pudding box (8.9 by
+# 3.5 cm) turned it over (accessibility episode 7). A potted meat can (8.2 by 5.0 cm, 1.6) or
+# a soup can (10.1 by 6.6 cm) may still be pushed into.
+TIP_ASPECT = 1.8
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 # The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
 # reaches from 42 to 66 mm off the jaw's centre when open; the first 3 mm are left to the span
@@ -183,27 +193,13 @@ def _top(hm, mask) -> float:
     return float(np.percentile(hm.height[mask], 95))
 
 
-def _seen_cells(hm, mask):
-    """World (x, y) of the mask's cells that the camera saw. Spans come from these: the
-    heightmap fills an object's occlusion shadow from its top, which widens the mask away
-    from the camera by up to a centimetre or two."""
-    seen = mask
-    if hm.observed is not None:
-        from scipy.ndimage import binary_closing
-
-        closed = binary_closing(mask & hm.observed, iterations=1)  # gaps between pixels
-        if closed.sum() >= 0.5 * mask.sum():
-            seen = closed
-    return hm.grid.to_world(*np.nonzero(seen))
-
-
 def _grasp_frame(hm, segment):
     """What a segment's grasp proposals are laid out from: its top, the seen part's centre,
     the seen cells about it, the jaw's angle across the object, the spans across and along
     it, whether it is hollow, and the grasp height."""
     mask = segment.mask
     top = _top(hm, mask)
-    xs, ys = _seen_cells(hm, mask)
+    xs, ys = seen_cells(hm, mask)
     cx, cy = float(xs.mean()), float(ys.mean())  # the seen part's centre (no shadow bias)
     pts = np.stack([xs - cx, ys - cy], axis=1)
     # The narrowest direction near the mask's principal axes (second moments are a few degrees
@@ -515,17 +511,8 @@ def dome_grasp_z(hm, mask, top: float | None = None, hollow: bool | None = None)
     hollow = _is_hollow(hm, mask, top) if hollow is None else hollow
     if hollow or not _is_dome(hm, mask, top):
         return None
-    clearance = DOME_SMALL_CLEARANCE if _narrowest(hm, mask) < DOME_SMALL else DOME_MIDDLE_CLEARANCE
+    clearance = DOME_SMALL_CLEARANCE if narrowest_width(hm, mask) < DOME_SMALL else DOME_MIDDLE_CLEARANCE
     return min(top / 2 + FINGERTIP_BELOW_TCP + clearance, top - DOME_MIN_DEPTH)
-
-
-def _narrowest(hm, mask) -> float:
-    """The seen part's smallest width over 12 directions (m)."""
-    xs, ys = _seen_cells(hm, mask)
-    pts = np.stack([xs, ys], axis=1)
-    angles = np.arange(12) * np.pi / 12
-    spans = np.ptp(pts @ np.stack([np.cos(angles), np.sin(angles)]), axis=0)
-    return float(spans.min()) + hm.grid.resolution
 
 
 def _is_dome(hm, mask, top: float) -> bool:
@@ -586,6 +573,15 @@ def _rectangle_cells(grid, x: float, y: float, u: np.ndarray, u_range, v_range):
     return rows, cols, grid.inside(rows, cols)
 
 
+def topples_when_pushed_into(segment) -> bool:
+    """Whether an object stands so tall for its narrowest seen width (TIP_ASPECT), and taller
+    than the fingers' contact band, that an object pushed into it would tip it over. Pushes
+    keep out of such neighbours as out of those taller than TOPPLE_HEIGHT (the agent passes
+    their cells with `protected`). False where the width was not measured."""
+    return segment.narrowest is not None and \
+        segment.max_height > max(PUSH_CONTACT_TOP, TIP_ASPECT * segment.narrowest)
+
+
 def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
                    stroke: PushStroke = PushStroke(), protected=None) -> list[Proposal]:
     """Pushes through the segment's centroid, the direction with the most free space first;
@@ -593,8 +589,9 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
     neighbour or one of `fixtures` (WorldConfig.fixtures_from_above) behind the rest. An object
     standing taller than TOPPLE_HEIGHT gets none.
     `stroke`: the PUSH primitive's length and height, which the proposals are measured for.
-    `protected`: heightmap cells of objects already at their goal; no push that would carry the
-    object into one, or into a neighbour taller than TOPPLE_HEIGHT, is offered."""
+    `protected`: heightmap cells of objects already at their goal (the agent adds those of
+    neighbours that `topples_when_pushed_into`); no push that would carry the object into one,
+    or into a neighbour taller than TOPPLE_HEIGHT, is offered."""
     from scipy.ndimage import label
 
     if segment.max_height > TOPPLE_HEIGHT:
@@ -617,7 +614,7 @@ def push_proposals(hm, segment, min_height: float = 0.006, fixtures=(),
     xs, ys = grid.to_world(rows, cols)
     pts = np.stack([xs - cx, ys - cy], axis=1)
     minor = np.array([-np.sin(segment.angle), np.cos(segment.angle)])
-    seen = np.stack(_seen_cells(hm, segment.mask), axis=1)
+    seen = np.stack(seen_cells(hm, segment.mask), axis=1)
     width = float(np.ptp(seen @ minor)) + grid.resolution
     tippy = segment.max_height > PUSH_CONTACT_TOP and PUSH_FRICTION * PUSH_CONTACT_TOP > width / 2
     scored = []
