@@ -39,7 +39,7 @@ class Segment:
     color_hist: np.ndarray = field(repr=False)  # normalised hue-saturation histogram
     mean_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
     label: int | None = None  # oracle only: the render label it came from
-    # m: the smallest width of the part the camera saw, over 120 directions (`narrowest_width`);
+    # m: the smallest width of the part the camera saw, over 120 directions (`narrowest_seen_width`);
     # None where it was not measured (a segment built by hand).
     narrowest: float | None = None
 
@@ -62,7 +62,7 @@ def seen_cells(hm: Heightmap, mask: np.ndarray):
     return hm.grid.to_world(rows, cols)
 
 
-def narrowest_width(hm: Heightmap, mask: np.ndarray, directions: int = 12) -> float:
+def narrowest_seen_width(hm: Heightmap, mask: np.ndarray, directions: int = 12) -> float:
     """The seen part's smallest width over `directions` directions (m). Twelve (15 degrees
     apart) read a long box's width 1.5 cm wide when it is turned 5 degrees off them."""
     xs, ys = seen_cells(hm, mask)
@@ -92,7 +92,7 @@ def describe(index: int, mask: np.ndarray, hm: Heightmap, label: int | None = No
                    mean_height=float(heights.mean()), axes=axes,
                    angle=float(np.arctan2(major[1], major[0])), color_hist=hist,
                    mean_color=tuple(float(v) for v in hm.color[mask].mean(axis=0)), label=label,
-                   narrowest=narrowest_width(hm, mask, NARROWEST_DIRECTIONS))
+                   narrowest=narrowest_seen_width(hm, mask, NARROWEST_DIRECTIONS))
 
 
 class OracleSegmenter:

@@ -15,7 +15,7 @@ from itertools import zip_longest
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
-from tamp_rearr.perception.segmentation import narrowest_width, seen_cells
+from tamp_rearr.perception.segmentation import narrowest_seen_width, seen_cells
 
 # m: the widest span measured in the heightmap that the open jaw (80 mm between the pads) is
 # sent around. Spans read from the heightmap run 2-4 mm over the true width (cell size, the
@@ -46,16 +46,18 @@ HOME_MARGIN = 0.01
 # A neighbour taller than config.TOPPLE_HEIGHT topples when pushed into: a sugar box pushed with
 # no room ahead knocked a standing mustard bottle over, which no grasp could then take (16-20
 # selective episode 2). Pushes keep out of such neighbours as out of home objects.
-PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
-# A neighbour lower than that topples too where it stands more than TIP_ASPECT times as tall as
+# A neighbour lower than TOPPLE_HEIGHT topples too where it stands more than TIP_ASPECT times as tall as
 # it is narrow: a box pushed into at height h tips once PUSH_FRICTION * h passes half its
 # width, and a fruit pushed into it presses at 2.5-3.5 cm. Table 3, 20 objects, at 1baf4ae:
 # an apple pushed with no room ahead into a sugar box standing on its side (8.9 cm tall, 3.8
 # cm across) tipped it onto its face, 8.9 cm wide, wider than the jaw (episode 10, under two
 # graphs; it ended 36 and 49 cm from its goal), and a plum pushed into a pudding box (8.9 by
 # 3.5 cm) turned it over (accessibility episode 7). A potted meat can (8.2 by 5.0 cm, 1.6) or
-# a soup can (10.1 by 6.6 cm) may still be pushed into.
+# a soup can (10.1 by 6.6 cm) may still be pushed into. Widths as seen run 0.4-0.5 cm over the
+# true ones (the sugar box above: 4.3 cm), so this is higher than the 1.5 that
+# motion.primitives.TIPS_OVER_RATIO applies to a model's own footprint.
 TIP_ASPECT = 1.8
+PUSH_ALONG = np.radians(30.0)  # rad: how far off its length a tall thin object may be pushed
 YAW_DODGE = np.radians(12.0)  # rad: the jaw turn tried when a neighbour blocks a finger
 # The open fingers' footprint around the TCP (assets/panda.py: each finger is 22 mm wide and
 # reaches from 42 to 66 mm off the jaw's centre when open; the first 3 mm are left to the span
@@ -511,7 +513,7 @@ def dome_grasp_z(hm, mask, top: float | None = None, hollow: bool | None = None)
     hollow = _is_hollow(hm, mask, top) if hollow is None else hollow
     if hollow or not _is_dome(hm, mask, top):
         return None
-    clearance = DOME_SMALL_CLEARANCE if narrowest_width(hm, mask) < DOME_SMALL else DOME_MIDDLE_CLEARANCE
+    clearance = DOME_SMALL_CLEARANCE if narrowest_seen_width(hm, mask) < DOME_SMALL else DOME_MIDDLE_CLEARANCE
     return min(top / 2 + FINGERTIP_BELOW_TCP + clearance, top - DOME_MIN_DEPTH)
 
 
