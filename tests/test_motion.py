@@ -260,6 +260,31 @@ def test_a_place_beside_a_standing_neighbour_fails_to_plan_instead_of_dropping_t
     assert world.tilt("sugar_box") < 0.05
 
 
+def test_a_placement_given_slack_moves_aside_to_clear_a_neighbour_the_exact_spot_would_touch(cell):
+    # Table 3, 20 objects, accessibility graph, episode 9 at 1baf4ae: a bowl that slid in the
+    # jaw as it was lifted came 4.7 mm into a pudding box when put back where it was picked up,
+    # so putting it back was refused, and it went to the bin. Set aside or put back, a
+    # placement may move sideways until the held object keeps its clearance; at its goal, not.
+    world, models, robot = cell
+    can = PlanarPose(0.5375 + 0.033 + 0.0015, 0.10, 0.0, 0.0)  # 1.5 mm beyond the brick's face
+    for slack, placed in ((0.0, False), (0.015, True)):
+        reset(world, robot, {"foam_brick": PlanarPose(0.40, -0.15, 0.0, 0.0), "tomato_soup_can": can})
+        assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+        X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
+        x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.10, 0.0, 0.0), X_TO)
+        out = robot.place(x, y, yaw, slack=slack)
+        assert out.executed == placed, out.reason
+        world.advance(0.3)
+        after = world.planar_pose("tomato_soup_can")
+        assert np.hypot(after.x - can.x, after.y - can.y) < 0.003 and world.tilt("tomato_soup_can") < 0.05
+        if placed:
+            brick = world.planar_pose("foam_brick")
+            assert "aside, clear of a neighbour" in out.reason
+            assert 0.0015 < 0.50 - brick.x < 0.015 and abs(brick.y - 0.10) < 0.005  # moved away from the can
+        else:
+            assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
+
+
 @pytest.mark.parametrize("gap, placed", [(0.07, True), (0.06, False)], ids=["7 cm off", "6 cm off"])
 def test_a_placement_beside_a_standing_cup_leaves_the_cup_where_it_stood(gap, placed):
     # Opened all the way to let go, the jaw shoved a cup standing 7 cm from the TCP along it

@@ -60,6 +60,22 @@ class PlanningScene:
                 held_only = min(held_only, p.distance)
         return float(everything), float(off_table), float(held_only)
 
+    def nearest_held_contact(self, q: np.ndarray, within: float):
+        """The held object's nearest approach to anything but the table and the robot, closer
+        than `within` (m) at configuration q: (signed distance, the world unit vector along
+        which the held object moves to come clear), or None."""
+        table, held = set(self.table), set(self.held_geometries)
+        nearest = None
+        for p in self._pairs(q, within):
+            if (p.id_A in held) == (p.id_B in held) or p.id_A in table or p.id_B in table:
+                continue
+            if nearest is None or p.distance < nearest.distance:
+                nearest = p
+        if nearest is None:
+            return None
+        # nhat_BA_W points from B to A: the way A moves to come clear of B.
+        return float(nearest.distance), np.asarray(nearest.nhat_BA_W) * (1.0 if nearest.id_A in held else -1.0)
+
     def finger_clearance(self, q: np.ndarray, influence: float = 0.05) -> float:
         """Smallest signed distance (m) between the two fingers and anything but the table and
         the held object (which the fingers are filtered against): how far the jaw may open

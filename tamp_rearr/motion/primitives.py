@@ -38,6 +38,14 @@ FINGERS_CLOSED = 0.0
 # more means IK jumped to another branch of the arm.
 MAX_WAYPOINT_JUMP = 0.5
 PLACE_NEIGHBOUR_LIFT = 0.02  # m a placement's release point may rise to clear a neighbour
+# A placement given slack (a spot set aside or put back, where a centimetre does not matter)
+# first moves its release point sideways, along the contact normal, so that the held object
+# keeps PLACE_HELD_CLEARANCE from the nearest neighbour, up to this many rounds. A bowl held by
+# its rim slid 3.5 cm in the jaw as it was lifted; put back where it was picked up, it came
+# 4.7 mm into a pudding box standing at its goal, so putting it back was refused, its goal was
+# refused at every turn, no spot was free for it, and it went to the bin (Table 3, 20 objects,
+# accessibility graph, episode 9 at 1baf4ae).
+PLACE_SLACK_ROUNDS = 3
 # m the held object must keep from the neighbours at the release pose (the hand and the
 # fingers, whose pose is known, may come to 2 mm into them, as the held object may into the
 # table). The held object hangs as it did when the planning scene was built, give or take its
@@ -551,10 +559,11 @@ class PandaPrimitives:
             self._fingers(FINGERS_OPEN, 0.1, out)
         return self.held is not None
 
-    def place(self, x: float, y: float, yaw: float) -> MotionOutcome:
+    def place(self, x: float, y: float, yaw: float, slack: float = 0.0) -> MotionOutcome:
         """Carry the held object so the TCP comes down at (x, y) with jaw yaw `yaw` (the TCP's
         own yaw, as `grasp_yaw` of the grasp outcome is), release just above the table (an
-        object pivoted in the jaw is set down on it first), retreat."""
+        object pivoted in the jaw is set down on it first), retreat. `slack`: m the release
+        point may move sideways to keep the held object clear of a neighbour (`_nudged`)."""
         out = MotionOutcome("PLACE", False, "", self.world.finger_width())
         if not self._still_holding(out):
             out.reason = out.reason or "nothing held"
@@ -566,6 +575,9 @@ class PandaPrimitives:
         # nothing, they passed a place with a cup 3 cm from the TCP, and the fingers holding a
         # 5 cm brick were against it); the commands keep squeezing (FINGERS_CLOSED).
         grip = self.world.finger_width() / 2
+        nudged = self._nudged(scene, x, y, z, yaw, grip, slack, out) if slack > 0.0 else (x, y)
+        moved = float(np.hypot(nudged[0] - x, nudged[1] - y))
+        x, y = nudged
         above = (x, y, z + self.cfg.approach_height)
         pre = self._ik(scene, above, yaw, self.world.arm_positions(), 0.005, grip, out)
         if not pre.success:
@@ -636,8 +648,37 @@ class PandaPrimitives:
         self._release(out, finger=opening)
         self._follow_waypoints(up, opening, out, fraction=0.3)
         self.go_observe(out)
-        out.reason = "released"
+        out.reason = "released" + (f" ({moved * 100:.1f} cm aside, clear of a neighbour)" if moved > 0.0 else "")
         return self._finish(out)
+
+    def _nudged(self, scene, x: float, y: float, z: float, yaw: float, grip: float, slack: float,
+                out: MotionOutcome) -> tuple[float, float]:
+        """The release point (x, y) moved sideways, `slack` (m) at most, so that the held object,
+        with the TCP at height z, keeps PLACE_HELD_CLEARANCE from every neighbour: each round
+        moves it along the normal of the nearest contact by what that contact lacks. (x, y)
+        itself where it is clear already, or where that does not clear it (a contact from
+        above or below, a move beyond `slack`, one that cannot be reached)."""
+        want = PLACE_HELD_CLEARANCE + 0.001
+        nx, ny, seed = x, y, self.world.arm_positions()
+        for round_ in range(PLACE_SLACK_ROUNDS + 1):
+            release = self._ik(scene, (nx, ny, z), yaw, seed, None, grip, out)
+            if not release.success:
+                return x, y
+            seed = release.q_arm
+            contact = scene.nearest_held_contact(np.r_[release.q_arm, grip, grip], want)
+            if contact is None:
+                return nx, ny
+            if round_ == PLACE_SLACK_ROUNDS:
+                break
+            distance, normal = contact
+            sideways = float(np.hypot(normal[0], normal[1]))
+            if sideways < 0.5:
+                break  # met from above or below: moving aside does not clear it
+            step = (want - distance) / sideways
+            nx, ny = nx + normal[0] / sideways * step, ny + normal[1] / sideways * step
+            if np.hypot(nx - x, ny - y) > slack:
+                break
+        return x, y
 
     def _set_down(self, start, floor: float, yaw: float, seed, scene, grip: float, out: MotionOutcome) -> None:
         """Lower the TCP from `start` straight down to the height `floor`, stopping where it

@@ -147,6 +147,11 @@ WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # spots, each this far from those tried, the object turned by these angles from its goal yaw.
 OTHER_SPOT_APART = 0.08  # m
 OTHER_SPOT_TURNS = (np.pi / 2, np.pi)
+# m a placement that sets an object aside, puts it back or sets it down (not one at its goal)
+# may move sideways in the motion layer to keep the held object clear of a neighbour
+# (`Action.slack`): where exactly it lands does not matter there, and an object that slid in
+# the jaw as it was lifted does not fit back where it was (primitives.PLACE_SLACK_ROUNDS).
+SET_ASIDE_SLACK = 0.015
 # An object not in the goal keeps its key across looks (`_track_keys`) while seen within this
 # of where it was last seen (a push moves it `motion.push_length`, 10 cm, at most), and as
 # like it as this: mean colour (RGB, 0-255) and height, which change a little as neighbours
@@ -916,7 +921,8 @@ class SelectiveRearrangementAgent:
                "BUFFER": "goal spot occupied (or placing failed): buffer it",
                "RETURN": "no placement reachable: put it back where it was",
                "SET_DOWN": "no path to the bin with it: set it down in free space, to pick it up again"}[kind]
-        return Action("PLACE", float(x), float(y), 0.0, float(yaw)), why, kind
+        slack = 0.0 if kind in ("PLACE", "PLACE_TURNED") else SET_ASIDE_SLACK
+        return Action("PLACE", float(x), float(y), 0.0, float(yaw), slack=slack), why, kind
 
     def _other_goal_spots(self, goal: int | None, nxt) -> dict | None:
         """Goal index -> that goal object's mask in the goal image widened by GOAL_SPOT_ROOM,

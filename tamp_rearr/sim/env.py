@@ -63,6 +63,9 @@ class Action:
     # when others rest on it (by default the motion layer refuses, naming where they are in
     # the step's decision as `rests_on_it`).
     disturb: bool = False
+    # PLACE: m the release point may move sideways to keep the held object clear of a neighbour
+    # (a spot set aside or put back; 0 for a goal placement, which goes where the goal says).
+    slack: float = 0.0
 
     def __post_init__(self):
         if self.kind not in ACTIONS:
@@ -170,7 +173,7 @@ class SimEnv:
             out = r.push(action.x, action.y, action.theta, action.disturb)
             success = False
         elif action.kind == "PLACE":
-            out = r.place(action.x, action.y, action.theta)
+            out = r.place(action.x, action.y, action.theta, action.slack)
             success = out.executed
         elif action.kind == "DISCARD":
             out = r.discard()
