@@ -479,7 +479,7 @@ def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_f
     from tamp_rearr.policy.agent import AgentMemory
 
     agent, scene = scripted_agent(monkeypatch, "BUFFER")
-    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
+    agent.trace, agent._moved, agent._sites, agent._site_keys, agent._scene_changes = [], {}, [], [], 0
     memory = AgentMemory()
     occupant_key = agent._key(scene.occupant, None)
     memory.buffered.add("goal:0")
@@ -529,7 +529,7 @@ def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
         goal_segments=[scene.goal], goal_of={0: 0, 1: None, 2: 1}, scores={0: 0.9, 1: 0.5},
         heightmap="heightmap", at_goal={2}))
     monkeypatch.setattr(agent_module, "next_object", scene.next_object)
-    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
+    agent.trace, agent._moved, agent._sites, agent._site_keys, agent._scene_changes = [], {}, [], [], 0
     from tamp_rearr.policy.agent import AgentMemory
 
     agent._act(scene, "current image", scene.next_object(), AgentMemory())
@@ -566,7 +566,7 @@ def test_pushes_keep_out_of_a_neighbour_standing_tall_for_its_width(monkeypatch)
         goal_segments=[scene.goal], goal_of={0: 0, 1: None, 2: None, 3: None}, scores={0: 0.9, 1: 0.5},
         heightmap="heightmap"))
     monkeypatch.setattr(agent_module, "next_object", scene.next_object)
-    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
+    agent.trace, agent._moved, agent._sites, agent._site_keys, agent._scene_changes = [], {}, [], [], 0
     from tamp_rearr.policy.agent import AgentMemory
 
     agent._act(scene, "current image", scene.next_object(), AgentMemory())
@@ -1359,7 +1359,7 @@ def test_pushes_keep_out_of_goal_objects_near_their_goal_as_out_of_those_at_it(m
     nxt = NextObject(chosen=0, mask=scene.target.mask, current_segments=[scene.target, scene.occupant, near, far],
                      goal_segments=goals, goal_of={0: 0, 1: None, 2: 1, 3: 2}, scores={0: 0.9, 1: 0.5},
                      heightmap="heightmap")
-    agent.trace, agent._moved, agent._sites, agent._scene_changes = [], {}, [], 0
+    agent.trace, agent._moved, agent._sites, agent._site_keys, agent._scene_changes = [], {}, [], [], 0
     from tamp_rearr.policy.agent import AgentMemory
 
     agent._act(scene, "current image", nxt, AgentMemory())
@@ -1465,6 +1465,45 @@ def test_a_neighbour_asked_to_make_room_with_no_buffer_spot_free_goes_to_its_own
                     ("GRASP", "target"), ("PLACE", "target")], scene.log  # home
     assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
     assert agent.stop_reason.startswith("done")
+
+
+class LowNeighbourBesideTheGoal(CrowdedGoalSpot):
+    """As CrowdedGoalSpot, but what keeps the target from its goal is a low box 2.8 cm off the
+    goal's outline (too far and too low to be asked to make room), and only where it starts:
+    its own goal is 23 cm away."""
+
+    def __init__(self, grid):
+        super().__init__(grid)
+        self.box_goal = replace(_segment(grid, 1, 0.35, 0.22, (40.0, 40.0, 200.0)), max_height=0.02)
+        self.where["box"] = (0.55, 0.16)
+
+    def _box_in_the_way(self):
+        return np.hypot(*np.subtract(self.where["box"], (0.55, 0.16))) < 0.01
+
+    def next_object(self, *args, **kwargs):
+        nxt = super().next_object(*args, **kwargs)
+        low = [replace(s, max_height=0.02) if s.index == 1 else s for s in nxt.current_segments]
+        return replace(nxt, current_segments=low)
+
+
+def test_attempts_spent_set_aside_from_a_crowded_goal_come_back_once_a_neighbour_there_has_moved(monkeypatch):
+    # Table 3, 20 objects, accessibility graph, episode 11 at 1baf4ae: an apple was taken up six
+    # times and set aside each time, every placement at its goal meeting a banana or a
+    # screwdriver beside it; both went to their own goals later, but the apple's attempts were
+    # spent and the agent gave it up.
+    monkeypatch.setattr(agent_module, "MAX_ATTEMPTS_PER_OBJECT", 2)
+    agent, scene = agent_in(monkeypatch, LowNeighbourBesideTheGoal, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "target"), ("PLACE", "target"),  # set aside
+                    ("GRASP", "target"), ("PLACE", "target"),  # set aside again: its attempts are spent
+                    ("GRASP", "box"), ("PLACE", "box"),  # home, away from the target's goal
+                    ("GRASP", "target"), ("PLACE", "target")], scene.log  # home: its attempts came back
+    assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
+    assert agent.stop_reason.startswith("done"), agent.stop_reason
 
 
 def test_a_neighbour_that_could_not_make_room_is_asked_again_once_it_can(monkeypatch):

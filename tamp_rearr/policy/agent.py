@@ -170,6 +170,13 @@ MAX_GRASP_BLOCKED = 3
 # m: an executed action this near an object (its grasp or place site, a push's start or end)
 # may have moved the neighbours that kept its grasps from being planned: they are tried again.
 REPLAN_RADIUS = 0.15
+# Times an object's attempts spent being taken up and set aside again, every placement at its
+# goal having met a neighbour, are given back when an action changes the scene within
+# REPLAN_RADIUS of that goal spot (AgentMemory.crowded_out). An apple whose goal placements all
+# met a banana and a screwdriver beside its goal spent its six attempts so, and was given up
+# after both had gone to their own goals (Table 3, 20 objects, accessibility graph, episode 11
+# at 1baf4ae).
+MAX_CROWDED_OUT_RETURNS = 2
 # Decisions in a row that may pass objects over (give way, defer, redirect) without logging a
 # step, before the agent stops: each one changes its memory, so a handful suffice unless they go
 # round in a loop.
@@ -259,6 +266,7 @@ class SelectiveRearrangementAgent:
         self._goal_spots: dict = {}  # goal index -> its spot in the goal image, widened by GOAL_SPOT_ROOM
         held: HeldPlan | None = None
         self._sites = []  # where executed actions changed the scene (x, y)
+        self._site_keys = []  # the key of the object each of those actions was on (None: not known)
         self._scene_changes = 0  # executed actions that changed the scene (`_changed_the_scene`)
         self._nxt = None
         self._moved: dict = {}  # object key -> its grasps and pushes that were executed
@@ -266,12 +274,14 @@ class SelectiveRearrangementAgent:
         if self.resume_memory is not None:  # going on from a logged step (`memory_before_step`)
             memory, extra = memory_from_json(self.resume_memory)
             self._sites, self._scene_changes = list(extra["sites"]), int(extra["scene_changes"])
+            self._site_keys = list(extra.get("site_keys", [None] * len(self._sites)))  # (older logs: none)
             self._moved, idle = dict(extra["moved"]), int(extra["idle"])
             self.resume_memory = None
         while env.budget_left > 0:
             seen, seen_sites, changes = len(self.trace), len(self._sites), self._scene_changes
             # The memory the next step is decided with, for its line of the step log.
-            self.memory_before_step = memory_to_json(memory, sites=self._sites, scene_changes=self._scene_changes,
+            self.memory_before_step = memory_to_json(memory, sites=self._sites, site_keys=self._site_keys,
+                                                     scene_changes=self._scene_changes,
                                                      moved=self._moved, idle=idle)
             if idle >= MAX_IDLE_DECISIONS:
                 # Every decision since the last step passed an object over without trying
@@ -322,6 +332,7 @@ class SelectiveRearrangementAgent:
                         # neighbours had gone and the agent gave up (16-20 objects, selective 1).
                         if key in memory.attempts:
                             memory.attempts[key] = min(memory.attempts[key], self._moved.get(key, 0))
+                self._crowded_out_back(memory, self._sites[seen_sites:], self._site_keys[seen_sites:])
             yield from self.trace[seen:]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
@@ -335,9 +346,11 @@ class SelectiveRearrangementAgent:
         self._scene_changes += changed
         if changed and action.kind in ("GRASP", "PLACE", "PUSH"):
             self._sites.append((action.x, action.y))
+            self._site_keys.append(decision.get("object_key"))
             if action.kind == "PUSH":
                 self._sites.append((action.x + self.scenario.motion.push_length * np.cos(action.theta),
                                     action.y + self.scenario.motion.push_length * np.sin(action.theta)))
+                self._site_keys.append(decision.get("object_key"))
         return record
 
     # -- one decision -----------------------------------------------------------------------
@@ -746,6 +759,9 @@ class SelectiveRearrangementAgent:
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
             if kind in ("BUFFER", "RETURN") and held.crowded and held.room_for is None:
                 self._ask_for_room_at_goal(held, memory)
+            if kind in ("BUFFER", "RETURN") and held.crowded and held.place is not None:
+                spent, _, returned = memory.crowded_out.get(held.object_key, (0, None, 0))
+                memory.crowded_out[held.object_key] = (spent + 1, (float(held.place.x), float(held.place.y)), returned)
             goal = _goal_index(held.object_key)
             if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
                 memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
@@ -1037,6 +1053,19 @@ class SelectiveRearrangementAgent:
         memory.blocked_rounds.pop(key)
         memory.attempts[key] -= 1  # nothing was done to it
         return True
+
+    @staticmethod
+    def _crowded_out_back(memory, sites, site_keys) -> None:
+        """Give back the attempts an object spent being set aside from a crowded goal spot
+        (AgentMemory.crowded_out) where one of `sites` (of actions that changed the scene, on
+        the objects `site_keys`) lies within REPLAN_RADIUS of that spot, an action on another
+        object: its neighbours there may have gone (its own coming and going leaves them as
+        they were). MAX_CROWDED_OUT_RETURNS times at most per object."""
+        for key, (spent, (x, y), returned) in list(memory.crowded_out.items()):
+            if spent and returned < MAX_CROWDED_OUT_RETURNS and key in memory.attempts and \
+                    any(k != key and np.hypot(sx - x, sy - y) < REPLAN_RADIUS for (sx, sy), k in zip(sites, site_keys)):
+                memory.attempts[key] = max(0, memory.attempts[key] - spent)
+                memory.crowded_out[key] = (0, (x, y), returned + 1)
 
     def _ask_for_room_at_goal(self, held: HeldPlan, memory) -> None:
         """The held goal object was set aside after every placement at its goal met a

@@ -59,6 +59,11 @@ class AgentMemory:
     # Key of an object not in the goal -> (x, y, mean red, green, blue, height) where and as it
     # was last seen (or set down by the agent): whose key a segment takes at the next look.
     looks: dict = field(default_factory=dict)
+    # Object key -> (attempts spent taking it up only to set it aside again because every
+    # placement at its goal met a neighbour, the (x, y) of that goal placement, times those
+    # attempts were given back): when an action changes the scene near that goal spot, they
+    # are given back (`SelectiveRearrangementAgent._crowded_out_back`).
+    crowded_out: dict = field(default_factory=dict)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
     # Object key -> the placer's occupied fraction at its last placement at its goal.
     goal_overlap: dict = field(default_factory=dict)
