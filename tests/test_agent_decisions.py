@@ -590,7 +590,8 @@ def test_an_object_with_no_path_to_the_bin_is_set_down_in_free_space_or_put_back
     monkeypatch.setattr(agent, "_buffer_spot", lambda net_hm, seg, grasp, **kw: None)
     assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "RETURN"]
     home = PlaceDecision("PLACE", 0.5, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))
-    assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-2:] == ["RETURN", "DISCARD"]
+    assert [kind for kind, _ in agent._held_plan(home, grasp, None, scene.target)][-3:] == \
+        ["RETURN", "PUT_BACK", "DISCARD"]
 
 
 def test_a_goal_object_is_binned_only_after_other_buffer_spots_and_turns_were_refused(monkeypatch):
@@ -607,10 +608,16 @@ def test_a_goal_object_is_binned_only_after_other_buffer_spots_and_turns_were_re
 
     monkeypatch.setattr(agent, "_buffer_spot", spot)
     plan = agent._held_plan(home, grasp, None, scene.target)
-    assert [kind for kind, _ in plan][-5:] == ["BUFFER", "RETURN", "BUFFER", "BUFFER", "DISCARD"]
-    assert plan[-5][1] == ("place", 0.3, -0.1, 0.3)
-    assert plan[-3][1] == pytest.approx(("place", 0.3, 0.15, 0.3 + np.pi / 2))  # elsewhere, turned a quarter
-    assert plan[-2][1] == pytest.approx(("place", 0.6, -0.2, 0.3 + np.pi))  # and end for end
+    assert [kind for kind, _ in plan][-6:] == ["BUFFER", "RETURN", "BUFFER", "BUFFER", "PUT_BACK", "DISCARD"]
+    assert plan[-6][1] == ("place", 0.3, -0.1, 0.3)
+    assert plan[-4][1] == pytest.approx(("place", 0.3, 0.15, 0.3 + np.pi / 2))  # elsewhere, turned a quarter
+    assert plan[-3][1] == pytest.approx(("place", 0.6, -0.2, 0.3 + np.pi))  # and end for end
+    # Last, put back touching the neighbours it stood against (Table 3, 20 objects, position
+    # graph, episode 12 at 1baf4ae: a bowl wedged between two boxes, put back 0.1-0.4 mm into
+    # one or the other, was binned).
+    assert plan[-2][1] == plan[-5][1] == ("place", 0.45, 0.1, 0.3)
+    touching, why, _ = agent._concrete(*plan[-2], grasp, grasp.theta)
+    assert touching.disturb and "touching" in why and not agent._concrete(*plan[-5], grasp, grasp.theta)[0].disturb
     # An object on its way to the bin gets no more than before.
     to_bin = PlaceDecision("BIN", 0.0, 0.0, 0.0, 0.2, 0.0, np.zeros(1), np.zeros(1))
     assert [kind for kind, _ in agent._held_plan(to_bin, grasp, None, scene.target)] == ["DISCARD", "SET_DOWN", "RETURN"]
@@ -630,8 +637,8 @@ def test_a_goal_object_with_no_spot_free_as_it_lies_is_set_aside_turned_before_i
 
     monkeypatch.setattr(agent, "_buffer_spot", spot)
     plan = agent._held_plan(home, grasp, None, scene.target)
-    assert [kind for kind, _ in plan][-3:] == ["BUFFER", "RETURN", "DISCARD"]
-    assert plan[-3][1] == pytest.approx(("place", 0.4, -0.2, 0.3 + np.pi))  # set aside end for end
+    assert [kind for kind, _ in plan][-4:] == ["BUFFER", "RETURN", "PUT_BACK", "DISCARD"]
+    assert plan[-4][1] == pytest.approx(("place", 0.4, -0.2, 0.3 + np.pi))  # set aside end for end
 
 
 def test_a_goal_object_set_aside_turned_is_set_aside_as_it_lies_before_it_goes_back(monkeypatch):
@@ -807,7 +814,7 @@ def test_turns_that_would_cover_another_goal_spot_come_after_setting_the_object_
     turns = [round(np.degrees(then[3])) for kind, then in plan if kind == "PLACE_TURNED"]
     # (The stand-in buffer spot is the same one every time: the other spots are last but one.)
     assert kinds == ["PLACE"] + ["PLACE_TURNED"] * 5 + ["BUFFER", "RETURN"] + ["PLACE_TURNED"] * 2 + \
-        ["BUFFER"] * len(agent_module.OTHER_SPOT_TURNS) + ["DISCARD"]
+        ["BUFFER"] * len(agent_module.OTHER_SPOT_TURNS) + ["PUT_BACK", "DISCARD"]
     # End for end (180), the bar covers its own goal spot and nothing else.
     assert turns == [-20, 180, -45, -90, 90, 20, 45] and plan.yields_to == {1}
     plan = agent._held_plan(home, grasp, None, scene.tool, goal_spots=spots, may_intrude=True)

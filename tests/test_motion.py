@@ -285,6 +285,33 @@ def test_a_placement_given_slack_moves_aside_to_clear_a_neighbour_the_exact_spot
             assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
 
 
+def test_a_placement_that_may_touch_a_neighbour_comes_down_against_it_and_others_do_not(cell):
+    # Table 3, 20 objects, position graph, episode 12 at 1baf4ae: a bowl, a target, put back
+    # where it had stood wedged between two boxes, came 0.1-0.4 mm into one or the other
+    # wherever the release point moved; every placement was refused and it went to the bin.
+    # The last try before the bin now puts an object back letting it touch its neighbours,
+    # within PLACE_TOUCH_ALLOWANCE; deeper, it is refused as before.
+    world, models, robot = cell
+    # (m into the brick's face as placed; the planning scene measures 0.7-0.8 mm less.)
+    for into, touching, placed in ((0.0005, False, False), (0.0005, True, True), (0.0025, True, False)):
+        can = PlanarPose(0.5375 + 0.033 - into, 0.10, 0.0, 0.0)
+        reset(world, robot, {"foam_brick": PlanarPose(0.40, -0.15, 0.0, 0.0), "tomato_soup_can": can})
+        assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+        X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
+        x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.10, 0.0, 0.0), X_TO)
+        out = robot.place(x, y, yaw, touching=touching)
+        assert out.executed == placed, (into, touching, out.reason)
+        world.advance(0.3)
+        after = world.planar_pose("tomato_soup_can")
+        assert np.hypot(after.x - can.x, after.y - can.y) < 0.002 and world.tilt("tomato_soup_can") < 0.05
+        if placed:
+            brick = world.planar_pose("foam_brick")
+            assert np.hypot(brick.x - 0.50, brick.y - 0.10) < 0.005 and world.tilt("foam_brick") < 0.05
+            assert robot.held is None
+        else:
+            assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
+
+
 @pytest.mark.parametrize("gap, placed", [(0.07, True), (0.06, False)], ids=["7 cm off", "6 cm off"])
 def test_a_placement_beside_a_standing_cup_leaves_the_cup_where_it_stood(gap, placed):
     # Opened all the way to let go, the jaw shoved a cup standing 7 cm from the TCP along it

@@ -53,6 +53,16 @@ PLACE_SLACK_ROUNDS = 3
 # (slid 3 mm and turned 2 degrees by then) came down on the brick's top, turned 26 degrees in
 # the jaw and toppled (Table 3, 10 objects, position graph, episode 15 at e5dee1f).
 PLACE_HELD_CLEARANCE = 0.003
+# m the held object may come into its neighbours, by the planning scene, at the release pose of
+# a placement that may touch them: putting an object back where it stood, the last try before
+# a goal object goes to the bin. A bowl held by its rim, put back where it had stood wedged
+# between a sugar box and a gelatin box, came 0.1-0.4 mm into one or the other wherever the
+# release point moved; every placement was refused, and it went to the bin (Table 3, 20
+# objects, position graph, episode 12 at 1baf4ae). Rebuilt at 3e85059 and put back touching,
+# it settled where it had stood, the boxes moved 1 mm. Not for a placement anywhere else: a
+# foam brick set down 1 mm into a soup can's side (by the planning scene, 0.1 mm) shoved the
+# can 1.8 cm aside.
+PLACE_TOUCH_ALLOWANCE = 0.0008
 # A held object standing taller than this many times its narrowest width is not let go above a
 # neighbour it would come down on (the release point rising to clear it): a pudding box standing
 # 8.9 cm tall on its 3.6 cm side, set down 2 cm up on a flat screwdriver's shaft, leaned on a
@@ -559,11 +569,13 @@ class PandaPrimitives:
             self._fingers(FINGERS_OPEN, 0.1, out)
         return self.held is not None
 
-    def place(self, x: float, y: float, yaw: float, slack: float = 0.0) -> MotionOutcome:
+    def place(self, x: float, y: float, yaw: float, slack: float = 0.0, touching: bool = False) -> MotionOutcome:
         """Carry the held object so the TCP comes down at (x, y) with jaw yaw `yaw` (the TCP's
         own yaw, as `grasp_yaw` of the grasp outcome is), release just above the table (an
         object pivoted in the jaw is set down on it first), retreat. `slack`: m the release
-        point may move sideways to keep the held object clear of a neighbour (`_nudged`)."""
+        point may move sideways to keep the held object clear of a neighbour (`_nudged`).
+        `touching`: the held object may come PLACE_TOUCH_ALLOWANCE into its neighbours at the
+        release pose, rather than keep PLACE_HELD_CLEARANCE from them."""
         out = MotionOutcome("PLACE", False, "", self.world.finger_width())
         if not self._still_holding(out):
             out.reason = out.reason or "nothing held"
@@ -608,16 +620,17 @@ class PandaPrimitives:
         # point above it dropped a tall bottle from 10 cm, and it fell over. A centimetre or two
         # is let pass; beyond that the place fails to plan (the agent tries it turned).
         down, cleared = None, False
+        held_floor = -PLACE_TOUCH_ALLOWANCE if touching else 0.0  # deeper into a neighbour: it comes down on it
         for lift in np.arange(0.0, self.cfg.approach_height, 0.01):
             down = self._straight(scene, above, (x, y, z + lift), yaw, pre.q_arm, grip, out)
             if down is None:
                 break
             everything, neighbours, held = scene.release_clearances(np.r_[down[-1], grip, grip])
-            if lift == 0.0 and held < 0.0 and tips_over(self.models[self.held]):
+            if lift == 0.0 and held < held_floor and tips_over(self.models[self.held]):
                 out.reason = ("a neighbour is in the way of the place (the held object, standing tall, would come "
                               "down on it)")
                 return self._finish(out)
-            held_clear = held > PLACE_HELD_CLEARANCE
+            held_clear = held > (held_floor if touching else PLACE_HELD_CLEARANCE)
             if held_clear and everything > -0.002:
                 z, cleared = z + lift, True
                 break

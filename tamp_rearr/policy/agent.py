@@ -177,6 +177,10 @@ REPLAN_RADIUS = 0.15
 # after both had gone to their own goals (Table 3, 20 objects, accessibility graph, episode 11
 # at 1baf4ae).
 MAX_CROWDED_OUT_RETURNS = 2
+# Plan entries that put the held object back where it was picked up: keeping its clearance
+# from the neighbours, and last, before a goal object goes to the bin, touching them
+# (motion.primitives.PLACE_TOUCH_ALLOWANCE).
+PUT_BACK_KINDS = ("RETURN", "PUT_BACK")
 # Decisions in a row that may pass objects over (give way, defer, redirect) without logging a
 # step, before the agent stops: each one changes its memory, so a handful suffice unless they go
 # round in a loop.
@@ -748,18 +752,18 @@ class SelectiveRearrangementAgent:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
             if action.kind == "PLACE" and held.object_key in memory.looks:  # set down elsewhere: seen there next
                 memory.looks[held.object_key] = (float(action.x), float(action.y), *memory.looks[held.object_key][2:])
-            if kind in ("BUFFER", "RETURN") and held.yields_to:
+            if kind in PUT_BACK_KINDS + ("BUFFER",) and held.yields_to:
                 memory.yielded[held.object_key] = set(held.yields_to)
             if kind in ("PLACE", "PLACE_TURNED"):
                 memory.goal_placements[held.object_key] = memory.goal_placements.get(held.object_key, 0) + 1
                 if held.place is not None:
                     memory.goal_overlap[held.object_key] = held.place.occupied_fraction
-            if kind in ("BUFFER", "RETURN", "PLACE", "PLACE_TURNED") and held.room_for is not None:
+            if kind in PUT_BACK_KINDS + ("BUFFER", "PLACE", "PLACE_TURNED") and held.room_for is not None:
                 # (Home, when no buffer spot was free: the object it made room for goes next.)
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
-            if kind in ("BUFFER", "RETURN") and held.crowded and held.room_for is None:
+            if kind in PUT_BACK_KINDS + ("BUFFER",) and held.crowded and held.room_for is None:
                 self._ask_for_room_at_goal(held, memory)
-            if kind in ("BUFFER", "RETURN") and held.crowded and held.place is not None:
+            if kind in PUT_BACK_KINDS + ("BUFFER",) and held.crowded and held.place is not None:
                 spent, _, returned = memory.crowded_out.get(held.object_key, (0, None, 0))
                 memory.crowded_out[held.object_key] = (spent + 1, (float(held.place.x), float(held.place.y)), returned)
             goal = _goal_index(held.object_key)
@@ -922,8 +926,10 @@ class SelectiveRearrangementAgent:
             # its neighbours on the way down, and the free spot comes first.
             return plan + discard + aside
         # A goal object must not end in the bin because a placement failed: rather on another's
-        # spot, when it cannot be set aside either, and then at other spots, turned.
-        plan.extend(aside + intruding + elsewhere + discard)
+        # spot, when it cannot be set aside either, then at other spots, turned, and last put
+        # back touching the neighbours it stood against (PLACE_TOUCH_ALLOWANCE).
+        put_back = [("PUT_BACK", ("place", grasp.x, grasp.y, grasp.theta))]
+        plan.extend(aside + intruding + elsewhere + put_back + discard)
         return plan
 
     @staticmethod
@@ -936,9 +942,10 @@ class SelectiveRearrangementAgent:
                "PLACE_TURNED": "goal spot free, but not reachable at the goal's yaw: place it turned",
                "BUFFER": "goal spot occupied (or placing failed): buffer it",
                "RETURN": "no placement reachable: put it back where it was",
+               "PUT_BACK": "no other placement reachable: put it back where it was, touching its neighbours",
                "SET_DOWN": "no path to the bin with it: set it down in free space, to pick it up again"}[kind]
         slack = 0.0 if kind in ("PLACE", "PLACE_TURNED") else SET_ASIDE_SLACK
-        return Action("PLACE", float(x), float(y), 0.0, float(yaw), slack=slack), why, kind
+        return Action("PLACE", float(x), float(y), 0.0, float(yaw), slack=slack, disturb=kind == "PUT_BACK"), why, kind
 
     def _other_goal_spots(self, goal: int | None, nxt) -> dict | None:
         """Goal index -> that goal object's mask in the goal image widened by GOAL_SPOT_ROOM,

@@ -61,7 +61,8 @@ class Action:
     then: tuple | None = None
     # GRASP: lift it even when other objects rest on it; PUSH: push what the stroke meets even
     # when others rest on it (by default the motion layer refuses, naming where they are in
-    # the step's decision as `rests_on_it`).
+    # the step's decision as `rests_on_it`); PLACE: let the held object come down touching its
+    # neighbours (put back where it stood wedged between them, the last try before the bin).
     disturb: bool = False
     # PLACE: m the release point may move sideways to keep the held object clear of a neighbour
     # (a spot set aside or put back; 0 for a goal placement, which goes where the goal says).
@@ -173,7 +174,7 @@ class SimEnv:
             out = r.push(action.x, action.y, action.theta, action.disturb)
             success = False
         elif action.kind == "PLACE":
-            out = r.place(action.x, action.y, action.theta, action.slack)
+            out = r.place(action.x, action.y, action.theta, action.slack, action.disturb)
             success = out.executed
         elif action.kind == "DISCARD":
             out = r.discard()
