@@ -312,6 +312,35 @@ def test_a_placement_that_may_touch_a_neighbour_comes_down_against_it_and_others
             assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
 
 
+@pytest.mark.parametrize("under, placed", [(0.01, False), (-0.03, True)], ids=["under its edge", "3 cm off"])
+def test_a_held_object_is_not_let_down_onto_a_low_neighbour_under_its_edge(under, placed):
+    # Table 3, 20 objects, graph none, episode 12 at 1baf4ae: a rim-held bowl placed at its goal
+    # 1.1 cm into a lemon beside it rose 2 cm to clear it, came down with its rim on the lemon,
+    # and the lemon could not be grasped from under it. A marker lying 1 cm under a foam brick's
+    # edge (1.9 cm tall: the release point would clear it 2 cm up) refuses the placement; 3 cm
+    # off the edge, it does not.
+    lib = builtin_library()
+    models = {n: lib[n] for n in ("foam_brick", "large_marker")}
+    world = World(WORLD, list(models.values()))
+    robot = PandaPrimitives(world, models, WORLD, MotionConfig())
+    marker = PlanarPose(0.50 + 0.0375 - under, 0.10, 0.0, np.pi / 2)  # its axis along y, `under` inside the face
+    reset(world, robot, {"foam_brick": PlanarPose(0.40, -0.15, 0.0, 0.0), "large_marker": marker})
+    assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+    X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
+    x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.10, 0.0, 0.0), X_TO)
+    before = world.planar_pose("large_marker")
+    out = robot.place(x, y, yaw)
+    assert out.executed == placed, out.reason
+    world.advance(0.3)
+    after = world.planar_pose("large_marker")
+    assert np.hypot(after.x - before.x, after.y - before.y) < 0.003
+    if placed:
+        brick = world.planar_pose("foam_brick")
+        assert np.hypot(brick.x - 0.50, brick.y - 0.10) < 0.005 and world.tilt("foam_brick") < 0.05
+    else:
+        assert "would come down on it" in out.reason and robot.held == "foam_brick"
+
+
 @pytest.mark.parametrize("gap, placed", [(0.07, True), (0.06, False)], ids=["7 cm off", "6 cm off"])
 def test_a_placement_beside_a_standing_cup_leaves_the_cup_where_it_stood(gap, placed):
     # Opened all the way to let go, the jaw shoved a cup standing 7 cm from the TCP along it
@@ -780,9 +809,11 @@ def test_a_tall_thin_object_is_not_let_go_on_top_of_a_neighbour_it_would_come_do
     assert not out.executed and "would come down on it" in out.reason, out.reason
     out, tilt = grasp_and_place(0.326, 0.140)  # 6 cm on, clear of the shaft: set down upright
     assert out.executed and tilt < 3, (out.reason, tilt)
-    # Let go above the shaft, as before, it comes to rest leaning on it (here; in the episode it
-    # went on over): the refusal is this scene's, not a lucky one.
+    # Let go above the shaft, as before (the release point rising to clear the held box), it
+    # comes to rest leaning on it (here; in the episode it went on over): the refusal is this
+    # scene's, not a lucky one.
     monkeypatch.setattr(primitives, "TIPS_OVER_RATIO", np.inf)
+    monkeypatch.setattr(primitives, "PLACE_HELD_CLEARANCE", -0.05)
     out, tilt = grasp_and_place(0.326, 0.080)
     assert out.executed and tilt > 5, (out.reason, tilt)
 

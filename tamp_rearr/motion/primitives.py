@@ -616,9 +616,15 @@ class PandaPrimitives:
         # If the object has turned in the hand (a thin cylinder pivots), it reaches lower than at
         # the pick-up: stop the descent where the held object (in the planning scene, as it
         # hangs now) still clears the table, rather than press it into the table.
-        # A neighbour against the hand or the held object is another matter: lifting the release
+        # A neighbour against the hand or the fingers is another matter: lifting the release
         # point above it dropped a tall bottle from 10 cm, and it fell over. A centimetre or two
-        # is let pass; beyond that the place fails to plan (the agent tries it turned).
+        # is let pass; beyond that the place fails to plan (the agent tries it turned). The held
+        # object itself must be clear of the neighbours before any rise: lifted clear, it comes
+        # down that much onto or against them. A rim-held bowl placed at its goal 1.1 cm into a
+        # lemon beside it rose 2 cm to clear it (-11, -3, +6 mm at 0, 1, 2 cm up) and came down
+        # with its rim on the lemon, which no grasp could then take from under it (Table 3, 20
+        # objects, graph none, episode 12 at 1baf4ae, where the lemon was given up; the position
+        # graph's, rebuilt from step 116 at 5b6e81b).
         down, cleared = None, False
         held_floor = -PLACE_TOUCH_ALLOWANCE if touching else 0.0  # deeper into a neighbour: it comes down on it
         for lift in np.arange(0.0, self.cfg.approach_height, 0.01):
@@ -626,11 +632,13 @@ class PandaPrimitives:
             if down is None:
                 break
             everything, neighbours, held = scene.release_clearances(np.r_[down[-1], grip, grip])
-            if lift == 0.0 and held < held_floor and tips_over(self.models[self.held]):
-                out.reason = ("a neighbour is in the way of the place (the held object, standing tall, would come "
-                              "down on it)")
-                return self._finish(out)
             held_clear = held > (held_floor if touching else PLACE_HELD_CLEARANCE)
+            if lift == 0.0 and not held_clear:
+                out.reason = "a neighbour is in the way of the place (" + (
+                    "the held object, standing tall, would come down on it" if held < held_floor and tips_over(
+                        self.models[self.held]) else "the held object would come down on it" if held < held_floor
+                    else "the held object would come down against it") + ")"
+                return self._finish(out)
             if held_clear and everything > -0.002:
                 z, cleared = z + lift, True
                 break
