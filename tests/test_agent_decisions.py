@@ -1413,7 +1413,7 @@ class CrowdedGoalSpot(StillImages):
 
     def next_object(self, *args, **kwargs):
         target = _segment(self.grid, 0, *self.where["target"], (200.0, 40.0, 40.0))
-        box = replace(_segment(self.grid, 1, *self.where["box"], (40.0, 40.0, 200.0)), max_height=0.09)
+        box = replace(_segment(self.grid, 1, *self.where["box"], (40.0, 40.0, 200.0)), max_height=self.box_goal.max_height)
         at_goal = {i for i, (w, g) in enumerate((("target", self.target_goal), ("box", self.box_goal))) if self._at(w, g)}
         left = [i for i in (0, 1) if i not in at_goal]
         return NextObject(chosen=left[0] if left else None, mask=target.mask, current_segments=[target, box],
@@ -1425,9 +1425,7 @@ def test_a_neighbour_in_the_way_of_a_goal_placement_is_moved_aside_and_comes_bac
     # 16-20 selective episode 4 at 6ddbc8b: a banana was refused at its goal's yaw and all six
     # turns between neighbours placed before it, and set aside three times.
     agent, scene = agent_in(monkeypatch, CrowdedGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
-    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
-    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    _placed_at_their_goals(monkeypatch, agent, scene)
     agent.run(scene)
     done = [(kind, what) for kind, what, why, executed in scene.log if executed]
     refused = [e for e in scene.log if not e[3]]
@@ -1446,13 +1444,22 @@ class BoxOverTheGoalSpot(CrowdedGoalSpot):
     """As CrowdedGoalSpot, but the tall box stands beside the target's goal only at the start:
     its own goal is 23 cm away, and nowhere else on the table is free for setting it down."""
 
+    start, height = (0.55, 0.17), 0.09  # where the box stands at first; how tall it is
+
     def __init__(self, grid):
         super().__init__(grid)
-        self.box_goal = replace(_segment(grid, 1, 0.35, 0.22, (40.0, 40.0, 200.0)), max_height=0.09)
-        self.where["box"] = (0.55, 0.17)
+        self.box_goal = replace(_segment(grid, 1, 0.35, 0.22, (40.0, 40.0, 200.0)), max_height=self.height)
+        self.where["box"] = self.start
 
     def _box_in_the_way(self):
-        return np.hypot(*np.subtract(self.where["box"], (0.55, 0.17))) < 0.01
+        return np.hypot(*np.subtract(self.where["box"], self.start)) < 0.01
+
+
+def _placed_at_their_goals(monkeypatch, agent, scene):
+    """The placer stood in for: each object of a CrowdedGoalSpot goes to its own goal."""
+    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
 
 
 def test_a_neighbour_asked_to_make_room_with_no_buffer_spot_free_goes_to_its_own_goal(monkeypatch):
@@ -1461,9 +1468,7 @@ def test_a_neighbour_asked_to_make_room_with_no_buffer_spot_free_goes_to_its_own
     # no buffer spot was free for it, so it was left where it stood (the request lapsed with no
     # step taken) until the agent gave the plum up. Its own goal was free, 40 cm away.
     agent, scene = agent_in(monkeypatch, BoxOverTheGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
-    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
-    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    _placed_at_their_goals(monkeypatch, agent, scene)
     monkeypatch.setattr(agent, "_buffer_spot", lambda *args, **kwargs: None)  # nowhere free
     agent.run(scene)
     done = [(kind, what) for kind, what, why, executed in scene.log if executed]
@@ -1474,23 +1479,12 @@ def test_a_neighbour_asked_to_make_room_with_no_buffer_spot_free_goes_to_its_own
     assert agent.stop_reason.startswith("done")
 
 
-class LowNeighbourBesideTheGoal(CrowdedGoalSpot):
-    """As CrowdedGoalSpot, but what keeps the target from its goal is a low box 2.8 cm off the
-    goal's outline (too far and too low to be asked to make room), and only where it starts:
-    its own goal is 23 cm away."""
+class LowNeighbourBesideTheGoal(BoxOverTheGoalSpot):
+    """As BoxOverTheGoalSpot, but what keeps the target from its goal is a low box 2.8 cm off
+    the goal's outline (too far and too low to be asked to make room), and room is left for
+    setting objects down."""
 
-    def __init__(self, grid):
-        super().__init__(grid)
-        self.box_goal = replace(_segment(grid, 1, 0.35, 0.22, (40.0, 40.0, 200.0)), max_height=0.02)
-        self.where["box"] = (0.55, 0.16)
-
-    def _box_in_the_way(self):
-        return np.hypot(*np.subtract(self.where["box"], (0.55, 0.16))) < 0.01
-
-    def next_object(self, *args, **kwargs):
-        nxt = super().next_object(*args, **kwargs)
-        low = [replace(s, max_height=0.02) if s.index == 1 else s for s in nxt.current_segments]
-        return replace(nxt, current_segments=low)
+    start, height = (0.55, 0.16), 0.02
 
 
 def test_attempts_spent_set_aside_from_a_crowded_goal_come_back_once_a_neighbour_there_has_moved(monkeypatch):
@@ -1500,9 +1494,7 @@ def test_attempts_spent_set_aside_from_a_crowded_goal_come_back_once_a_neighbour
     # spent and the agent gave it up.
     monkeypatch.setattr(agent_module, "MAX_ATTEMPTS_PER_OBJECT", 2)
     agent, scene = agent_in(monkeypatch, LowNeighbourBesideTheGoal, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
-    goals = {0: scene.target_goal.world_xy, 1: scene.box_goal.world_xy}
-    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
-        "PLACE", *goals[seg.index], 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    _placed_at_their_goals(monkeypatch, agent, scene)
     agent.run(scene)
     done = [(kind, what) for kind, what, why, executed in scene.log if executed]
     assert done == [("GRASP", "target"), ("PLACE", "target"),  # set aside

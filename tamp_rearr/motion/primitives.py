@@ -634,10 +634,13 @@ class PandaPrimitives:
             everything, neighbours, held = scene.release_clearances(np.r_[down[-1], grip, grip])
             held_clear = held > (held_floor if touching else PLACE_HELD_CLEARANCE)
             if lift == 0.0 and not held_clear:
-                out.reason = "a neighbour is in the way of the place (" + (
-                    "the held object, standing tall, would come down on it" if held < held_floor and tips_over(
-                        self.models[self.held]) else "the held object would come down on it" if held < held_floor
-                    else "the held object would come down against it") + ")"
+                if held >= held_floor:
+                    how = "the held object would come down against it"
+                elif tips_over(self.models[self.held]):
+                    how = "the held object, standing tall, would come down on it"
+                else:
+                    how = "the held object would come down on it"
+                out.reason = f"a neighbour is in the way of the place ({how})"
                 return self._finish(out)
             if held_clear and everything > -0.002:
                 z, cleared = z + lift, True

@@ -177,10 +177,10 @@ REPLAN_RADIUS = 0.15
 # after both had gone to their own goals (Table 3, 20 objects, accessibility graph, episode 11
 # at 1baf4ae).
 MAX_CROWDED_OUT_RETURNS = 2
-# Plan entries that put the held object back where it was picked up: keeping its clearance
-# from the neighbours, and last, before a goal object goes to the bin, touching them
-# (motion.primitives.PLACE_TOUCH_ALLOWANCE).
-PUT_BACK_KINDS = ("RETURN", "PUT_BACK")
+# Plan entries that set the held object aside away from its goal: a buffer spot, or back where
+# it was picked up, keeping its clearance from the neighbours or, last before a goal object goes
+# to the bin, touching them (PUT_BACK: motion.primitives.PLACE_TOUCH_ALLOWANCE).
+SET_ASIDE_KINDS = ("BUFFER", "RETURN", "PUT_BACK")
 # Decisions in a row that may pass objects over (give way, defer, redirect) without logging a
 # step, before the agent stops: each one changes its memory, so a handful suffice unless they go
 # round in a loop.
@@ -752,20 +752,22 @@ class SelectiveRearrangementAgent:
             (memory.buffered.add if kind == "BUFFER" else memory.buffered.discard)(held.object_key)
             if action.kind == "PLACE" and held.object_key in memory.looks:  # set down elsewhere: seen there next
                 memory.looks[held.object_key] = (float(action.x), float(action.y), *memory.looks[held.object_key][2:])
-            if kind in PUT_BACK_KINDS + ("BUFFER",) and held.yields_to:
+            if kind in SET_ASIDE_KINDS and held.yields_to:
                 memory.yielded[held.object_key] = set(held.yields_to)
             if kind in ("PLACE", "PLACE_TURNED"):
                 memory.goal_placements[held.object_key] = memory.goal_placements.get(held.object_key, 0) + 1
                 if held.place is not None:
                     memory.goal_overlap[held.object_key] = held.place.occupied_fraction
-            if kind in PUT_BACK_KINDS + ("BUFFER", "PLACE", "PLACE_TURNED") and held.room_for is not None:
+            if kind in SET_ASIDE_KINDS + ("PLACE", "PLACE_TURNED") and held.room_for is not None:
                 # (Home, when no buffer spot was free: the object it made room for goes next.)
                 memory.aside_for[held.object_key] = (held.room_for, self._moved.get(held.room_for, 0))
-            if kind in PUT_BACK_KINDS + ("BUFFER",) and held.crowded and held.room_for is None:
-                self._ask_for_room_at_goal(held, memory)
-            if kind in PUT_BACK_KINDS + ("BUFFER",) and held.crowded and held.place is not None:
-                spent, _, returned = memory.crowded_out.get(held.object_key, (0, None, 0))
-                memory.crowded_out[held.object_key] = (spent + 1, (float(held.place.x), float(held.place.y)), returned)
+            if kind in SET_ASIDE_KINDS and held.crowded:
+                if held.room_for is None:
+                    self._ask_for_room_at_goal(held, memory)
+                if held.place is not None:
+                    spent, _, returned = memory.crowded_out.get(held.object_key, (0, None, 0))
+                    memory.crowded_out[held.object_key] = (spent + 1, (float(held.place.x), float(held.place.y)),
+                                                           returned)
             goal = _goal_index(held.object_key)
             if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
                 memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
