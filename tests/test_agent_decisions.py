@@ -1495,12 +1495,32 @@ def test_attempts_spent_set_aside_from_a_crowded_goal_come_back_once_a_neighbour
     monkeypatch.setattr(agent_module, "MAX_ATTEMPTS_PER_OBJECT", 2)
     agent, scene = agent_in(monkeypatch, LowNeighbourBesideTheGoal, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
     _placed_at_their_goals(monkeypatch, agent, scene)
+    # As when nothing else could be taken meanwhile: the target is taken up again at once.
+    monkeypatch.setattr(agent, "_crowded_waits", lambda key, memory: False)
     agent.run(scene)
     done = [(kind, what) for kind, what, why, executed in scene.log if executed]
     assert done == [("GRASP", "target"), ("PLACE", "target"),  # set aside
                     ("GRASP", "target"), ("PLACE", "target"),  # set aside again: its attempts are spent
                     ("GRASP", "box"), ("PLACE", "box"),  # home, away from the target's goal
                     ("GRASP", "target"), ("PLACE", "target")], scene.log  # home: its attempts came back
+    assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
+    assert agent.stop_reason.startswith("done"), agent.stop_reason
+
+
+def test_an_object_set_aside_from_a_crowded_goal_waits_while_the_others_go_first(monkeypatch):
+    # Table 3, 20 objects, graph none, episode 14 at 1baf4ae, rebuilt at bff7d92 from step 90:
+    # a large marker was taken up, refused at its goal (a sugar box set aside beside it in the
+    # way) and set aside four times over, 40 steps, before the box, after it in the sequencer's
+    # order, had its turn; the box went home, and the marker after it.
+    agent, scene = agent_in(monkeypatch, LowNeighbourBesideTheGoal, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    _placed_at_their_goals(monkeypatch, agent, scene)
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "target"), ("PLACE", "target"),  # set aside
+                    ("GRASP", "box"), ("PLACE", "box"),  # the box next, though ordered after the target
+                    ("GRASP", "target"), ("PLACE", "target")], scene.log  # home
+    refused = [e for e in scene.log if not e[3]]
+    assert len(refused) == 1 + len(agent_module.PLACE_TURNS_DEG)  # refused at its goal in one round only
     assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
     assert agent.stop_reason.startswith("done"), agent.stop_reason
 

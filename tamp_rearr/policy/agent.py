@@ -364,7 +364,8 @@ class SelectiveRearrangementAgent:
         order = [nxt.chosen] + sorted((i for i in nxt.scores if i != nxt.chosen), key=lambda i: -nxt.scores[i])
         # An object that stepped aside for other goal objects' spots waits until they are home,
         # and a tall one whose goal stands beside a lower one's waits until that one is home.
-        waiting = {i for i in order if self._waits_for(keys[i], nxt, memory) or self._tall_waits(i, nxt, memory)}
+        waiting = {i for i in order if self._waits_for(keys[i], nxt, memory) or self._tall_waits(i, nxt, memory)
+                   or self._crowded_waits(keys[i], memory)}
         order = [i for i in order if i not in waiting] + [i for i in order if i in waiting]
         for i in order:
             memory.history(keys[i]).last_xy = segments[i].world_xy
@@ -768,6 +769,7 @@ class SelectiveRearrangementAgent:
                     spent, _, returned = memory.crowded_out.get(held.object_key, (0, None, 0))
                     memory.crowded_out[held.object_key] = (spent + 1, (float(held.place.x), float(held.place.y)),
                                                            returned)
+                    memory.crowded_waits.add(held.object_key)
             goal = _goal_index(held.object_key)
             if goal is not None and action.kind == "PLACE":  # the grasp point, now on the table
                 memory.whereabouts[goal] = tuple(int(v) for v in self.grid.to_cell(action.x, action.y))
@@ -1065,16 +1067,26 @@ class SelectiveRearrangementAgent:
 
     @staticmethod
     def _crowded_out_back(memory, sites, site_keys) -> None:
-        """Give back the attempts an object spent being set aside from a crowded goal spot
-        (AgentMemory.crowded_out) where one of `sites` (of actions that changed the scene, on
-        the objects `site_keys`) lies within REPLAN_RADIUS of that spot, an action on another
-        object: its neighbours there may have gone (its own coming and going leaves them as
-        they were). MAX_CROWDED_OUT_RETURNS times at most per object."""
+        """Where one of `sites` (of actions that changed the scene, on the objects
+        `site_keys`) lies within REPLAN_RADIUS of the goal spot an object was set aside from
+        (AgentMemory.crowded_out), an action on another object, its neighbours there may have
+        gone (its own coming and going leaves them as they were): it waits no longer
+        (`crowded_waits`), and the attempts it spent being set aside are given back,
+        MAX_CROWDED_OUT_RETURNS times at most per object."""
         for key, (spent, (x, y), returned) in list(memory.crowded_out.items()):
-            if spent and returned < MAX_CROWDED_OUT_RETURNS and key in memory.attempts and \
-                    any(k != key and np.hypot(sx - x, sy - y) < REPLAN_RADIUS for (sx, sy), k in zip(sites, site_keys)):
+            if not any(k != key and np.hypot(sx - x, sy - y) < REPLAN_RADIUS for (sx, sy), k in zip(sites, site_keys)):
+                continue
+            memory.crowded_waits.discard(key)
+            if spent and returned < MAX_CROWDED_OUT_RETURNS and key in memory.attempts:
                 memory.attempts[key] = max(0, memory.attempts[key] - spent)
                 memory.crowded_out[key] = (0, (x, y), returned + 1)
+
+    @staticmethod
+    def _crowded_waits(key, memory) -> bool:
+        """Whether an object set aside from a crowded goal spot still waits for a change there
+        (`_crowded_out_back` ends the wait): the others go first, for one of them may be what
+        crowds it; with nothing else to take, it is taken all the same."""
+        return key in memory.crowded_waits
 
     def _ask_for_room_at_goal(self, held: HeldPlan, memory) -> None:
         """The held goal object was set aside after every placement at its goal met a

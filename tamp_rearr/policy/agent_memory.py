@@ -64,6 +64,12 @@ class AgentMemory:
     # attempts were given back): when an action changes the scene near that goal spot, they
     # are given back (`SelectiveRearrangementAgent._crowded_out_back`).
     crowded_out: dict = field(default_factory=dict)
+    # Keys of objects just set aside from a crowded goal spot (their spot in `crowded_out`):
+    # they wait, the other objects first, until an action on another object lands near that
+    # spot. Taken up again at once, a large marker was refused at its goal and set aside four
+    # times over, 40 steps, while the sugar box that crowded it (itself set aside there before)
+    # came after it in the sequencer's order.
+    crowded_waits: set = field(default_factory=set)
     goal_placements: dict = field(default_factory=dict)  # object key -> its placements at its goal
     # Object key -> the placer's occupied fraction at its last placement at its goal.
     goal_overlap: dict = field(default_factory=dict)
