@@ -1525,6 +1525,75 @@ def test_an_object_set_aside_from_a_crowded_goal_waits_while_the_others_go_first
     assert agent.stop_reason.startswith("done"), agent.stop_reason
 
 
+class OccupantWithACrowdedGoal(StillImages):
+    """A cube whose goal spot a bowl covers; the bowl's own goal is crowded by a box that is not
+    in the goal (every placement of the bowl there is refused while it stands there), low and
+    3 cm off the goal's outline (too far and too low to be asked to make room), and nowhere else
+    on the table is free for setting anything down."""
+
+    def __init__(self, grid):
+        self.grid = grid
+        self.goals = {"cube": (0.40, -0.10), "bowl": (0.55, 0.10)}
+        self.where = {"cube": (0.35, 0.20), "bowl": self.goals["cube"], "box": (0.55, 0.165)}
+        self.log, self.holding = [], None
+
+    @property
+    def budget_left(self):
+        return 60 - sum(1 for e in self.log if e[3])
+
+    def _at(self, what, xy):
+        return what in self.where and np.hypot(*np.subtract(self.where[what], xy)) < 0.01
+
+    def execute(self, action, decision):
+        near = lambda xy: np.hypot(action.x - xy[0], action.y - xy[1]) < 0.03  # noqa: E731
+        executed, what = True, self.holding
+        if action.kind == "GRASP":
+            what = next((w for w, xy in self.where.items() if near(xy)), None)
+            self.holding = what
+        elif action.kind == "PLACE":
+            executed = not (what == "bowl" and near(self.goals["bowl"]) and "box" in self.where)
+            if executed:
+                self.where[what], self.holding = (action.x, action.y), None
+        elif action.kind == "DISCARD":
+            del self.where[what]
+            self.holding = None
+        reason = "placed" if executed else "a neighbour is in the way of the place (the hand or the held object would hit it)"
+        self.log.append((action.kind, what, decision.get("why"), executed))
+        return SimpleNamespace(executed=executed, success=executed, decision=decision, reason=reason)
+
+    def next_object(self, *args, **kwargs):
+        names = [n for n in ("cube", "bowl", "box") if n in self.where]
+        colours = {"cube": (200.0, 40.0, 40.0), "bowl": (40.0, 40.0, 200.0), "box": (40.0, 200.0, 40.0)}
+        index = {"cube": 0, "bowl": 1, "box": 2}
+        segments = [_segment(self.grid, index[n], *self.where[n], colours[n]) for n in names]
+        goal_segments = [_segment(self.grid, i, *self.goals[n], colours[n]) for i, n in enumerate(("cube", "bowl"))]
+        at_goal = {index[n] for n in ("cube", "bowl") if self._at(n, self.goals[n])}
+        scores = {index[n]: 0.9 - 0.3 * index[n] for n in names if index[n] not in at_goal}
+        return NextObject(chosen=min(scores) if scores else None, mask=segments[0].mask, current_segments=segments,
+                          goal_segments=goal_segments, goal_of={0: 0, 1: 1, 2: None}, at_goal=at_goal, scores=scores,
+                          heightmap="heightmap")
+
+
+def test_an_occupant_just_put_back_from_its_crowded_goal_is_not_cleared_again_until_that_changes(monkeypatch):
+    # Table 3, 20 objects, position graph, episode 15 at 1baf4ae, rebuilt at 6c77e6f: a bowl
+    # on another object's goal spot was taken up to clear it, refused at its own goal eight
+    # times and put back, and at once taken up again, refused and put back the same way.
+    agent, scene = agent_in(monkeypatch, OccupantWithACrowdedGoal, GraspThenPush(), "PLACE", place_xy=(0.40, -0.10))
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        *{0: ("BUFFER" if scene._at("bowl", scene.goals["cube"]) else "PLACE", *scene.goals["cube"]),
+          1: ("PLACE", *scene.goals["bowl"]), 2: ("BIN", 0.0, 0.0)}[seg.index],
+        0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    monkeypatch.setattr(agent, "_buffer_spot", lambda *args, **kwargs: None)  # nowhere free
+    agent.run(scene)
+    done = [(kind, what) for kind, what, why, executed in scene.log if executed]
+    assert done == [("GRASP", "bowl"), ("PLACE", "bowl"),  # put back: its goal is crowded
+                    ("GRASP", "box"), ("DISCARD", "box"),  # not the bowl again: the box goes
+                    ("GRASP", "bowl"), ("PLACE", "bowl"),  # home, off the cube's goal
+                    ("GRASP", "cube"), ("PLACE", "cube")], scene.log  # home
+    assert scene._at("cube", scene.goals["cube"]) and scene._at("bowl", scene.goals["bowl"])
+    assert agent.stop_reason.startswith("done"), agent.stop_reason
+
+
 def test_a_neighbour_that_could_not_make_room_is_asked_again_once_it_can(monkeypatch):
     # The same episode: the mug's own goal was taken too (a lemon lay on it), so the mug had
     # nowhere to go; asked once only, it was not asked again after the lemon had gone.

@@ -520,9 +520,13 @@ class SelectiveRearrangementAgent:
                                       (nxt.heightmap, net_hm, segments[occupant]), keep_out)
             memory.deferred.add(key)
             return None
-        if occupant is not None and okey not in memory.deferred:
+        if occupant is not None and okey not in memory.deferred and not self._crowded_waits(okey, memory):
             # (A deferred occupant waits for its own goal spot: redirecting to it again would
-            # only defer it again, and the agent went round that for ever in a swap episode.)
+            # only defer it again, and the agent went round that for ever in a swap episode.
+            # Nor is one just set aside or put back from its crowded goal, until the scene
+            # changes there (`_crowded_waits`): a bowl on a cube's goal spot was taken up to
+            # clear it, refused at its own goal eight times and put back, twice running; Table
+            # 3, 20 objects, position graph, episode 15 at 1baf4ae, rebuilt at 6c77e6f.)
             if memory.attempts.get(okey, 0) < MAX_ATTEMPTS_PER_OBJECT:
                 memory.attempts[key] -= 1  # not spent on this object after all
                 memory.attempts[okey] = memory.attempts.get(okey, 0) + 1
