@@ -1621,20 +1621,25 @@ def test_a_neighbour_that_could_not_make_room_is_asked_again_once_it_can(monkeyp
     assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
 
 
-def test_room_is_not_asked_back_of_an_object_that_made_room_nor_twice_of_one_neighbour(monkeypatch):
+def test_room_is_asked_back_of_an_object_that_made_room_only_with_their_goals_apart_and_never_twice(monkeypatch):
     # Two goal spots too close for the hand to fill both would otherwise send their objects
     # aside for each other in turn until the step budget was gone.
     from tamp_rearr.policy.agent import AgentMemory
 
-    agent, scene = agent_in(monkeypatch, CrowdedGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
-    nxt = scene.next_object()
-    segments = {s.index: s for s in nxt.current_segments}
-    keys = {0: "goal:0", 1: "goal:1"}
-    ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0, segments,  # noqa: E731
-                                                     keys, memory, near=agent_module.ROOM_REACH)
-    assert ask(AgentMemory()) == 1
-    assert ask(AgentMemory(room_asked={"goal:0": {"goal:1"}})) is None  # asked once already
-    assert ask(AgentMemory(room_asked={"goal:1": {"goal:0"}})) is None  # the box made room for the target
+    for scene_class, goals_near in ((CrowdedGoalSpot, True), (BoxOverTheGoalSpot, False)):
+        agent, scene = agent_in(monkeypatch, scene_class, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+        nxt = agent._nxt = scene.next_object()
+        segments = {s.index: s for s in nxt.current_segments}
+        keys = {0: "goal:0", 1: "goal:1"}
+        ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0,  # noqa: E731
+                                                         segments, keys, memory, near=agent_module.ROOM_REACH)
+        assert ask(AgentMemory()) == 1
+        assert ask(AgentMemory(room_asked={"goal:0": {"goal:1"}})) is None  # asked once already
+        # The target was asked to make room for the box: it asks the box back only where their
+        # goal spots lie apart (Table 3, 20 objects, position graph, episode 15 at 1baf4ae: a
+        # Rubik's cube boxed in by a sugar box it had been asked to make room for, its own goal
+        # 31 cm from the box's).
+        assert ask(AgentMemory(room_asked={"goal:1": {"goal:0"}})) == (None if goals_near else 1), scene_class
 
 
 def _bar_agent(monkeypatch):

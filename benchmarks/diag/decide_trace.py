@@ -22,7 +22,7 @@ cls._ask_for_room = ask
 o_nb = cls._neighbour_in_the_way
 def nb(self, key, mask, height, own, segments, keys, memory, near=0.0):
     r = o_nb(self, key, mask, height, own, segments, keys, memory, near)
-    print("NEIGHBOUR_IN_THE_WAY", key, "->", r, keys.get(r), "may:", {keys.get(i): cls._may_make_room(keys.get(i), key, memory) for i in segments if i != own}, flush=True)
+    print("NEIGHBOUR_IN_THE_WAY", key, "->", r, keys.get(r), "may:", {keys.get(i): self._may_make_room(keys.get(i), key, memory) for i in segments if i != own}, flush=True)
     return r
 cls._neighbour_in_the_way = nb
 ep, step, out = sys.argv[1:4]

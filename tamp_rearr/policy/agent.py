@@ -1127,14 +1127,32 @@ class SelectiveRearrangementAgent:
             memory.room_asked.get(room_for, set()).discard(key)
             memory.could_not_make_room.add(key)
 
-    @staticmethod
-    def _may_make_room(k, key, memory) -> bool:
+    def _may_make_room(self, k, key, memory) -> bool:
         """May the object keyed `k` be asked to make room for `key`? Not one already moved aside
         for something, out of attempts, asked to make room for this object before, one this
-        object made room for, or one that could not make room in this scene."""
+        object was asked to make room for while their goal spots lie near each other
+        (`_goals_near`), or one that could not make room in this scene."""
         return not (k in memory.aside_for or memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or
-                    k in memory.could_not_make_room or
-                    k in memory.room_asked.get(key, ()) or key in memory.room_asked.get(k, ()))
+                    k in memory.could_not_make_room or k in memory.room_asked.get(key, ()) or
+                    (key in memory.room_asked.get(k, ()) and self._goals_near(k, key)))
+
+    def _goals_near(self, k, key) -> bool:
+        """Whether the goal spots of the objects keyed `k` and `key` come within MAKE_ROOM_REACH
+        of each other, so that the hand may not fill both and the two would trade places for
+        ever making room for each other; True where either has no goal spot seen. Apart, one
+        asked to make room for the other may ask it back: a Rubik's cube once asked to make room
+        for a sugar box was later boxed in by that box at its goal, in the corner, its grasps
+        all against the box; the box was never asked to make room, though the cube's goal lay
+        31 cm from the box's, and the cube was given up (Table 3, 20 objects, position graph,
+        episode 15 at 1baf4ae, rebuilt at 6c77e6f)."""
+        from scipy.ndimage import distance_transform_edt
+
+        goals = [] if self._nxt is None else self._nxt.goal_segments
+        spots = [next((g.mask for g in goals if x and g.index == _goal_index(x)), None) for x in (k, key)]
+        if any(m is None or not m.any() for m in spots):
+            return True
+        reach = distance_transform_edt(~spots[0]) * self.grid.resolution
+        return float(reach[spots[1]].min()) <= MAKE_ROOM_REACH
 
     def _neighbour_in_the_way(self, key, mask, height, own, segments, keys, memory, near=0.0) -> int | None:
         """The nearest segment (other than `own`, the object's) whose outline comes within
