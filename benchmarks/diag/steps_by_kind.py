@@ -17,14 +17,17 @@ for g in GRAPHS:
 paired = sorted(k for k, v in results.items() if len(v) == len(GRAPHS) and all(d["completed"] for _, d in v.values()))
 print(f"episodes completed under every graph: {len(paired)} {[i for _, i in paired]}")
 for g in GRAPHS:
-    counts, steps = collections.Counter(), []
+    counts, steps, early = collections.Counter(), [], []
     for k in paired:
         folder, d = results[k][g]
         steps.append(d["planning_steps"])
         log = folder / "steps.jsonl.gz"
-        lines = gzip.open(log, "rt") if log.exists() else open(folder / "steps.jsonl")
-        for line in lines:
-            r = json.loads(line)
+        rows = [json.loads(line) for line in (gzip.open(log, "rt") if log.exists() else open(folder / "steps.jsonl"))]
+        done = [r for r in rows if r["executed"]]
+        bins = [n for n, r in enumerate(done) if r["action"]["kind"] == "DISCARD"]
+        if bins:  # the share of its binnings in the first half of its executed actions
+            early.append(sum(n < len(done) / 2 for n in bins) / len(bins))
+        for r in rows:
             if not r["executed"]:
                 counts["not executed (refused plans)"] += 1
                 continue
@@ -37,4 +40,5 @@ for g in GRAPHS:
             if kind == "GRASP" and "clear the goal spot" in why:
                 counts["(of them: clearing an occupant)"] += 1
     n = max(1, len(paired))
-    print(f"{g}: {sum(steps) / n:.1f} planning steps;", ", ".join(f"{k} {v / n:.1f}" for k, v in sorted(counts.items())))
+    print(f"{g}: {sum(steps) / n:.1f} planning steps;", ", ".join(f"{k} {v / n:.1f}" for k, v in sorted(counts.items())),
+          *([f"; binned in the first half of the actions: {100 * sum(early) / len(early):.0f} %"] if early else []))
