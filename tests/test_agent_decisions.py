@@ -10,7 +10,7 @@ import pytest
 from tamp_rearr.config import scenario_from_dict
 from tamp_rearr.graphs.sequencing import NextObject
 from tamp_rearr.perception.heightmap import HeightmapGrid
-from tamp_rearr.perception.segmentation import Segment
+from tamp_rearr.perception.segmentation import Segment, outline_centre
 from tamp_rearr.policy import agent as agent_module
 from tamp_rearr.policy.agent import MAX_OCCUPANT_PUSHES, SelectiveRearrangementAgent
 from tamp_rearr.policy.heuristic_actions import Proposal
@@ -1797,7 +1797,7 @@ def test_a_screwdriver_turned_at_its_goal_turns_about_the_middle_of_its_outline_
     rows, cols = np.nonzero(mask)
     cx, cy = grid.to_world(rows.mean(), cols.mean())
     tool = replace(tool, mask=mask, world_xy=(float(cx), float(cy)), angle=0.0)
-    middle = agent_module._outline_centre(tool, grid)
+    middle = outline_centre(tool, grid)
     assert np.hypot(*(middle - (cx, cy))) > 0.02 and np.hypot(*(middle - (0.45, -0.15))) < 0.005
     grasp = Proposal("GRASP", 0.40, -0.15, 0.02, 0.0, "scripted")  # at the handle
     home = PlaceDecision("PLACE", 0.30, 0.10, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1))

@@ -7,7 +7,7 @@ import pytest
 from tamp_rearr.config import WorldConfig
 from tamp_rearr.graphs.ged import astar_ged, graph_edit_distance, identity_ged, similarity_from_ged
 from tamp_rearr.graphs.scene_graph import ROBOT, accessibility_graph, build_graph, position_graph
-from tamp_rearr.graphs.sequencing import next_object, sequence
+from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, at_its_goal, next_object, sequence
 from tamp_rearr.perception.heightmap import Heightmap, HeightmapGrid
 from tamp_rearr.perception.segmentation import OracleSegmenter, describe
 
@@ -96,6 +96,31 @@ def test_sequencing_moves_the_blocking_non_target_before_the_target():
     assert result.chosen != 0 and goal_of[result.chosen] is None
     # And it is one of the blockers on the target's way from the robot.
     assert result.chosen in nx.shortest_path(current, ROBOT, 0)
+
+
+def _screwdriver(cx, cy, handle_at: int):
+    """A 20 cm screwdriver along x centred on (cx, cy): a 6 x 3 cm handle at one end (+1 or
+    -1), a 14 x 0.8 cm shaft, as the heightmap sees it (the handle's cells outnumber the shaft's)."""
+    h, w = GRID.shape
+    x, y = GRID.to_world(*np.mgrid[0:h, 0:w])
+    u = (x - cx) * handle_at
+    handle = (u >= 0.04) & (u <= 0.10) & (np.abs(y - cy) <= 0.015)
+    shaft = (u >= -0.10) & (u < 0.04) & (np.abs(y - cy) <= 0.004)
+    hm = Heightmap(GRID, np.full((h, w, 3), 180, np.uint8), np.where(handle | shaft, 0.03, 0.0).astype(np.float32),
+                   np.zeros((h, w), np.int32))
+    return describe(0, handle | shaft, hm)
+
+
+def test_an_object_set_down_end_for_end_at_its_goal_is_at_its_goal():
+    # Table 3, 20 objects, accessibility graph, episode 3 at 1baf4ae: a Phillips screwdriver at
+    # its goal, turned end for end, was taken up again and again: its centroid, weighed by the
+    # handle, lay 6 cm from the goal image's.
+    goal = _screwdriver(0.45, 0.0, +1)
+    flipped = _screwdriver(0.45, 0.0, -1)
+    assert np.hypot(*np.subtract(flipped.world_xy, goal.world_xy)) > 2 * AT_GOAL_TOLERANCE  # by centroids: off
+    assert at_its_goal(flipped, goal, GRID) and at_its_goal(_screwdriver(0.46, 0.0, +1), goal, GRID)
+    assert not at_its_goal(_screwdriver(0.48, 0.0, -1), goal, GRID)  # 3 cm along: off either way
+    assert not at_its_goal(_screwdriver(0.45, 0.03, +1), goal, GRID)
 
 
 def test_next_object_from_images_alone(generators):

@@ -79,6 +79,21 @@ class NextObject:
     tracked: frozenset = frozenset()  # segments whose goal object came from `remembered`
 
 
+def at_its_goal(seg, goal, grid) -> bool:
+    """Whether an object's segment lies at its matched goal segment: their centroids, or the
+    middles of their outlines (`outline_centre`), within AT_GOAL_TOLERANCE. The outlines for an
+    object whose centroid the view weighs to one end: a Phillips screwdriver placed at its goal
+    (0.3-0.9 cm off by the simulator's state) had its centroid 2.3 cm from the goal image's,
+    and 6.0-6.5 cm once set down end for end, the handle weighing it; its outline middle was
+    0.3-0.9 cm off. It was taken up again five times (Table 3, 20 objects, accessibility graph,
+    episode 3 at 1baf4ae; `benchmarks/diag/at_goal_check.py`)."""
+    from tamp_rearr.perception.segmentation import outline_centre
+
+    if np.hypot(*np.subtract(seg.world_xy, goal.world_xy)) <= AT_GOAL_TOLERANCE:
+        return True
+    return bool(np.hypot(*(outline_centre(seg, grid) - outline_centre(goal, grid))) <= AT_GOAL_TOLERANCE)
+
+
 def next_object(observation, goal_observation, grid, segmenter, graph_kind: str = "accessibility",
                 similarity=ged_similarity, goal_cache: dict | None = None,
                 remembered: dict | None = None) -> NextObject:
@@ -103,9 +118,9 @@ def next_object(observation, goal_observation, grid, segmenter, graph_kind: str 
     t["segmentation_s"] = time.perf_counter() - start
     start = time.perf_counter()
     matching = match_to_goal(segments, goal_segments, remembered=remembered)
-    goal_xy = {s.index: s.world_xy for s in goal_segments}
+    goal_by_index = {s.index: s for s in goal_segments}
     at_goal = {s.index for s in segments if matching.goal_of[s.index] is not None
-               and np.hypot(*np.subtract(s.world_xy, goal_xy[matching.goal_of[s.index]])) <= AT_GOAL_TOLERANCE}
+               and at_its_goal(s, goal_by_index[matching.goal_of[s.index]], grid)}
     t["matching_s"] = time.perf_counter() - start
     start = time.perf_counter()
     current_graph = build_graph(graph_kind, hm, segments, matching.goal_of, at_goal)

@@ -44,6 +44,19 @@ class Segment:
     narrowest: float | None = None
 
 
+def outline_centre(seg: Segment, grid) -> np.ndarray:
+    """The middle of the segment's extent along its major and minor axes (world x, y): unlike
+    the centroid, it stays put when a symmetric outline is turned end for end, and it lies
+    where the object's frame usually does (a screwdriver's handle weighs its centroid 3 cm
+    towards it)."""
+    xs, ys = grid.to_world(*np.nonzero(seg.mask))
+    major = np.array([np.cos(seg.angle), np.sin(seg.angle)])
+    minor = np.array([-major[1], major[0]])
+    pts = np.stack([xs, ys], axis=1)
+    along, across = pts @ major, pts @ minor
+    return 0.5 * (along.min() + along.max()) * major + 0.5 * (across.min() + across.max()) * minor
+
+
 def seen_cells(hm: Heightmap, mask: np.ndarray):
     """World (x, y) of the mask's cells that the camera saw. Spans come from these: the
     heightmap fills an object's occlusion shadow from its top, which widens the mask away

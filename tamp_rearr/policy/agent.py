@@ -46,7 +46,7 @@ from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, make_similar
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
 from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
-from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter
+from tamp_rearr.perception.segmentation import MIN_HEIGHT, make_segmenter, outline_centre
 from tamp_rearr.policy.action_selection import ObjectHistory, make_action_selector
 from tamp_rearr.policy.agent_memory import AgentMemory, memory_from_json, memory_to_json
 from tamp_rearr.policy.heuristic_actions import (CLOSED_JAW_HALF_WIDTH, FINGER_FROM, FINGER_HALF_WIDTH, FINGER_TO,
@@ -863,7 +863,7 @@ class SelectiveRearrangementAgent:
             # 45 degrees about the centroid it was left 5.1 cm from its goal (Table 3, 10
             # objects, episode 0); end for end, twice that. The outline's middle is where a
             # flip leaves the footprint, and where an object's frame usually sits.
-            pivot = _outline_centre(seg, self.grid)
+            pivot = outline_centre(seg, self.grid)
             centre = np.array([place.x, place.y]) + _turned_offset(seg, grasp, turn, about=pivot)
             at_goal_yaw = self._spots_taken(seg, grasp, place.x, place.y, turn, goal_spots)
             for d in PLACE_TURNS_DEG:
@@ -1339,17 +1339,6 @@ def _turned_offset(seg, grasp, turn: float, about=None) -> np.ndarray:
 def _turned(angle: float) -> bool:
     """Whether `angle` (rad) is more than a few degrees from no turn at all."""
     return abs(float(np.arctan2(np.sin(angle), np.cos(angle)))) > np.radians(UNTURNED_DEG)
-
-
-def _outline_centre(seg, grid) -> np.ndarray:
-    """The middle of the segment's extent along its major and minor axes (world x, y): unlike
-    the centroid, it stays put when a symmetric outline is turned end for end."""
-    xs, ys = grid.to_world(*np.nonzero(seg.mask))
-    major = np.array([np.cos(seg.angle), np.sin(seg.angle)])
-    minor = np.array([-major[1], major[0]])
-    pts = np.stack([xs, ys], axis=1)
-    along, across = pts @ major, pts @ minor
-    return 0.5 * (along.min() + along.max()) * major + 0.5 * (across.min() + across.max()) * minor
 
 
 def _home_goals(nxt) -> set:
