@@ -176,8 +176,12 @@ class PerceptionConfig:
 
 @dataclass(frozen=True)
 class SequencingConfig:
-    # Which scene graph Algorithm 2 compares (the paper's Table 3 ablation).
-    scene_graph: Literal["accessibility", "position", "none"] = "accessibility"
+    # Which scene graph Algorithm 2 compares (the paper's Table 3 ablation): accessibility,
+    # position, or none (the vertices alone, Algorithm 2 still run: the goal matching alone
+    # puts every object not in the goal first). unsequenced: the paper's "no scene graph" row,
+    # no sequencing at all: the next object is the one whose best action the action selector
+    # values most, target or not (graphs/sequencing.py).
+    scene_graph: Literal["accessibility", "position", "none", "unsequenced"] = "accessibility"
     # How subgraphs are scored against the goal graph: exact graph edit distance, or the
     # learned SimGNN approximation (models/simgnn.pt).
     similarity: Literal["ged", "simgnn"] = "ged"

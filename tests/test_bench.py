@@ -186,7 +186,7 @@ def test_report_writes_the_tables_from_finished_episodes_and_runs_nothing(tmp_pa
     # by anyone, without an episode being run.
     from tamp_rearr.cli import main
 
-    cell = Cell("table3", "table3_10objects", "agent", "none")
+    cell = Cell("table3", "table3_10objects", "agent", "unsequenced")
     folder = episode_folder(tmp_path, cell, 0, 1)
     folder.mkdir(parents=True)
     (folder / "result.json").write_text(json.dumps(
@@ -196,7 +196,10 @@ def test_report_writes_the_tables_from_finished_episodes_and_runs_nothing(tmp_pa
             "--out", str(tmp_path), "--report"]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "| table3_10objects, graph none (agent) | 1 | 100.00 | 22.0 | 12.0 | 35.13 |" in out
+    # The paper's "no scene graph" figure is beside the no-sequencing baseline, not beside
+    # Algorithm 2 over the vertices alone ("none"), which the paper did not run.
+    assert "| table3_10objects, graph unsequenced (agent) | 1 | 100.00 | 22.0 | 12.0 | 35.13 |" in out
+    assert "| table3_10objects, graph none (agent) | 0 | - | - | - | - |" in out
     assert "| table3_10objects, graph position (agent) | 0 |" in out
     assert not episode_folder(tmp_path, cell, 0, 0).exists()  # nothing was run
     assert (tmp_path / "bench.md").is_file()

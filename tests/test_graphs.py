@@ -6,8 +6,9 @@ import pytest
 
 from tamp_rearr.config import WorldConfig
 from tamp_rearr.graphs.ged import astar_ged, graph_edit_distance, identity_ged, similarity_from_ged
-from tamp_rearr.graphs.scene_graph import ROBOT, accessibility_graph, build_graph, position_graph
-from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, at_its_goal, next_object, sequence
+from tamp_rearr.graphs.scene_graph import ROBOT, accessibility_graph, build_graph, empty_graph, position_graph
+from tamp_rearr.graphs.sequencing import (AT_GOAL_TOLERANCE, at_its_goal, next_object, rank_by_action_value,
+                                          sequence)
 from tamp_rearr.perception.heightmap import Heightmap, HeightmapGrid
 from tamp_rearr.perception.segmentation import OracleSegmenter, describe
 
@@ -98,6 +99,27 @@ def test_sequencing_moves_the_blocking_non_target_before_the_target():
     assert result.chosen in nx.shortest_path(current, ROBOT, 0)
 
 
+def test_without_sequencing_the_object_the_actions_rate_best_goes_next_target_or_not():
+    # The paper's Table 3 "no scene graph" row: no sequencing, the next object by the action
+    # values alone. A target lies free; eight non-targets ring a ninth, every grasp of them
+    # meeting a neighbour. Algorithm 2 over the vertices alone ("none") still takes a
+    # non-target first; without sequencing the free target goes first.
+    from tamp_rearr.policy.action_selection import HeuristicActions
+
+    ring = [(0.5 + 0.075 * np.cos(a), 0.075 * np.sin(a), 0.03, 0.05) for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+    hm, segs = scene_of_discs([(0.5, 0.0, 0.025, 0.05)] + ring + [(0.3, 0.25, 0.025, 0.05)])
+    goal_of = {**{i: None for i in range(9)}, 9: 0}
+    goal_hm, goal_segs = scene_of_discs([(0.35, -0.2, 0.025, 0.05)])
+    current = empty_graph(segs, goal_of)
+    assert goal_of[sequence(current, empty_graph(goal_segs)).chosen] is None
+    values = {s.index: HeuristicActions().object_value(hm, None, s) for s in segs}
+    assert values[9] > max(values[i] for i in range(9))  # the free one rates above the boxed-in ones
+    assert rank_by_action_value(current, values).chosen == 9
+    # An object at its goal is not a candidate, whatever its value.
+    at_goal = empty_graph(segs, goal_of, at_goal={9})
+    assert rank_by_action_value(at_goal, values).chosen != 9 and 9 not in rank_by_action_value(at_goal, values).scores
+
+
 def _screwdriver(cx, cy, handle_at: int):
     """A 20 cm screwdriver along x centred on (cx, cy): a 6 x 3 cm handle at one end (+1 or
     -1), a 14 x 0.8 cm shaft, as the heightmap sees it (the handle's cells outnumber the shaft's)."""
@@ -133,3 +155,10 @@ def test_next_object_from_images_alone(generators):
     assert names[chosen.label] in ep.spec.objects
     # Non-targets remain on the table here, so sequencing starts with one of them.
     assert names[chosen.label] in ep.spec.non_targets
+    # Without sequencing, the objects are ranked by the value given, and it must be given.
+    with pytest.raises(ValueError, match="object_value"):
+        next_object(ep.initial, ep.goal, GRID, OracleSegmenter(), "unsequenced")
+    by_size = next_object(ep.initial, ep.goal, GRID, OracleSegmenter(), "unsequenced",
+                          object_value=lambda hm, seg: float(seg.mask.sum()))
+    largest = max(by_size.current_segments, key=lambda s: s.mask.sum())
+    assert by_size.chosen == largest.index and by_size.current_graph.number_of_edges() == 0

@@ -39,9 +39,14 @@ PAPER_TABLE2 = {
     "table2_16to20_clutter_selective": (85.67, 2.33, 1.64),
     "table2_16to20_clutter_selective_swap": (82.33, 2.67, 1.22),
 }
-PAPER_TABLE3 = {("table3_10objects", "none"): 35.13, ("table3_10objects", "position"): 19.94,
-                ("table3_10objects", "accessibility"): 15.61, ("table3_20objects", "none"): 45.22,
+# The paper's "no scene graph" row is no sequencing at all ("the robot picks the next object
+# only based on PUSH and GRASP Q-value estimates"): our "unsequenced". Our "none" (Algorithm 2
+# over the vertices alone, which still clears the table first) has no figure in the paper.
+PAPER_TABLE3 = {("table3_10objects", "unsequenced"): 35.13, ("table3_10objects", "position"): 19.94,
+                ("table3_10objects", "accessibility"): 15.61, ("table3_20objects", "unsequenced"): 45.22,
                 ("table3_20objects", "position"): 29.29, ("table3_20objects", "accessibility"): 25.45}
+TABLE3_CELLS = [(s, g) for s in ("table3_10objects", "table3_20objects")
+                for g in ("unsequenced", "none", "position", "accessibility")]
 
 
 @dataclass(frozen=True)
@@ -63,7 +68,7 @@ def cells_for(tables=("table2", "table3"), policies=("agent",), only=None) -> li
         if "table2" in tables:
             out += [Cell("table2", s, policy) for s in PAPER_TABLE2]
         if "table3" in tables:
-            out += [Cell("table3", s, policy, g) for (s, g) in PAPER_TABLE3]
+            out += [Cell("table3", s, policy, g) for (s, g) in TABLE3_CELLS]
     if only:
         out = [c for c in out if any(o in c.name for o in only)]
     return out

@@ -12,7 +12,8 @@ segmented object. Each vertex carries `label` (what graph edit distance compares
   others is reached only through one of its blockers.
 - `position_graph`: basic spatial relations: objects whose centres lie within `radius` are
   linked, and the robot links to the object nearest to it.
-- `empty_graph`: the vertices alone ("no scene graph").
+- `empty_graph`: the vertices alone ("none", and the "unsequenced" baseline, which does not
+  run Algorithm 2 on it: graphs/sequencing.py).
 """
 
 from __future__ import annotations
@@ -119,6 +120,6 @@ def build_graph(kind: str, hm: Heightmap, segments: list[Segment], goal_of: dict
         return accessibility_graph(hm, segments, goal_of, at_goal)
     if kind == "position":
         return position_graph(segments, goal_of, at_goal)
-    if kind == "none":
+    if kind in ("none", "unsequenced"):
         return empty_graph(segments, goal_of, at_goal)
-    raise ValueError(f"unknown scene graph {kind!r}; expected accessibility, position or none")
+    raise ValueError(f"unknown scene graph {kind!r}; expected accessibility, position, none or unsequenced")

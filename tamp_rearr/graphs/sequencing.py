@@ -5,6 +5,14 @@ the subgraph against the goal graph; choose the highest similarity: the object w
 removal brings the scene closest to the goal. The similarity is pluggable (exact GED now,
 SimGNN later). Objects already at their goal are not candidates (they stay in the graph).
 Ties go to the object reached earliest from the robot (fewest hops), then the nearest.
+
+"unsequenced" is the paper's Table 3 baseline with no sequencing mechanism: "the robot picks
+the next object only based on PUSH and GRASP Q-value estimates". The scene graph is the
+vertices alone, Algorithm 2 is not run, and the objects not at their goal are ranked by the
+value the action selector gives its best action on each (`object_value`), target or not.
+That differs from "none", which still runs Algorithm 2 over the vertices alone: there the goal
+matching alone makes every object not in the goal score above every goal object (removing it
+brings the vertex labels nearer the goal's), so the table is still cleared first.
 """
 
 from __future__ import annotations
@@ -39,6 +47,22 @@ class SequencingResult:
     chosen: int | None  # segment index of the object to move next (None: nothing to do)
     scores: dict  # candidate segment index -> similarity
     candidates: tuple
+
+
+UNSEQUENCED = "unsequenced"
+
+
+def rank_by_action_value(current: nx.Graph, values: dict) -> SequencingResult:
+    """The paper's no-sequencing baseline: the object whose best action the selector values
+    most (`values`: segment index -> value) goes next, ties to the nearest to the robot;
+    objects at their goal are not candidates."""
+    candidates = [n for n, d in current.nodes(data=True) if n != ROBOT and not d.get("at_goal")]
+    if not candidates:
+        return SequencingResult(None, {}, ())
+    xy = nx.get_node_attributes(current, "xy")
+    scores = {v: float(values[v]) for v in candidates}
+    chosen = min(candidates, key=lambda v: (-scores[v], float(np.hypot(*xy[v]))))
+    return SequencingResult(chosen, scores, tuple(candidates))
 
 
 def sequence(current: nx.Graph, goal: nx.Graph, similarity=ged_similarity) -> SequencingResult:
@@ -96,11 +120,15 @@ def at_its_goal(seg, goal, grid) -> bool:
 
 def next_object(observation, goal_observation, grid, segmenter, graph_kind: str = "accessibility",
                 similarity=ged_similarity, goal_cache: dict | None = None,
-                remembered: dict | None = None) -> NextObject:
+                remembered: dict | None = None, object_value=None) -> NextObject:
     """From the current and goal RGB-D images alone: segment both, match objects to the goal,
     build both scene graphs, run Algorithm 2. `goal_cache` (a dict) keeps the goal image's
     segmentation between calls of one episode; `remembered` (goal index -> heightmap cell) is
-    the caller's memory of where goal objects are, for the matching."""
+    the caller's memory of where goal objects are, for the matching. `object_value(heightmap,
+    segment)`, the action selector's value of its best action on an object, ranks the objects
+    instead of Algorithm 2 where `graph_kind` is "unsequenced" (and is needed there)."""
+    if graph_kind == UNSEQUENCED and object_value is None:
+        raise ValueError("the unsequenced baseline ranks objects by their action values: pass object_value")
     from tamp_rearr.perception.heightmap import make_heightmap
     from tamp_rearr.perception.matching import match_to_goal
 
@@ -129,7 +157,11 @@ def next_object(observation, goal_observation, grid, segmenter, graph_kind: str 
     goal_graph = cache[("graph", graph_kind)]
     t["graphs_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    result = sequence(current_graph, goal_graph, similarity)
+    if graph_kind == UNSEQUENCED:
+        candidates = {s.index: s for s in segments if s.index not in at_goal}
+        result = rank_by_action_value(current_graph, {i: object_value(hm, s) for i, s in candidates.items()})
+    else:
+        result = sequence(current_graph, goal_graph, similarity)
     t["sequencing_s"] = time.perf_counter() - start
     mask = None if result.chosen is None else next(s.mask for s in segments if s.index == result.chosen)
     return NextObject(result.chosen, mask, segments, goal_segments, dict(matching.goal_of), at_goal,

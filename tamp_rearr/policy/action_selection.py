@@ -25,7 +25,10 @@ Two selectors with one interface (`perception.actions` in a scenario):
   grasps that closed on nothing or once every proposal has failed.
 
 `decide` returns a `Proposal` and a dict for the step record (the Q-map choice carries its
-maps, for the overlays).
+maps, for the overlays). `object_value` rates an object by the selector's best action on it,
+for the no-sequencing baseline (graphs/sequencing.py, "unsequenced"): the highest GRASP Q in
+its mask or PUSH Q beside it for the Q-maps; for the heuristic, 1 where its first grasp is
+clear of neighbours, 0.5 where every grasp would meet one, 0 with no grasp at all.
 """
 
 from __future__ import annotations
@@ -37,8 +40,8 @@ import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT, MotionConfig
 from tamp_rearr.policy.heuristic_actions import (FINGER_TO, OPEN_FINGER_INNER, Proposal, PushStroke, _others,
-                                                 closes_on_another, fingers_land_on, grasp_proposals, pads_straddle,
-                                                 push_proposals, q_grasp_z)
+                                                 closes_on_another, fingers_land_on, grasp_proposals, neighbour_in_the_way,
+                                                 pads_straddle, push_proposals, q_grasp_z)
 from tamp_rearr.policy.nets import downsample_mask, heightmap_channels
 
 FINGER_MIDDLE = (OPEN_FINGER_INNER + FINGER_TO) / 2  # m from the TCP to an open finger's middle
@@ -113,6 +116,12 @@ class HeuristicActions:
         p = pushes[history.pushes % min(3, len(pushes))]
         return p, {"selector": self.name, "proposal": p.why}
 
+    def object_value(self, hm, net_hm, seg) -> float:
+        proposals = grasp_proposals(hm, seg, self.fixtures)
+        if not proposals:
+            return 0.0
+        return 0.5 if neighbour_in_the_way(hm, seg.mask, proposals[0], self.fixtures) else 1.0
+
 
 class QMapActions:
     name = "qnet"
@@ -134,6 +143,21 @@ class QMapActions:
         if self._cache is None or self._cache[0] is not net_hm:
             self._cache = (net_hm, q_maps(self.net, heightmap_channels(net_hm.color, net_hm.height)))
         return self._cache[1]
+
+    def object_value(self, hm, net_hm, seg) -> float:
+        from scipy.ndimage import binary_dilation
+
+        from tamp_rearr.policy.qnet import action_masks
+
+        push_q, grasp_q = self.maps(net_hm)
+        res = self.net_grid.resolution
+        mask = downsample_mask(seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
+        push_ok, occupied = action_masks(net_hm.height, res)
+        if not mask.any():
+            return float("-inf")
+        push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res))))
+        grasps, pushes = grasp_q[:, mask & occupied], push_q[:, push_ok]
+        return float(max(grasps.max() if grasps.size else -np.inf, pushes.max() if pushes.size else -np.inf))
 
     def decide(self, hm, net_hm, seg, history: ObjectHistory, force: str | None = None, protected=None):
         """`force`: "GRASP" or "PUSH" to consider that primitive only (None: the higher Q).

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from tamp_rearr.config import TOPPLE_HEIGHT
-from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, make_similarity, next_object
+from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE, MODELS, UNSEQUENCED, make_similarity, next_object
 from tamp_rearr.perception.heightmap import HeightmapGrid, make_heightmap
 from tamp_rearr.perception.matching import point_on
 from tamp_rearr.perception.registration import register
@@ -297,7 +297,7 @@ class SelectiveRearrangementAgent:
             else:
                 obs = env.observe()
                 nxt = next_object(obs, goal_obs, self.grid, self.segmenter, self.graph_kind, self.similarity,
-                                  goal_cache, remembered=memory.whereabouts)
+                                  goal_cache, remembered=memory.whereabouts, object_value=self._object_value(obs))
                 self._nxt = nxt
                 for s in nxt.current_segments:
                     if nxt.goal_of.get(s.index) is not None:
@@ -338,6 +338,14 @@ class SelectiveRearrangementAgent:
                             memory.attempts[key] = min(memory.attempts[key], self._moved.get(key, 0))
                 self._crowded_out_back(memory, self._sites[seen_sites:], self._site_keys[seen_sites:])
             yield from self.trace[seen:]
+
+    def _object_value(self, obs):
+        """For the no-sequencing baseline ("unsequenced"): the action selector's value of its best
+        action on an object in this observation (None for the graphs, which do not use it)."""
+        if self.graph_kind != UNSEQUENCED:
+            return None
+        net_hm = make_heightmap(obs, self.net_grid)
+        return lambda hm, seg: self.actions.object_value(hm, net_hm, seg)
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
         """Execute through the Env and keep the step's full account (maps included) in the trace."""
