@@ -162,3 +162,21 @@ def test_next_object_from_images_alone(generators):
                           object_value=lambda hm, seg: float(seg.mask.sum()))
     largest = max(by_size.current_segments, key=lambda s: s.mask.sum())
     assert by_size.chosen == largest.index and by_size.current_graph.number_of_edges() == 0
+
+
+def test_the_unsequenced_agent_ranks_the_objects_by_its_action_selectors_values(generators):
+    from tamp_rearr.config import scenario_from_dict
+    from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+
+    def agent(graph):
+        sc = scenario_from_dict({"name": "t", "policy": "agent", "sequencing": {"scene_graph": graph}})
+        return SelectiveRearrangementAgent(sc, placer=object(), similarity=lambda a, b: 0.0)
+
+    ep = generators("table2_3to7_selective").generate(11)
+    assert agent("accessibility")._object_value(ep.initial) is None  # Algorithm 2 needs none
+    unsequenced = agent("unsequenced")
+    decision = next_object(ep.initial, ep.goal, unsequenced.grid, OracleSegmenter(), "unsequenced",
+                           object_value=unsequenced._object_value(ep.initial))
+    assert set(decision.scores) == {s.index for s in decision.current_segments} - decision.at_goal
+    assert set(decision.scores.values()) <= {0.0, 0.5, 1.0}  # the heuristic's grasp ratings
+    assert decision.scores[decision.chosen] == max(decision.scores.values())
