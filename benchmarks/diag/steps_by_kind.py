@@ -1,17 +1,23 @@
 """Where the steps of a Table 3 benchmark's completed episodes go, graph by graph, over the
-episodes completed under every graph (paired): python steps_by_kind.py BENCH_DIR [OBJECTS]
-(BENCH_DIR as written by `tamp-rearr bench --tables table3`; OBJECTS 10 or 20, default 20)."""
+episodes completed under every graph (paired):
+python steps_by_kind.py BENCH_DIR [OBJECTS] [GRAPH=BENCH_DIR ...]
+(BENCH_DIR as written by `tamp-rearr bench --tables table3`; OBJECTS 10 or 20, default 20;
+each GRAPH=BENCH_DIR adds that graph's cell from another benchmark folder, e.g.
+unsequenced=docs/bench/table3_20_at_835c076, to pair cells run at different commits)."""
 import collections
 import gzip
 import json
 import sys
 from pathlib import Path
 
-GRAPHS = ("none", "position", "accessibility")
-bench, objects = Path(sys.argv[1]), sys.argv[2] if len(sys.argv) > 2 else "20"
+bench = Path(sys.argv[1])
+objects = next((a for a in sys.argv[2:] if "=" not in a), "20")
+cells = {g: bench for g in ("none", "position", "accessibility")}
+cells.update({g: Path(d) for g, d in (a.split("=", 1) for a in sys.argv[2:] if "=" in a)})
+GRAPHS = tuple(cells)
 results = {}
-for g in GRAPHS:
-    for f in sorted(bench.glob(f"table3_{objects}objects_{g}_agent/seed_*/episode_*/result.json")):
+for g, folder in cells.items():
+    for f in sorted(folder.glob(f"table3_{objects}objects_{g}_agent/seed_*/episode_*/result.json")):
         d = json.loads(f.read_text())
         results.setdefault((f.parent.parent.name, d["index"]), {})[g] = (f.parent, d)
 paired = sorted(k for k, v in results.items() if len(v) == len(GRAPHS) and all(d["completed"] for _, d in v.values()))
