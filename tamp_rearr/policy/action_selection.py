@@ -144,18 +144,24 @@ class QMapActions:
             self._cache = (net_hm, q_maps(self.net, heightmap_channels(net_hm.color, net_hm.height)))
         return self._cache[1]
 
-    def object_value(self, hm, net_hm, seg) -> float:
+    def _object_cells(self, hm, net_hm, seg):
+        """The object's cells on the net's grid, the cells a push may start from to serve it
+        (free, within PUSH_NEAR_OBJECT of it) and the occupied cells."""
         from scipy.ndimage import binary_dilation
 
         from tamp_rearr.policy.qnet import action_masks
 
-        push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
         mask = downsample_mask(seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
         push_ok, occupied = action_masks(net_hm.height, res)
+        push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res)))) if mask.any() else mask
+        return mask, push_ok, occupied
+
+    def object_value(self, hm, net_hm, seg) -> float:
+        push_q, grasp_q = self.maps(net_hm)
+        mask, push_ok, occupied = self._object_cells(hm, net_hm, seg)
         if not mask.any():
             return float("-inf")
-        push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res))))
         grasps, pushes = grasp_q[:, mask & occupied], push_q[:, push_ok]
         return float(max(grasps.max() if grasps.size else -np.inf, pushes.max() if pushes.size else -np.inf))
 
@@ -165,14 +171,12 @@ class QMapActions:
         would reach one, nor a neighbour taller than TOPPLE_HEIGHT."""
         from scipy.ndimage import binary_dilation
 
-        from tamp_rearr.policy.qnet import (action_masks, grasps_with_fingers_on_map, push_angles, pushes_kept_inside,
-                                            pushes_reaching, rotations_carrying_into)
+        from tamp_rearr.policy.qnet import (grasps_with_fingers_on_map, push_angles, pushes_kept_inside, pushes_reaching,
+                                            rotations_carrying_into)
 
         push_q, grasp_q = self.maps(net_hm)
         res = self.net_grid.resolution
-        mask = downsample_mask(seg.mask, round(res / hm.grid.resolution), self.net_grid.shape)
-        push_ok, occupied = action_masks(net_hm.height, res)
-        push_ok &= binary_dilation(mask, iterations=max(1, int(round(PUSH_NEAR_OBJECT / res)))) if mask.any() else mask
+        mask, push_ok, occupied = self._object_cells(hm, net_hm, seg)
         if self._fingers_on_map is None:
             self._fingers_on_map = grasps_with_fingers_on_map(mask.shape, res, FINGER_MIDDLE)
         grasp_ok = (mask & occupied)[None] & self._fingers_on_map

@@ -237,6 +237,7 @@ class SelectiveRearrangementAgent:
         self.net_grid = coarse_grid(self.grid)
         self.segmenter = make_segmenter(scenario.perception.segmentation)
         self._nxt = None  # the latest look (NextObject): its segments, matching and sequencing
+        self._net_hm = None  # (observation, its 4 mm heightmap): `_net_heightmap`
         self._segment_cells_of, self._segment_cells_cache = None, {}  # (`_segment_cells`)
         self._keys_of, self._keys_cache = None, {}  # the latest look's object keys (`_keyed_segments`)
         self.graph_kind = scenario.sequencing.scene_graph
@@ -344,8 +345,16 @@ class SelectiveRearrangementAgent:
         action on an object in this observation (None for the graphs, which do not use it)."""
         if self.graph_kind != UNSEQUENCED:
             return None
-        net_hm = make_heightmap(obs, self.net_grid)
+        net_hm = self._net_heightmap(obs)
         return lambda hm, seg: self.actions.object_value(hm, net_hm, seg)
+
+    def _net_heightmap(self, obs):
+        """The 4 mm heightmap of `obs`, made once per observation: the ranking without
+        sequencing and the decision on the chosen object read the same one, and the Q-map
+        selector caches its maps by it (`QMapActions.maps`)."""
+        if self._net_hm is None or self._net_hm[0] is not obs:
+            self._net_hm = (obs, make_heightmap(obs, self.net_grid))
+        return self._net_hm[1]
 
     def _execute(self, env, action: Action, decision: dict, place: PlaceDecision | None = None, qmaps=None):
         """Execute through the Env and keep the step's full account (maps included) in the trace."""
@@ -442,7 +451,7 @@ class SelectiveRearrangementAgent:
             base["waiting"] = sorted(int(i) for i in waiting)
         if room_for is not None:
             base = {**base, "room_for": room_for, "why": MAKE_ROOM_WHY[room_why]}
-        net_hm = make_heightmap(obs, self.net_grid)
+        net_hm = self._net_heightmap(obs)
         keep_out = _push_keep_out(nxt)
         memory.attempts[key] = memory.attempts.get(key, 0) + 1
         force = _grasp_only(seg, nxt)
