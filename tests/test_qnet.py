@@ -412,6 +412,36 @@ def test_no_q_map_push_carries_its_object_into_a_standing_neighbour_beside_the_f
     assert why["q"]["rotation"] == north, why
 
 
+def test_an_object_is_rated_by_the_best_q_of_a_grasp_on_it_or_a_push_beside_it():
+    # The no-sequencing baseline (graphs/sequencing.rank_by_action_value) takes next the object
+    # the Q-maps rate highest; a Q on bare table, or a push too far off to move the object,
+    # must not lift an object's rating.
+    from types import SimpleNamespace
+
+    from tamp_rearr.policy.action_selection import QMapActions
+
+    fine = HeightmapGrid((0.25, 0.70), (-0.30, 0.30), 0.002)
+    gx, gy = fine.to_world(*np.indices(fine.shape))
+    a = (np.abs(gx - 0.40) <= 0.02) & (np.abs(gy + 0.15) <= 0.02)
+    b = (np.abs(gx - 0.55) <= 0.02) & (np.abs(gy - 0.15) <= 0.02)
+    fine_hm, net_hm = _flat_topped((a, 0.05), (b, 0.05))
+    h, w = GRID.shape
+    push = np.full((NUM_ROTATIONS, h, w), -1.0, np.float32)
+    grasp = np.full_like(push, -1.0)
+    grasp[(3, *GRID.to_cell(0.40, -0.15))] = 0.6  # a grasp of a
+    grasp[(5, *GRID.to_cell(0.47, 0.0))] = 9.0  # a "grasp" of the bare table between them
+    push[(0, *GRID.to_cell(0.55, 0.10))] = 0.8  # a push from 3 cm beside b
+    push[(1, *GRID.to_cell(0.40, 0.0))] = 7.0  # 13 cm from a's edge, 15 cm from b's
+    selector = QMapActions(_FixedMaps(push, grasp), GRID)
+
+    def value(mask):
+        return selector.object_value(fine_hm, net_hm, SimpleNamespace(mask=mask))
+
+    assert value(a) == pytest.approx(0.6)
+    assert value(b) == pytest.approx(0.8)
+    assert value(np.zeros_like(a)) == -np.inf  # nothing seen of it: rated below every object
+
+
 def _two_push_scene(neighbour: bool = False, plate: bool = False):
     """A 4 cm box at (0.45, 0); its best Q-map push along +x from 5 cm behind it, the next along
     -y from 4 cm beside it; with `neighbour`, an 8 cm tall block 10 cm to the side of the +x
