@@ -129,6 +129,36 @@ def test_a_buffered_object_whose_goal_stays_blocked_is_not_carried_from_buffer_t
     assert f"({agent_module.MAX_ATTEMPTS_PER_OBJECT} attempts)" in agent.stop_reason, agent.stop_reason
 
 
+class LongTargetScene(ScriptedScene):
+    """The target a 20 cm bar; its goal spot's occupant lies under the bar's far end only."""
+
+    def __init__(self, grid, **kwargs):
+        super().__init__(grid, **kwargs)
+        mask = np.zeros(grid.shape, bool)
+        (r0, c0), (r1, c1) = grid.to_cell(0.30, -0.16), grid.to_cell(0.50, -0.14)
+        mask[min(r0, r1):max(r0, r1) + 1, min(c0, c1):max(c0, c1) + 1] = True
+        self.target = replace(self.target, mask=mask, area=int(mask.sum()), world_xy=(0.40, -0.15))
+        self.occupant = _segment(grid, 1, 0.51, 0.10, (40.0, 40.0, 200.0))
+
+
+class GraspOffMiddle(GraspThenPush):
+    """Grasps 4 cm along -x of the segment's centre."""
+
+    def decide(self, hm, net_hm, seg, history, force=None, protected=None):
+        p, why = super().decide(hm, net_hm, seg, history, force, protected)
+        return replace(p, x=p.x - 0.04), why
+
+
+def test_the_occupant_of_a_goal_spot_is_what_lies_under_the_held_objects_footprint_there(monkeypatch):
+    # A bar held 4 cm off its middle, its goal spot (the TCP at (0.40, 0.10)) taken under its far
+    # end, 11 cm from the TCP: the occupant is cleared first. Looked for about the TCP alone, it
+    # went unfound (as an orange on a rim-held bowl's goal spot did: Table 3, 20 objects, no
+    # sequencing, episode 4 at 835c076), and the bar was carried to a buffer.
+    agent, scene = agent_in(monkeypatch, LongTargetScene, GraspOffMiddle(), "BUFFER", place_xy=(0.40, 0.10), budget=6)
+    agent.run(scene)
+    assert scene.log[0][:2] == ("GRASP", "occupant"), scene.log
+
+
 def test_an_agent_given_the_memory_logged_with_a_step_goes_on_from_there_as_the_first_one_did(monkeypatch):
     # `tamp-rearr from-step` hands the agent the memory each step of the log carries: with it,
     # the agent knows the target sits in a buffer and what it already spent on the occupant.

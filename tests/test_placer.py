@@ -180,3 +180,52 @@ def test_training_from_generated_episodes_writes_loadable_weights_and_a_model_ca
     assert json.loads((tmp_path / "placer.json").read_text())["command"].startswith("tamp-rearr train placer")
     placer = load_placer(tmp_path / "placer.pt")
     assert 0.0 <= placer.threshold <= 1.0
+
+
+class _MatchAt(torch.nn.Module):
+    """Stands in for PlacerNet: the goal matches at one rotation and 8 mm cell only."""
+
+    def __init__(self, rotation, row, col):
+        super().__init__()
+        self.at = (rotation, row, col)
+
+    def forward(self, crop, goal):
+        logits = torch.full((1, NUM_ROTATIONS, goal.shape[2] // 2, goal.shape[3] // 2), -10.0)
+        logits[(0, *self.at)] = 10.0
+        return logits
+
+
+def test_a_goal_spot_taken_on_the_far_side_of_an_object_held_off_its_middle_is_a_swap():
+    # A bowl held by its rim reaches 16 cm from the grasp point; the placer's occupancy check
+    # cut its footprint at the template's 9.6 cm, called its goal free with an orange on the far
+    # side, and the motion planner refused its placements there 40 times (Table 3, 20 objects,
+    # no sequencing, episode 4 at 835c076).
+    from types import SimpleNamespace
+
+    from tamp_rearr.config import scenario_from_dict
+    from tamp_rearr.perception.heightmap import Heightmap
+    from tamp_rearr.policy.agent import SelectiveRearrangementAgent
+    from tamp_rearr.policy.nets import downsample_mask
+    from tamp_rearr.policy.placer import OCCUPIED_FRACTION, Placer
+
+    sc = scenario_from_dict({"name": "t", "policy": "agent"})
+    agent = SelectiveRearrangementAgent(sc, placer=object(), similarity=lambda a, b: 0.0)
+    grid, net_grid = agent.grid, agent.net_grid
+    gx, gy = grid.to_world(*np.indices(grid.shape))
+    grasp = SimpleNamespace(x=0.40, y=0.15)  # on the rim, the bowl's middle 8 cm along +x
+    bowl = np.hypot(gx - 0.48, gy - 0.15) <= 0.08
+    goal_spot = np.hypot(gx - 0.48, gy + 0.12) <= 0.08  # the same, 27 cm along -y, unturned
+    orange = np.hypot(gx - 0.528, gy + 0.12) <= 0.036  # on the goal spot, 4.8 cm past its middle
+
+    def net_heightmap(cells):
+        coarse = np.where(downsample_mask(cells, 2, net_grid.shape), 0.05, 0.0).astype(np.float32)
+        return Heightmap(net_grid, np.zeros((*net_grid.shape, 3), np.uint8), coarse, np.zeros(net_grid.shape, np.int32))
+
+    agent._goal_input = np.zeros((4, *net_grid.shape), np.float32)
+    seg = SimpleNamespace(index=0, mask=bowl, world_xy=(0.48, 0.15))
+    row, col = net_grid.to_cell(grasp.x, -0.12)
+    agent.placer = Placer(_MatchAt(0, int(row) // 2, int(col) // 2))  # the TCP's place for the goal
+    for scene, expected in ((bowl, "PLACE"), (bowl | orange, "BUFFER")):
+        decision = agent._place_decision(net_heightmap(scene), seg, grasp, SimpleNamespace(mask=goal_spot), True)
+        assert decision.kind == expected, decision.summary()
+    assert decision.occupied_fraction > OCCUPIED_FRACTION

@@ -53,7 +53,7 @@ from tamp_rearr.policy.heuristic_actions import (CLOSED_JAW_HALF_WIDTH, FINGER_F
                                                  HAND_ABOVE_TCP, HAND_HALF_LENGTH, HAND_HALF_WIDTH, _rectangle_points,
                                                  topples_when_pushed_into)
 from tamp_rearr.policy.nets import coarse_grid, downsample_mask, heightmap_channels
-from tamp_rearr.policy.placer import CROP_STORE, PlaceDecision, crop_around, load_placer
+from tamp_rearr.policy.placer import CROP_STORE, FOOTPRINT_STORE, PlaceDecision, crop_around, load_placer
 from tamp_rearr.sim.env import Action
 from tamp_rearr.sim.footprint import place as place_footprint
 
@@ -131,6 +131,9 @@ GOAL_HAND_ROOM = 0.03  # m between a buffered object and the goal image's object
 # counted tall, likewise, and was left 11 cm off its own goal (16-20 selective episode 0 at
 # 7520f07; read from the step log, not replayed).
 MAKE_ROOM_AFTER_ROUNDS = 2
+# m about the held object's footprint at a matched goal spot where its occupant is looked for:
+# the 2.4 cm margin that the 8 cm square about the TCP, which it replaces, left a 3 cm object.
+OCCUPANT_MARGIN = 0.024
 HAND_BODY_ABOVE_TCP = 0.05  # m
 MAKE_ROOM_REACH = 0.07  # m
 ROOM_REACH = 0.02  # m
@@ -500,7 +503,7 @@ class SelectiveRearrangementAgent:
                 # Placed on something here before, and taken up again (PLACED_OVER_FRACTION).
                 place = replace(place, kind="BUFFER", placed_over_before=True)
             if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
-                    self._occupant(place, segments, s) in nxt.at_goal:
+                    self._occupant(place, segments, s, g) in nxt.at_goal:
                 # What covers the matched spot is a goal object at its own goal: the goal image
                 # puts the two side by side and the placer's footprint met the neighbour's edge.
                 # Cleared as an occupant, it is only put back where it was: one was picked up
@@ -513,7 +516,7 @@ class SelectiveRearrangementAgent:
 
         grasp, seg_index = action, index
         place = place_for(index, seg, grasp)
-        occupant = self._occupant(place, segments, seg) if place.kind == "BUFFER" and room_for is None else None
+        occupant = self._occupant(place, segments, seg, grasp) if place.kind == "BUFFER" and room_for is None else None
         okey = None if occupant is None else keys[occupant]
         keep_off = None  # cells a buffer spot keeps clear of (the goal spot an occupant is cleared from)
         if place.kind == "BUFFER":
@@ -806,15 +809,17 @@ class SelectiveRearrangementAgent:
         channels = heightmap_channels(net_hm.color, net_hm.height)
         stack = np.concatenate([channels, mask[None].astype(np.float32)], axis=0)
         crop = crop_around(stack, int(row), int(col), CROP_STORE)
+        footprint = crop_around(mask[None].astype(np.float32), int(row), int(col), FOOTPRINT_STORE)[0]
         occupied = self._taken_cells(net_hm, seg, _dilate(mask, 2))
         if not self.classify_by_matching:
-            return self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
+            return self.placer.decide(crop, self._goal_input, occupied, self.net_grid, footprint=footprint)
         if not in_goal or goal_segment is None:
-            decision = self.placer.decide(crop, self._goal_input, occupied, self.net_grid)
+            decision = self.placer.decide(crop, self._goal_input, occupied, self.net_grid, footprint=footprint)
             decision.kind = "BIN"  # the goal matching found no goal object for it
             return decision
         region = _dilate(downsample_mask(goal_segment.mask, 2, self.net_grid.shape), 4)
-        return self.placer.decide(crop, self._goal_input, occupied, self.net_grid, goal_region=region)
+        return self.placer.decide(crop, self._goal_input, occupied, self.net_grid, goal_region=region,
+                                  footprint=footprint)
 
     def _taken_cells(self, net_hm, seg, own) -> np.ndarray:
         """Cells (of the 4 mm grid) that something other than `seg` stands on now: higher than
@@ -839,19 +844,24 @@ class SelectiveRearrangementAgent:
                                          for s in self._nxt.current_segments}
         return self._segment_cells_cache
 
-    def _occupant(self, place: PlaceDecision, segments: dict, held_seg) -> int | None:
-        """The segment covering most of the 8 cm square around the matched goal spot (other
-        than the object itself): what must go before the object can."""
-        row, col = self.grid.to_cell(place.x, place.y)
-        radius = int(0.04 / self.grid.resolution)
-        h, w = self.grid.shape
-        window = (slice(max(row - radius, 0), min(row + radius + 1, h)),
-                  slice(max(col - radius, 0), min(col + radius + 1, w)))
+    def _occupant(self, place: PlaceDecision, segments: dict, held_seg, grasp) -> int | None:
+        """The segment covering most of the held object's footprint placed at the matched goal
+        spot, or within OCCUPANT_MARGIN of it (other than the object itself): what must go
+        before the object can. (Looked for
+        in an 8 cm square about the TCP's place, the orange on a rim-held bowl's goal spot, 14
+        cm from the rim, was not found; Table 3, 20 objects, no sequencing, episode 4 at
+        835c076.)"""
+        from scipy.ndimage import distance_transform_edt
+
+        footprint = np.zeros(self.grid.shape, bool)
+        footprint[self._placed_cells(held_seg, grasp, place.x, place.y, place.rotation)] = True
+        # With a margin: the placer's 8 mm footprint meets a neighbour's edge that the outline misses.
+        near = distance_transform_edt(~footprint) * self.grid.resolution <= OCCUPANT_MARGIN
         best, best_overlap = None, 0
         for i, s in segments.items():
             if s is held_seg:
                 continue
-            overlap = int(s.mask[window].sum())
+            overlap = int(s.mask[near].sum())
             if overlap > best_overlap:
                 best, best_overlap = i, overlap
         return best
@@ -994,15 +1004,20 @@ class SelectiveRearrangementAgent:
         would cover placed with the TCP at (x, y), turned by `turn` about the grasp point."""
         if not goal_spots:
             return {}
+        r, k = self._placed_cells(seg, grasp, x, y, turn)
+        cell_area = self.grid.resolution ** 2
+        return {g: float(spot[r, k].sum()) * cell_area for g, spot in goal_spots.items() if spot[r, k].any()}
+
+    def _placed_cells(self, seg, grasp, x, y, turn) -> tuple[np.ndarray, np.ndarray]:
+        """The heightmap cells (rows, columns) that the object's seen footprint would cover
+        placed with the TCP at (x, y), turned by `turn` about the grasp point."""
         rows, cols = np.nonzero(seg.mask)
         px, py = self.grid.to_world(rows, cols)
         c, s = np.cos(turn), np.sin(turn)
         dx, dy = px - grasp.x, py - grasp.y
         r, k = self.grid.to_cell(x + c * dx - s * dy, y + s * dx + c * dy)
         inside = self.grid.inside(r, k)
-        r, k = r[inside], k[inside]
-        cell_area = self.grid.resolution ** 2
-        return {g: float(spot[r, k].sum()) * cell_area for g, spot in goal_spots.items() if spot[r, k].any()}
+        return r[inside], k[inside]
 
     @staticmethod
     def _risky_refinement(grasp, seg, key, nxt, memory) -> bool:

@@ -21,7 +21,10 @@ clutter the match is of that object and not of the others under the crop.
 Occupancy (the paper's depth term): the rotated object mask correlated with the current
 occupancy (every other object on the table now) gives the fraction of the object's footprint
 that would land on something; it is subtracted from the similarity, and `PlaceDecision` says
-when the best match itself is occupied (a swap: the agent buffers the object). If no cell
+when the best match itself is occupied (a swap: the agent buffers the object). The footprint
+is the object's whole mask (`footprint`, `FOOTPRINT_STORE` cells about the grasp cell), not
+the template's 19.2 cm: an object held far off its middle (a bowl by its rim) reaches past
+it, and what stood on its far side went unseen. If no cell
 and rotation reaches `threshold` (calibrated on validation data, stored in the model card
 and the weights file), the decision is BIN.
 """
@@ -45,6 +48,13 @@ FEATURE_STRIDE = 2  # 4 mm input cells per feature cell
 OCCUPANCY_WEIGHT = 1.0  # similarity lost per unit of footprint fraction landing on objects
 OCCUPIED_FRACTION = 0.15  # the best match counts as occupied above this footprint fraction
 DEFAULT_THRESHOLD = 0.5
+# Cells of 4 mm (44.8 cm) of the held object's mask kept about the grasp cell for the occupancy
+# check: the longest objects held at one end reach some 20 cm from the grasp point. A bowl held
+# by its rim reaches 16 cm, past the template's 9.6 cm; cut there, its footprint missed an
+# orange on the far side of its goal spot, which the placer called free, and the motion planner
+# refused each of its 40 placements there (Table 3, 20 objects, no sequencing, episode 4 at
+# 835c076).
+FOOTPRINT_STORE = 112
 
 
 def rotation_angles(n: int = NUM_ROTATIONS) -> np.ndarray:
@@ -231,19 +241,22 @@ class Placer:
         self.threshold = float(threshold)
 
     def decide(self, crop: np.ndarray, goal: np.ndarray, occupancy: np.ndarray, net_grid,
-               goal_region: np.ndarray | None = None) -> PlaceDecision:
+               goal_region: np.ndarray | None = None, footprint: np.ndarray | None = None) -> PlaceDecision:
         """crop: (5, CROP_STORE, CROP_STORE) template input around the grasp cell (channels of
         `nets.heightmap_channels` plus the object's mask); goal: (4, H, W) goal input;
         occupancy: (H, W) bool, cells occupied now by anything but the held object;
         net_grid: the 4 mm grid of these arrays. goal_region: (H, W) bool, where in the goal
         the object is known to be (its matched goal segment): the search stays inside it and
-        the BIN threshold does not apply (the match already said "in the goal")."""
+        the BIN threshold does not apply (the match already said "in the goal").
+        footprint: (S, S) the object's mask about the grasp cell (at S // 2; `crop_around`,
+        FOOTPRINT_STORE cells), for the occupancy; without it, the crop's mask channel."""
         with torch.no_grad():
             logits = self.net(torch.from_numpy(crop[None]).float(), torch.from_numpy(goal[None]).float())[0]
             prob = torch.sigmoid(logits)
-            mask = torch.from_numpy(crop[4:5][None]).float()
+            held = crop[4] if footprint is None else footprint
+            mask = torch.from_numpy(np.ascontiguousarray(held, dtype=np.float32))[None, None]
             masks = rotate_crops(mask.repeat(NUM_ROTATIONS, 1, 1, 1),
-                                 torch.tensor(rotation_angles(), dtype=torch.float32))[:, 0]
+                                 torch.tensor(rotation_angles(), dtype=torch.float32), out_size=footprint_side(held))[:, 0]
             masks = F.avg_pool2d(masks[:, None], FEATURE_STRIDE)[:, 0]
             overlap = correlate_masks(masks, _on_feature_grid(occupancy, prob.shape[1:], F.avg_pool2d))
         region = None
@@ -270,6 +283,20 @@ class Placer:
         return PlaceDecision(kind=kind, x=float(x), y=float(y), rotation=float(rotation_angles()[r]),
                              similarity=best_sim, occupied_fraction=occupied, score_map=score.numpy(),
                              similarity_map=prob.numpy(), cell=(int(r), int(i), int(j)))
+
+
+def footprint_side(mask: np.ndarray) -> int:
+    """The side (cells) of the square about `mask`'s centre cell (S // 2 of its S) that holds
+    the mask turned any way: a multiple of 4 (so that its 8 mm pooling keeps the grasp cell at
+    the centre that `correlate_masks` aligns), CROP at least (the footprint of an object held
+    near its middle is the template's, as before), S at most."""
+    rows, cols = np.nonzero(mask > 0)
+    top = mask.shape[0] // 4 * 4
+    if not len(rows):
+        return min(CROP, top)
+    c = mask.shape[0] // 2
+    reach = float(np.hypot(rows - c, cols - c).max()) + 1.0
+    return int(min(max(int(np.ceil(2.0 * reach / 4.0)) * 4, CROP), top))
 
 
 def _on_feature_grid(cells: np.ndarray, shape, pool) -> torch.Tensor:
