@@ -503,9 +503,13 @@ def test_the_goal_matching_is_told_where_the_agent_placed_a_goal_object(monkeypa
     assert after_place == {0: tuple(int(v) for v in grid.to_cell(*scene.goal.world_xy))}
 
 
-def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_for_its_own(monkeypatch):
+@pytest.mark.parametrize("waits", ["deferred", "crowded_waits"])
+def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_for_its_own(monkeypatch, waits):
     # 3-7 objects, swap episode 2: a buffered cup whose goal spot was held by a target that was
     # itself waiting was picked up and put back in the same buffer spot three times in a row.
+    # Table 3, 20 objects, no sequencing, episode 9 at 835c076: the same, five times, with the
+    # occupant set aside from its own crowded goal and waiting for a change there; the buffered
+    # object's attempts ran out and it was given up.
     from tamp_rearr.policy.agent import AgentMemory
 
     agent, scene = scripted_agent(monkeypatch, "BUFFER")
@@ -513,7 +517,7 @@ def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_f
     memory = AgentMemory()
     occupant_key = agent._key(scene.occupant, None)
     memory.buffered.add("goal:0")
-    memory.deferred.add(occupant_key)
+    getattr(memory, waits).add(occupant_key)
     assert agent._act(scene, "current image", scene.next_object(), memory) is None
     assert scene.log == []  # neither grasped nor pushed
     assert "goal:0" in memory.deferred  # it waits too, until some action changes the scene

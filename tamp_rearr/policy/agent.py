@@ -521,16 +521,19 @@ class SelectiveRearrangementAgent:
         keep_off = None  # cells a buffer spot keeps clear of (the goal spot an occupant is cleared from)
         if place.kind == "BUFFER":
             base = {**base, "occupant": None if occupant is None else int(occupant), "occupant_key": okey}
+        occupant_waits = okey is not None and (okey in memory.deferred or self._crowded_waits(okey, memory))
         if place.kind == "BUFFER" and room_for is None and key in memory.buffered and (
-                okey is None or memory.attempts.get(okey, 0) >= MAX_ATTEMPTS_PER_OBJECT or okey in memory.deferred):
+                okey is None or memory.attempts.get(okey, 0) >= MAX_ATTEMPTS_PER_OBJECT or occupant_waits):
             # Already in a buffer, and its goal spot is held by something grasps could not move
             # (or by nothing the segmentation sees): push the occupant off the spot, a couple
             # of times at most, else leave this object where it is until the scene changes. An
             # occupant that itself waits for its own goal spot is left alone, and so is this
             # object: picked up again, it went back to the same buffer spot three times in a
-            # row (3-7 objects, swap episode 2).
+            # row (3-7 objects, swap episode 2). So is one that waits for a change at its own
+            # crowded goal (`_crowded_waits`): five times running, until the buffered object's
+            # attempts were spent (Table 3, 20 objects, no sequencing, episode 9 at 835c076).
             memory.attempts[key] -= 1
-            if okey is not None and okey not in memory.deferred and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
+            if okey is not None and not occupant_waits and memory.history(okey).pushes < MAX_OCCUPANT_PUSHES:
                 push, why = self.actions.decide(nxt.heightmap, net_hm, segments[occupant], memory.history(okey),
                                                 force="PUSH", protected=keep_out)
                 if push is not None:
