@@ -198,6 +198,9 @@ class PlaceDecision:
     # Set where the agent counted a free-looking spot as occupied: the object's last placement
     # there lay partly on something and did not hold (agent.PLACED_OVER_FRACTION).
     placed_over_before: bool = False
+    # Set where the agent counted a spot partly on something as occupied because the object was
+    # set aside from it before, its placements there refused for a neighbour.
+    crowded_before: bool = False
 
     def summary(self) -> dict:
         out = {"kind": self.kind, "x": self.x, "y": self.y, "rotation": self.rotation,
@@ -211,6 +214,8 @@ class PlaceDecision:
             out["beside_home_object"] = True
         if self.placed_over_before:
             out["placed_over_before"] = True
+        if self.crowded_before:
+            out["crowded_before"] = True
         return out
 
 
