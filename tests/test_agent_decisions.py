@@ -523,16 +523,21 @@ def test_a_buffered_object_stays_put_while_the_occupant_of_its_goal_spot_waits_f
     assert "goal:0" in memory.deferred  # it waits too, until some action changes the scene
 
 
-@pytest.mark.parametrize("crowded_before", [False, True])
-def test_a_goal_spot_partly_on_something_where_placements_were_refused_before_is_cleared_first(monkeypatch,
-                                                                                              crowded_before):
+@pytest.mark.parametrize("crowded_before, occupant_there, first", [
+    (False, True, "target"), (True, True, "occupant"), (True, False, "target")],
+    ids=["first placement", "refused before", "refused before, no segment there"])
+def test_a_goal_spot_partly_on_something_where_placements_were_refused_before_is_cleared_first(
+        monkeypatch, crowded_before, occupant_there, first):
     # Table 3, 20 objects, no sequencing, episode 4 at 835c076: a rim-held bowl with 14 % of its
     # footprint on an orange at its goal (under the placer's 15 %) was refused there 40 times
-    # and put back each time; the orange was never cleared.
+    # and put back each time; the orange was never cleared. With no segment there to clear, the
+    # object is placed as before (buffered, it would wait for an occupant that is not there).
     from tamp_rearr.policy.agent import AgentMemory
     from tamp_rearr.policy.agent_memory import memory_to_json
 
-    agent, scene = scripted_agent(monkeypatch, "PLACE", budget=1)
+    agent, scene = scripted_agent(monkeypatch, "PLACE", budget=2)
+    if not occupant_there:
+        scene.occupant = _segment(agent.grid, 1, 0.30, 0.25, (40.0, 40.0, 200.0))
     monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
         "PLACE", *scene.goal.world_xy, 0.0, 0.9, 0.10, np.zeros(1), np.zeros(1)))
     memory = AgentMemory()
@@ -540,7 +545,9 @@ def test_a_goal_spot_partly_on_something_where_placements_were_refused_before_is
         memory.crowded_out["goal:0"] = (1, scene.goal.world_xy, 0)
     agent.resume_memory = memory_to_json(memory, sites=[], site_keys=[], scene_changes=0, moved={}, idle=0)
     agent.run(scene)
-    assert scene.log[0][:2] == ("GRASP", "occupant" if crowded_before else "target"), scene.log
+    assert scene.log[0][:2] == ("GRASP", first), scene.log
+    if first == "target":  # and then to its goal
+        assert (scene.log[1][0], scene.log[1][2]) == ("PLACE", "goal spot free: place it"), scene.log
 
 
 def test_the_agent_does_not_call_it_done_while_a_goal_object_is_nowhere_to_be_seen():

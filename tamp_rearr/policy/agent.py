@@ -503,12 +503,12 @@ class SelectiveRearrangementAgent:
                 # Placed on something here before, and taken up again (PLACED_OVER_FRACTION).
                 place = replace(place, kind="BUFFER", placed_over_before=True)
             if place.kind == "PLACE" and goal is not None and place.occupied_fraction > PLACED_OVER_FRACTION \
-                    and keys[i] in memory.crowded_out:
+                    and keys[i] in memory.crowded_out and self._occupant(place, segments, s, g) is not None:
                 # Set aside before, every placement here refused for a neighbour it would come down
-                # on or against: what covers part of the spot is the occupant, cleared first (unless
-                # it is at its own goal, below). A rim-held bowl with 14 % of its footprint on an
-                # orange was refused at its goal 40 times and put back each time, the orange
-                # never cleared (Table 3, 20 objects, no sequencing, episode 4 at 835c076).
+                # on or against: the segment that covers part of the spot is the occupant, cleared
+                # first (unless it is at its own goal, below). A rim-held bowl with 14 % of its
+                # footprint on an orange was refused at its goal 40 times and put back each time,
+                # the orange never cleared (Table 3, 20 objects, no sequencing, episode 4 at 835c076).
                 place = replace(place, kind="BUFFER", crowded_before=True)
             if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
                     self._occupant(place, segments, s, g) in nxt.at_goal:
