@@ -132,7 +132,7 @@ GOAL_HAND_ROOM = 0.03  # m between a buffered object and the goal image's object
 # 7520f07; read from the step log, not replayed).
 MAKE_ROOM_AFTER_ROUNDS = 2
 # m about the held object's footprint at a matched goal spot where its occupant is looked for:
-# the 2.4 cm margin that the 8 cm square about the TCP, which it replaces, left a 3 cm object.
+# the margin that the 8 cm square about the TCP (which it replaces) left around a 3.2 cm object.
 OCCUPANT_MARGIN = 0.024
 HAND_BODY_ABOVE_TCP = 0.05  # m
 MAKE_ROOM_REACH = 0.07  # m
@@ -858,10 +858,9 @@ class SelectiveRearrangementAgent:
     def _occupant(self, place: PlaceDecision, segments: dict, held_seg, grasp) -> int | None:
         """The segment covering most of the held object's footprint placed at the matched goal
         spot, or within OCCUPANT_MARGIN of it (other than the object itself): what must go
-        before the object can. (Looked for
-        in an 8 cm square about the TCP's place, the orange on a rim-held bowl's goal spot, 14
-        cm from the rim, was not found; Table 3, 20 objects, no sequencing, episode 4 at
-        835c076.)"""
+        before the object can. (Looked for in an 8 cm square about the TCP's place, the orange
+        on a rim-held bowl's goal spot, 14 cm from the rim, was not found; Table 3, 20 objects,
+        no sequencing, episode 4 at 835c076.)"""
         from scipy.ndimage import distance_transform_edt
 
         footprint = np.zeros(self.grid.shape, bool)
