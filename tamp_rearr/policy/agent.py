@@ -498,20 +498,23 @@ class SelectiveRearrangementAgent:
                 # robot left no placement there that could be planned; Table 3, 10 objects, no
                 # graph, episode 0 at 645f86e.)
                 return replace(place, kind="BUFFER")
-            if place.kind == "PLACE" and goal is not None and place.occupied_fraction > PLACED_OVER_FRACTION \
-                    and memory.goal_overlap.get(keys[i], 0.0) > PLACED_OVER_FRACTION:
+            occupant = None  # (found once: the footprint's search is a distance transform)
+            partly_on_something = place.kind == "PLACE" and goal is not None and \
+                place.occupied_fraction > PLACED_OVER_FRACTION
+            if partly_on_something and memory.goal_overlap.get(keys[i], 0.0) > PLACED_OVER_FRACTION:
                 # Placed on something here before, and taken up again (PLACED_OVER_FRACTION).
                 place = replace(place, kind="BUFFER", placed_over_before=True)
-            if place.kind == "PLACE" and goal is not None and place.occupied_fraction > PLACED_OVER_FRACTION \
-                    and keys[i] in memory.crowded_out and self._occupant(place, segments, s, g) is not None:
+            elif partly_on_something and keys[i] in memory.crowded_out:
                 # Set aside before, every placement here refused for a neighbour it would come down
                 # on or against: the segment that covers part of the spot is the occupant, cleared
                 # first (unless it is at its own goal, below). A rim-held bowl with 14 % of its
                 # footprint on an orange was refused at its goal 40 times and put back each time,
                 # the orange never cleared (Table 3, 20 objects, no sequencing, episode 4 at 835c076).
-                place = replace(place, kind="BUFFER", crowded_before=True)
+                occupant = self._occupant(place, segments, s, g)
+                if occupant is not None:
+                    place = replace(place, kind="BUFFER", crowded_before=True)
             if place.kind == "BUFFER" and goal_segments.get(goal) is not None and \
-                    self._occupant(place, segments, s, g) in nxt.at_goal:
+                    (occupant if occupant is not None else self._occupant(place, segments, s, g)) in nxt.at_goal:
                 # What covers the matched spot is a goal object at its own goal: the goal image
                 # puts the two side by side and the placer's footprint met the neighbour's edge.
                 # Cleared as an occupant, it is only put back where it was: one was picked up
