@@ -598,18 +598,23 @@ def test_pushes_are_told_which_objects_are_at_their_goal(monkeypatch):
     assert selector.protected and all(p is not None and np.array_equal(p, home.mask) for p in selector.protected)
 
 
-def test_only_placements_away_from_the_goal_may_move_aside_to_clear_a_neighbour():
+def test_placements_at_the_goal_may_move_aside_a_centimetre_and_others_further():
     # A bowl that slid in the jaw did not fit back where it was picked up (Table 3, 20 objects,
-    # accessibility episode 9 at 1baf4ae). Setting aside, putting back and setting down may move
-    # a little in the motion layer; a goal placement goes where the goal says.
-    from tamp_rearr.policy.agent import SET_ASIDE_SLACK
+    # accessibility episode 9 at 1baf4ae): setting aside, putting back and setting down may move
+    # up to 1.5 cm in the motion layer. A cup whose goal spot lay beside a plum's was refused
+    # there 24 times once the plum stood 0.3 cm off its goal (Table 3, 10 objects, unsequenced,
+    # episode 5 at 835c076): a goal placement may move too, but only so far that it stays well
+    # within the sequencing's at-goal tolerance.
+    from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE
+    from tamp_rearr.policy.agent import GOAL_PLACE_SLACK, SET_ASIDE_SLACK
 
     grasp = Proposal("GRASP", 0.5, 0.0, 0.03, 0.2, "minor axis")
     slack = {kind: SelectiveRearrangementAgent._concrete(kind, ("place", 0.4, 0.1, 0.2), grasp, 0.2)[0].slack
              for kind in ("PLACE", "PLACE_TURNED", "BUFFER", "RETURN", "SET_DOWN")}
-    assert slack == {"PLACE": 0.0, "PLACE_TURNED": 0.0, "BUFFER": SET_ASIDE_SLACK, "RETURN": SET_ASIDE_SLACK,
-                     "SET_DOWN": SET_ASIDE_SLACK}
-    assert 0.005 <= SET_ASIDE_SLACK <= 0.02
+    assert slack == {"PLACE": GOAL_PLACE_SLACK, "PLACE_TURNED": GOAL_PLACE_SLACK, "BUFFER": SET_ASIDE_SLACK,
+                     "RETURN": SET_ASIDE_SLACK, "SET_DOWN": SET_ASIDE_SLACK}
+    assert 0.003 <= GOAL_PLACE_SLACK <= AT_GOAL_TOLERANCE / 2
+    assert GOAL_PLACE_SLACK < SET_ASIDE_SLACK <= 0.02
 
 
 def test_pushes_keep_out_of_a_neighbour_standing_tall_for_its_width(monkeypatch):

@@ -11,6 +11,7 @@ from tamp_rearr.motion.ik import solve_top_down_ik
 from tamp_rearr.motion.planner import path_clearance, plan_transfer, timed_line
 from tamp_rearr.motion.planning_scene import build_planning_scene
 from tamp_rearr.motion.primitives import PandaPrimitives
+from tamp_rearr.policy.agent import GOAL_PLACE_SLACK, SET_ASIDE_SLACK
 from tamp_rearr.policy.oracle import _tcp_from_in_hand, grasp_candidates
 from tamp_rearr.sim.footprint import long_axis
 from tamp_rearr.sim.metrics import in_bin, yaw_error
@@ -260,27 +261,68 @@ def test_a_place_beside_a_standing_neighbour_fails_to_plan_instead_of_dropping_t
     assert world.tilt("sugar_box") < 0.05
 
 
-def test_a_placement_given_slack_moves_aside_to_clear_a_neighbour_the_exact_spot_would_touch(cell):
+def test_a_carry_is_planned_with_the_fingers_where_they_stand_around_the_held_object(cell, monkeypatch):
+    # Table 3, 10 objects, unsequenced, episode 0 at 835c076: a carry planned with the fingers
+    # closed (as commanded) swept a finger, really 2.7 cm out on the lemon's side, into a
+    # standing mustard bottle, which fell onto a goal spot. Every transfer with something in
+    # the jaw (to the place, back to the observation pose, to the bin) plans with the fingers
+    # at the held object's width; an empty hand plans with the fingers as commanded.
+    from tamp_rearr.motion import primitives
+
+    world, models, robot = cell
+    planned = []
+    real_plan = primitives.plan_transfer
+
+    def recording(scene, q0, q1, fingers, *args, **kwargs):
+        planned.append((robot.held, float(fingers), world.finger_width() / 2))
+        return real_plan(scene, q0, q1, fingers, *args, **kwargs)
+
+    monkeypatch.setattr(primitives, "plan_transfer", recording)
+    reset(world, robot, {"foam_brick": PlanarPose(0.45, -0.10, 0.0, 0.0)})
+    assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+    X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
+    x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.12, 0.0, 0.0), X_TO)
+    held_from = len(planned)
+    out = robot.place(x, y, yaw)
+    assert out.executed, out.reason
+    brick = world.planar_pose("foam_brick")
+    assert np.hypot(brick.x - 0.50, brick.y - 0.12) < 0.01
+    assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
+    assert robot.discard().executed and in_bin(world.centre_pose("foam_brick"), WORLD)
+    carrying = [p for p in planned if p[0] == "foam_brick"]
+    assert len(carrying) >= 2 and len(planned) > len(carrying)  # carries, and empty-handed moves
+    for _, fingers, standing in carrying:
+        assert standing > 0.02 and fingers == pytest.approx(standing, abs=1e-6)  # the brick is 5 cm wide
+    assert all(fingers > 0.035 for held, fingers, _ in planned[held_from:] if held is None)  # opened
+
+
+@pytest.mark.parametrize("beyond_face, slacks", [
+    (0.0015, ((0.0, False), (GOAL_PLACE_SLACK, True), (SET_ASIDE_SLACK, True))),
+    (-0.0075, ((GOAL_PLACE_SLACK, False), (SET_ASIDE_SLACK, True))),
+], ids=["short_of_the_clearance", "into_the_held_object"])
+def test_a_placement_given_slack_moves_aside_to_clear_a_neighbour_the_exact_spot_would_touch(cell, beyond_face, slacks):
     # Table 3, 20 objects, accessibility graph, episode 9 at 1baf4ae: a bowl that slid in the
     # jaw as it was lifted came 4.7 mm into a pudding box when put back where it was picked up,
     # so putting it back was refused, and it went to the bin. Set aside or put back, a
-    # placement may move sideways until the held object keeps its clearance; at its goal, not.
+    # placement may move sideways until the held object keeps its clearance (1.5 cm at most);
+    # at its goal, 1 cm at most (a plum 0.3 cm off its own goal beside a cup's: Table 3, 10
+    # objects, unsequenced, episode 5 at 835c076).
     world, models, robot = cell
-    can = PlanarPose(0.5375 + 0.033 + 0.0015, 0.10, 0.0, 0.0)  # 1.5 mm beyond the brick's face
-    for slack, placed in ((0.0, False), (0.015, True)):
+    can = PlanarPose(0.5375 + 0.033 + beyond_face, 0.10, 0.0, 0.0)  # the can's side this far beyond the brick's
+    for slack, placed in slacks:
         reset(world, robot, {"foam_brick": PlanarPose(0.40, -0.15, 0.0, 0.0), "tomato_soup_can": can})
         assert grasp_object(robot, models, world, "foam_brick").held == "foam_brick"
         X_TO = world.tcp_pose().inverse() @ world.pose("foam_brick")
         x, y, yaw = _tcp_from_in_hand(PlanarPose(0.50, 0.10, 0.0, 0.0), X_TO)
         out = robot.place(x, y, yaw, slack=slack)
-        assert out.executed == placed, out.reason
+        assert out.executed == placed, (slack, out.reason)
         world.advance(0.3)
         after = world.planar_pose("tomato_soup_can")
         assert np.hypot(after.x - can.x, after.y - can.y) < 0.003 and world.tilt("tomato_soup_can") < 0.05
         if placed:
             brick = world.planar_pose("foam_brick")
             assert "aside, clear of a neighbour" in out.reason
-            assert 0.0015 < 0.50 - brick.x < 0.015 and abs(brick.y - 0.10) < 0.005  # moved away from the can
+            assert max(0.0015, -beyond_face) < 0.50 - brick.x < slack + 0.003 and abs(brick.y - 0.10) < 0.005
         else:
             assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
 

@@ -280,12 +280,20 @@ class PandaPrimitives:
 
     def _transfer(self, scene, q_goal, finger, outcome, yaw_goal=None) -> Plan:
         q0 = self.world.arm_positions()
-        plan = plan_transfer(scene, q0, q_goal, finger, self.cfg.min_distance, self.cfg.safe_height, yaw1=yaw_goal,
-                             fraction=self._speed_fraction())
+        plan = plan_transfer(scene, q0, q_goal, self._planned_fingers(finger), self.cfg.min_distance,
+                             self.cfg.safe_height, yaw1=yaw_goal, fraction=self._speed_fraction())
         outcome.plan_times.append(["trajopt", plan.solve_time])
         if plan.success:
             self._follow(plan.trajectory, finger, outcome)
         return plan
+
+    def _planned_fingers(self, finger: float) -> float:
+        """The finger joint value a motion is planned with when commanded `finger`: holding
+        something, where the fingers stand, on the held object's sides (the command keeps
+        squeezing, FINGERS_CLOSED). Planned closed, a carry with a lemon in the jaw swept a finger,
+        2.7 cm out from the TCP, into a standing mustard bottle's shoulder and toppled it onto a
+        goal spot (Table 3, 10 objects, graph unsequenced, episode 0 at 835c076)."""
+        return self.world.finger_width() / 2 if self.held is not None else finger
 
     def _speed_fraction(self) -> float:
         """Of the joints' limits, for a transfer: slower with something in the hand."""
@@ -345,16 +353,17 @@ class PandaPrimitives:
         # did the one after the lift to the safe height, from beside a bottle just placed:
         # Table 3, 10 objects, position graph, episode 0).
         q = self.world.arm_positions()
-        X = scene.tcp_pose(np.r_[q, finger, finger])
+        planned = self._planned_fingers(finger)
+        X = scene.tcp_pose(np.r_[q, planned, planned])
         p, yaw = X.translation(), tcp_yaw(X.rotation().matrix())
         best = (plan.details.get("close_call_clearance", -np.inf), [], plan.details.get("close_call"))
         for height in (self.cfg.safe_height, *OBSERVE_LIFTS):
             if height <= p[2] + 0.01:
                 continue
-            up = self._straight(scene, p, (p[0], p[1], height), yaw, q, finger, outcome)
+            up = self._straight(scene, p, (p[0], p[1], height), yaw, q, planned, outcome)
             if up is None:
                 break
-            lifted = plan_transfer(scene, up[-1], Q_OBSERVE, finger, self.cfg.min_distance, self.cfg.safe_height,
+            lifted = plan_transfer(scene, up[-1], Q_OBSERVE, planned, self.cfg.min_distance, self.cfg.safe_height,
                                    fraction=self._speed_fraction())
             outcome.plan_times.append(["trajopt", lifted.solve_time])
             if lifted.success:
@@ -369,7 +378,7 @@ class PandaPrimitives:
             self._follow(path, finger, outcome)
             return
         # Last resort: straight up to the safe height first, then a joint-space line.
-        up = self._straight(scene, p, (p[0], p[1], max(p[2], self.cfg.safe_height)), yaw, q, finger, outcome)
+        up = self._straight(scene, p, (p[0], p[1], max(p[2], self.cfg.safe_height)), yaw, q, planned, outcome)
         if up is not None:
             self._follow_waypoints(up, finger, outcome)
         self._line(Q_OBSERVE, finger, outcome)
@@ -682,6 +691,10 @@ class PandaPrimitives:
         moves it along the normal of the nearest contact by what that contact lacks. (x, y)
         itself where it is clear already, or where that does not clear it (a contact from
         above or below, a move beyond `slack`, one that cannot be reached)."""
+        # Each round aims a millimetre beyond the clearance, and a point that keeps half of that
+        # millimetre will do: the arm's pose does not follow the release point exactly (a brick
+        # moved 6.9 mm to clear a can it came 2.9 mm into stood 1.9 mm, not 4 mm, from it, and
+        # after three rounds 3.95 mm, which once counted as not clear).
         want = PLACE_HELD_CLEARANCE + 0.001
         nx, ny, seed = x, y, self.world.arm_positions()
         for round_ in range(PLACE_SLACK_ROUNDS + 1):
@@ -690,7 +703,7 @@ class PandaPrimitives:
                 return x, y
             seed = release.q_arm
             contact = scene.nearest_held_contact(np.r_[release.q_arm, grip, grip], want)
-            if contact is None:
+            if contact is None or contact[0] >= PLACE_HELD_CLEARANCE + 0.0005:
                 return nx, ny
             if round_ == PLACE_SLACK_ROUNDS:
                 break
@@ -752,7 +765,7 @@ class PandaPrimitives:
         spots = self._bin_spots()
         for (x, y), yaw in ((spot, yaw) for spot in spots for yaw in self._bin_yaws()):
             target = self._ik(scene, (x, y, max(self.cfg.safe_height, h + 0.2)), yaw, self.world.arm_positions(),
-                              0.005, FINGERS_CLOSED, out)
+                              0.005, self._planned_fingers(FINGERS_CLOSED), out)
             if target.success:
                 break
         if not target.success:
@@ -780,7 +793,8 @@ class PandaPrimitives:
         rim = self.wcfg.bin_size[2]
         q0 = self.world.arm_positions()
         scene = self._scene()
-        X = scene.tcp_pose(np.r_[q0, FINGERS_CLOSED, FINGERS_CLOSED])
+        grip = self._planned_fingers(FINGERS_CLOSED)
+        X = scene.tcp_pose(np.r_[q0, grip, grip])
         start, yaw = X.translation(), tcp_yaw(X.rotation().matrix())
         bottom = self._lowest_point(self.held)
         for release in (floor + BIN_RELEASE_ABOVE_FLOOR, *(rim + d for d in BIN_RELEASE_ABOVE_RIM)):
@@ -788,8 +802,8 @@ class PandaPrimitives:
             if drop <= 0.01:
                 break  # already that low
             end = (start[0], start[1], start[2] - drop)
-            down = self._straight(scene, start, end, yaw, q0, FINGERS_CLOSED, out)
-            if down is None or scene.min_distance(np.r_[down[-1], FINGERS_CLOSED, FINGERS_CLOSED]) < BIN_RELEASE_CLEARANCE:
+            down = self._straight(scene, start, end, yaw, q0, grip, out)
+            if down is None or scene.min_distance(np.r_[down[-1], grip, grip]) < BIN_RELEASE_CLEARANCE:
                 continue
             self._follow_waypoints(down, FINGERS_CLOSED, out, fraction=0.3)
             self._let_swing_die(out)

@@ -150,11 +150,18 @@ WORKSPACE_MARGIN = 0.03  # m: buffers stay this far inside the workspace
 # spots, each this far from those tried, the object turned by these angles from its goal yaw.
 OTHER_SPOT_APART = 0.08  # m
 OTHER_SPOT_TURNS = (np.pi / 2, np.pi)
-# m a placement that sets an object aside, puts it back or sets it down (not one at its goal)
-# may move sideways in the motion layer to keep the held object clear of a neighbour
-# (`Action.slack`): where exactly it lands does not matter there, and an object that slid in
-# the jaw as it was lifted does not fit back where it was (primitives.PLACE_SLACK_ROUNDS).
+# m a placement that sets an object aside, puts it back or sets it down may move sideways in
+# the motion layer to keep the held object clear of a neighbour (`Action.slack`): where exactly
+# it lands does not matter there, and an object that slid in the jaw as it was lifted does not
+# fit back where it was (primitives.PLACE_SLACK_ROUNDS).
 SET_ASIDE_SLACK = 0.015
+# m a placement at the goal may move so: a centimetre off is still well within the sequencing's
+# AT_GOAL_TOLERANCE, and two goal spots side by side leave no room for the usual few
+# millimetres of placement error. A cup set down 0.5 cm off its goal kept a plum from its goal
+# beside it; with the plum placed first (it rolled 0.4 cm after release), the cup was refused
+# 24 times in a row there, and given up (Table 3, 10 objects, graph unsequenced, episode 5 at
+# 835c076). Rebuilt, 6 mm did not clear it (the nudge needed about 6.4 mm); 1 cm did.
+GOAL_PLACE_SLACK = 0.010
 # An object not in the goal keeps its key across looks (`_track_keys`) while seen within this
 # of where it was last seen (a push moves it `motion.push_length`, 10 cm, at most), and as
 # like it as this: mean colour (RGB, 0-255) and height, which change a little as neighbours
@@ -992,7 +999,7 @@ class SelectiveRearrangementAgent:
                "RETURN": "no placement reachable: put it back where it was",
                "PUT_BACK": "no other placement reachable: put it back where it was, touching its neighbours",
                "SET_DOWN": "no path to the bin with it: set it down in free space, to pick it up again"}[kind]
-        slack = 0.0 if kind in ("PLACE", "PLACE_TURNED") else SET_ASIDE_SLACK
+        slack = GOAL_PLACE_SLACK if kind in ("PLACE", "PLACE_TURNED") else SET_ASIDE_SLACK
         return Action("PLACE", float(x), float(y), 0.0, float(yaw), slack=slack, disturb=kind == "PUT_BACK"), why, kind
 
     def _other_goal_spots(self, goal: int | None, nxt) -> dict | None:
