@@ -411,6 +411,39 @@ def test_a_placement_beside_a_standing_cup_leaves_the_cup_where_it_stood(gap, pl
         assert "neighbour is in the way" in out.reason and robot.held == "foam_brick"
 
 
+def test_an_empty_hand_with_no_way_back_open_goes_back_closed_before_anything_else(cell, monkeypatch):
+    # Table 3, 10 objects, unsequenced, episode 0 (rebuilt at e96082d): after a lemon was
+    # placed near the robot's base, no way back for the open fingers could be planned, and the
+    # arm took the optimiser's path 2.2 mm from a standing mustard bottle; a finger touched it.
+    # Closed, the jaw is 8 cm narrower: the way back is planned so, from where the arm is,
+    # before any lift or close call.
+    from tamp_rearr.assets.panda import Q_OBSERVE
+    from tamp_rearr.motion import primitives
+    from tamp_rearr.motion.planner import Plan, plan_transfer
+    from tamp_rearr.motion.primitives import MotionOutcome
+
+    world, models, robot = cell
+    reset(world, robot, {"mustard_bottle": PlanarPose(0.3588, 0.0036, 0.0, 1.4443)})
+    world.hold_arm(np.array([-1.7414, 1.4957, 1.9965, -2.6114, -1.175, 1.4393, -2.8973]), 0.04)
+    world.advance(0.3)
+    start = world.arm_positions()
+    asked = []
+
+    def only_closed(scene, q0, q1, fingers, *args, **kwargs):
+        asked.append((float(fingers), float(np.abs(q0 - start).max())))
+        if fingers > 0.01:  # as in the episode: the open fingers have no way back
+            return Plan(False, None, "refused by the test", 0.0, "none", {})
+        return plan_transfer(scene, q0, q1, fingers, *args, **kwargs)
+
+    monkeypatch.setattr(primitives, "plan_transfer", only_closed)
+    robot.go_observe(MotionOutcome("PLACE", True, "", world.finger_width()))
+    world.advance(0.5)
+    assert asked[0][0] == pytest.approx(0.04) and asked[1][0] == 0.0 and asked[1][1] < 0.01, asked
+    assert world.finger_width() < 0.004
+    assert np.abs(world.arm_positions() - Q_OBSERVE).max() < 0.05
+    assert world.tilt("mustard_bottle") < 0.05
+
+
 def test_the_way_back_to_the_observation_pose_is_planned_from_higher_up_not_taken_blind(cell, monkeypatch):
     # After placing a mustard bottle, no path back to the observation pose could be planned
     # from beside it, nor from the safe height, and the joint-space line taken instead swept

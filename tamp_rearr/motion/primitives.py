@@ -346,6 +346,22 @@ class PandaPrimitives:
         plan = self._transfer(scene, Q_OBSERVE, finger, outcome)
         if plan.success:
             return
+        # An empty hand may go back closed, 8 cm narrower across the jaw, and is planned again
+        # so before anything else: with no path for the open fingers from beside a lemon just
+        # placed near the robot's base, the arm took the optimiser's path 2.2 mm from a
+        # standing mustard bottle, a finger touched it on the way (Table 3, 10 objects,
+        # unsequenced, episode 0, rebuilt at e96082d), and in the rebuild it fell. The jaw closes where
+        # it is, risen from what it let go (or where it closed on nothing); should it close on
+        # something after all, it opens again and goes on open.
+        if self.held is None and finger != FINGERS_CLOSED:
+            self._fingers(FINGERS_CLOSED, CLOSE_TIME, outcome)
+            if self.world.finger_width() < self.cfg.grasp_width_threshold:
+                finger = FINGERS_CLOSED
+                plan = self._transfer(scene, Q_OBSERVE, finger, outcome)
+                if plan.success:
+                    return
+            else:
+                self._fingers(finger, OPEN_TIME, outcome)
         # No path with the full margin from here: plan again from higher up, straight above
         # (the arm has more room there), in OBSERVE_LIFTS. The first path with the full
         # margin wins; else the one that clears everything by the most, though by less (a
