@@ -602,7 +602,7 @@ def test_placements_at_the_goal_may_move_aside_a_centimetre_and_others_further()
     # A bowl that slid in the jaw did not fit back where it was picked up (Table 3, 20 objects,
     # accessibility episode 9 at 1baf4ae): setting aside, putting back and setting down may move
     # up to 1.5 cm in the motion layer. A cup whose goal spot lay beside a plum's was refused
-    # there 24 times once the plum stood 0.3 cm off its goal (Table 3, 10 objects, unsequenced,
+    # there 32 times once the plum stood 0.7 cm off its goal (Table 3, 10 objects, unsequenced,
     # episode 5 at 835c076): a goal placement may move too, but only so far that it stays well
     # within the sequencing's at-goal tolerance.
     from tamp_rearr.graphs.sequencing import AT_GOAL_TOLERANCE
@@ -1706,6 +1706,31 @@ def test_room_is_asked_back_of_an_object_that_made_room_only_with_their_goals_ap
         # Rubik's cube boxed in by a sugar box it had been asked to make room for, its own goal
         # 31 cm from the box's).
         assert ask(AgentMemory(room_asked={"goal:1": {"goal:0"}})) == (None if goals_near else 1), scene_class
+
+
+def test_a_neighbour_moved_aside_for_an_object_that_has_moved_since_may_be_asked_for_room(monkeypatch):
+    # Table 3, 10 objects, unsequenced, episode 7 at 835c076: a mustard bottle moved to its
+    # goal to make room for a cup stayed "aside" after the cup had gone home (an object at its
+    # goal is never considered, so its wait never ended), and was never asked to make room for
+    # a sugar box refused at its goal beside it. Aside while the one it made room for has not
+    # moved, it is not asked; once that one has moved, or run out of attempts, it may be.
+    from tamp_rearr.policy.agent import MAX_ATTEMPTS_PER_OBJECT, AgentMemory
+
+    agent, scene = agent_in(monkeypatch, BoxOverTheGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    nxt = agent._nxt = scene.next_object()
+    segments = {s.index: s for s in nxt.current_segments}
+    keys = {0: "goal:0", 1: "goal:1"}
+    ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0,  # noqa: E731
+                                                     segments, keys, memory, near=agent_module.ROOM_REACH)
+    aside = lambda: AgentMemory(aside_for={"goal:1": ("goal:2", 1)}, attempts={"goal:2": 1})  # noqa: E731
+    agent._moved = {"goal:2": 1}
+    assert ask(aside()) is None  # still waits for goal:2
+    agent._moved = {"goal:2": 2}
+    assert ask(aside()) == 1  # goal:2 has moved since
+    agent._moved = {"goal:2": 1}
+    memory = aside()
+    memory.attempts["goal:2"] = MAX_ATTEMPTS_PER_OBJECT
+    assert ask(memory) == 1  # goal:2 is out of attempts
 
 
 def _bar_agent(monkeypatch):

@@ -305,7 +305,7 @@ def test_a_placement_given_slack_moves_aside_to_clear_a_neighbour_the_exact_spot
     # jaw as it was lifted came 4.7 mm into a pudding box when put back where it was picked up,
     # so putting it back was refused, and it went to the bin. Set aside or put back, a
     # placement may move sideways until the held object keeps its clearance (1.5 cm at most);
-    # at its goal, 1 cm at most (a plum 0.3 cm off its own goal beside a cup's: Table 3, 10
+    # at its goal, 1 cm at most (a plum 0.7 cm off its own goal beside a cup's: Table 3, 10
     # objects, unsequenced, episode 5 at 835c076).
     world, models, robot = cell
     can = PlanarPose(0.5375 + 0.033 + beyond_face, 0.10, 0.0, 0.0)  # the can's side this far beyond the brick's

@@ -158,8 +158,8 @@ SET_ASIDE_SLACK = 0.015
 # m a placement at the goal may move so: a centimetre off is still well within the sequencing's
 # AT_GOAL_TOLERANCE, and two goal spots side by side leave no room for the usual few
 # millimetres of placement error. A cup set down 0.5 cm off its goal kept a plum from its goal
-# beside it; with the plum placed first (it rolled 0.4 cm after release), the cup was refused
-# 24 times in a row there, and given up (Table 3, 10 objects, graph unsequenced, episode 5 at
+# beside it; with the plum placed first (0.7 cm off its goal), the cup was refused there 32
+# times in four rounds, and given up (Table 3, 10 objects, graph unsequenced, episode 5 at
 # 835c076). Rebuilt, 6 mm did not clear it (the nudge needed about 6.4 mm); 1 cm did.
 GOAL_PLACE_SLACK = 0.010
 # An object not in the goal keeps its key across looks (`_track_keys`) while seen within this
@@ -1179,12 +1179,27 @@ class SelectiveRearrangementAgent:
             memory.room_asked.get(room_for, set()).discard(key)
             memory.could_not_make_room.add(key)
 
+    def _still_aside(self, k, memory) -> bool:
+        """Whether the object keyed `k`, moved aside to make room for another, still waits for
+        it: that one has not moved since and has attempts left."""
+        aside = memory.aside_for.get(k)
+        if aside is None:
+            return False
+        other, moved = aside
+        return self._moved.get(other, 0) == moved and memory.attempts.get(other, 0) < MAX_ATTEMPTS_PER_OBJECT
+
     def _may_make_room(self, k, key, memory) -> bool:
-        """May the object keyed `k` be asked to make room for `key`? Not one already moved aside
-        for something, out of attempts, asked to make room for this object before, one this
-        object was asked to make room for while their goal spots lie near each other
-        (`_goals_near`), or one that could not make room in this scene."""
-        return not (k in memory.aside_for or memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or
+        """May the object keyed `k` be asked to make room for `key`? Not one moved aside for
+        something that it still waits for (`_still_aside`), out of attempts, asked to make room
+        for this object before, one this object was asked to make room for while their goal
+        spots lie near each other (`_goals_near`), or one that could not make room in this
+        scene. A mustard bottle moved to its goal to make room for a cup stayed "aside" long
+        after the cup had gone home (its wait is ended only when it is next considered, and an
+        object at its goal never is), so it was never asked to make room for a sugar box
+        refused at its goal beside it, the box's nearest tall neighbour once a Rubik's cube had
+        made room; the box was given up (Table 3, 10 objects, unsequenced, episode 7 at
+        835c076)."""
+        return not (self._still_aside(k, memory) or memory.attempts.get(k, 0) >= MAX_ATTEMPTS_PER_OBJECT or
                     k in memory.could_not_make_room or k in memory.room_asked.get(key, ()) or
                     (key in memory.room_asked.get(k, ()) and self._goals_near(k, key)))
 
@@ -1228,10 +1243,8 @@ class SelectiveRearrangementAgent:
         """Whether an object set aside for others still waits: for goal objects whose spots
         its turns would have taken, until they are home or out of attempts; moved aside to make
         room for an object, until that one has moved or is out of attempts."""
-        aside = memory.aside_for.get(key)
-        if aside is not None:
-            other, moved = aside
-            if self._moved.get(other, 0) == moved and memory.attempts.get(other, 0) < MAX_ATTEMPTS_PER_OBJECT:
+        if key in memory.aside_for:
+            if self._still_aside(key, memory):
                 return True
             del memory.aside_for[key]
         pending = memory.yielded.get(key)
