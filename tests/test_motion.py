@@ -442,6 +442,23 @@ def test_an_empty_hand_with_no_way_back_open_goes_back_closed_before_anything_el
     assert world.finger_width() < 0.004
     assert np.abs(world.arm_positions() - Q_OBSERVE).max() < 0.05
     assert world.tilt("mustard_bottle") < 0.05
+    # The open fingers about an object (a tall one let go low, seen from 12 cm up): the jaw
+    # does not close on it; the way back is planned open.
+    reset(world, robot, {"foam_brick": PlanarPose(0.50, 0.05, 0.0, 0.0)})
+    cand = grasp_candidates(models["foam_brick"], world.planar_pose("foam_brick"))[0]
+    scene = build_planning_scene(WORLD, [(models["foam_brick"], world.pose("foam_brick"))])
+    around = solve_top_down_ik(scene.plant, scene.plant_context, scene.plant_context, scene.panda,
+                               (cand.x, cand.y, 0.035), cand.theta - np.pi, q_seed=Q_READY, min_distance=0.001)
+    assert around.success, around.reason
+    world.hold_arm(around.q_arm, 0.04)
+    world.advance(0.3)
+    start, asked[:] = world.arm_positions(), []
+    jaw = []
+    move_fingers = robot._fingers
+    monkeypatch.setattr(robot, "_fingers", lambda finger, *args: (jaw.append(finger), move_fingers(finger, *args)))
+    robot.go_observe(MotionOutcome("PLACE", True, "", world.finger_width()))
+    assert asked and all(fingers == pytest.approx(0.04) for fingers, _ in asked), asked
+    assert 0.0 not in jaw, jaw  # never closed on the brick
 
 
 def test_the_way_back_to_the_observation_pose_is_planned_from_higher_up_not_taken_blind(cell, monkeypatch):

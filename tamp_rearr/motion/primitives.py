@@ -95,6 +95,9 @@ RELEASE_GAP, MIN_RELEASE_GAP = 0.008, 0.002
 # m: TCP heights straight above which the way back to the observation pose is planned again
 # when it cannot be planned from where the arm is (after the safe height).
 OBSERVE_LIFTS = (0.40, 0.50)
+# m the closed fingers must clear everything by where an empty hand closes to go back to the
+# observation pose (`go_observe`).
+CLOSE_BACK_CLEARANCE = 0.003
 MIN_GRASP_Z = 0.012  # m: lowest TCP height for a grasp (fingertips 2.5 mm above the table)
 PUSH_HAND_CLEARANCE = 0.003  # m between the hand (the fingers apart) and any neighbour along a push
 PUSH_SWEEP_HALF_WIDTH = 0.015  # m either side of a push's line that the fingers meet
@@ -350,10 +353,13 @@ class PandaPrimitives:
         # so before anything else: with no path for the open fingers from beside a lemon just
         # placed near the robot's base, the arm took the optimiser's path 2.2 mm from a
         # standing mustard bottle, a finger touched it on the way (Table 3, 10 objects,
-        # unsequenced, episode 0, rebuilt at e96082d), and in the rebuild it fell. The jaw closes where
-        # it is, risen from what it let go (or where it closed on nothing); should it close on
-        # something after all, it opens again and goes on open.
-        if self.held is None and finger != FINGERS_CLOSED:
+        # unsequenced, episode 0, rebuilt at e96082d), and in the rebuild it fell. The jaw closes
+        # where it is (risen 12 cm from what it let go, or where it closed on nothing) only where
+        # the planning scene shows the closed fingers clear of everything: a tall object let go
+        # low may still stand between them. Should it close on something after all, it opens
+        # again and goes on open.
+        q_closed = np.r_[self.world.arm_positions(), FINGERS_CLOSED, FINGERS_CLOSED]
+        if self.held is None and finger != FINGERS_CLOSED and scene.finger_clearance(q_closed) > CLOSE_BACK_CLEARANCE:
             self._fingers(FINGERS_CLOSED, CLOSE_TIME, outcome)
             if self.world.finger_width() < self.cfg.grasp_width_threshold:
                 finger = FINGERS_CLOSED
