@@ -968,6 +968,40 @@ def test_a_neighbour_in_the_hands_way_is_moved_aside_and_comes_back_once_the_obj
     assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done")
 
 
+class NamedFarInTheHandsWay(BoxedInBesideAHomeBox):
+    """As BoxedInBesideAHomeBox, with the box 16 cm from the peach, beyond the reach at which a
+    neighbour counts as in the way, but named by the refused grasps (their `in_the_way`: the
+    hand's far end would meet it)."""
+
+    def __init__(self, grid, **kw):
+        super().__init__(grid, **kw)
+        self.box_placed = []  # every placement of the box, at its goal or not
+
+    def execute(self, action, decision):
+        if action.kind == "PLACE" and self.holding == "box":
+            self.box_placed.append((action.x, action.y))
+        record = super().execute(action, decision)
+        if action.kind == "GRASP" and not record.executed:
+            record.decision = {**decision, "in_the_way": [tuple(self.box.world_xy)]}
+        return record
+
+
+def test_a_neighbour_named_in_the_hands_way_is_moved_away_from_where_it_stood(monkeypatch):
+    # Table 3, 20 objects, unsequenced, episode 9 rebuilt at dda92ad: a goal object named by
+    # another's refused grasps, already more than 15 cm from it, was asked to make room and set
+    # down 0.3 cm from where it was picked up: no room was made. Moved aside for room, it goes
+    # at least OTHER_SPOT_APART from where it stood too.
+    agent, scene = agent_in(monkeypatch, NamedFarInTheHandsWay, GraspThenPush(), "PLACE", place_xy=(0.60, 0.0),
+                            box_height=0.09, box_y=0.0)
+    monkeypatch.setattr(agent, "_place_decision", lambda net_hm, seg, grasp, goal=None, in_goal=True: PlaceDecision(
+        "BIN" if seg.index == 0 else "PLACE", 0.60, 0.0, 0.0, 0.9, 0.0, np.zeros(1), np.zeros(1)))
+    agent.run(scene)
+    x, y = scene.box_placed[0]  # set aside for the peach
+    assert np.hypot(x - 0.60, y - 0.0) >= agent_module.OTHER_SPOT_APART - 0.005, scene.box_placed
+    assert np.hypot(x - 0.60, y + 0.16) >= agent_module.MAKE_ROOM_CLEAR - 0.01
+    assert scene.gone and scene._box_home() and agent.stop_reason.startswith("done"), scene.log
+
+
 class BoxedInAmongOthers(BoxedInBesideAHomeBox):
     """As BoxedInBesideAHomeBox, with three pears elsewhere on the table, each grasped at once
     and binned: there is always another object for the boxed-in one to give way to."""
