@@ -1721,18 +1721,28 @@ def test_a_neighbour_that_could_not_make_room_is_asked_again_once_it_can(monkeyp
     assert scene._at("target", scene.target_goal) and scene._at("box", scene.box_goal)
 
 
+def _room_asker(monkeypatch, scene_class):
+    """The agent on `scene_class` (the target goal:0, the box goal:1) and `ask(memory)`: the
+    neighbour it would ask to make room at the target's goal spot under that memory."""
+    agent, scene = agent_in(monkeypatch, scene_class, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
+    nxt = agent._nxt = scene.next_object()
+    segments = {s.index: s for s in nxt.current_segments}
+    keys = {0: "goal:0", 1: "goal:1"}
+
+    def ask(memory):
+        return agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0, segments, keys, memory,
+                                           near=agent_module.ROOM_REACH)
+
+    return agent, ask
+
+
 def test_room_is_asked_back_of_an_object_that_made_room_only_with_their_goals_apart_and_never_twice(monkeypatch):
     # Two goal spots too close for the hand to fill both would otherwise send their objects
     # aside for each other in turn until the step budget was gone.
     from tamp_rearr.policy.agent import AgentMemory
 
     for scene_class, goals_near in ((CrowdedGoalSpot, True), (BoxOverTheGoalSpot, False)):
-        agent, scene = agent_in(monkeypatch, scene_class, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
-        nxt = agent._nxt = scene.next_object()
-        segments = {s.index: s for s in nxt.current_segments}
-        keys = {0: "goal:0", 1: "goal:1"}
-        ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0,  # noqa: E731
-                                                         segments, keys, memory, near=agent_module.ROOM_REACH)
+        agent, ask = _room_asker(monkeypatch, scene_class)
         assert ask(AgentMemory()) == 1
         assert ask(AgentMemory(room_asked={"goal:0": {"goal:1"}})) is None  # asked once already
         # The target was asked to make room for the box: it asks the box back only where their
@@ -1750,12 +1760,7 @@ def test_a_neighbour_moved_aside_for_an_object_that_has_moved_since_may_be_asked
     # moved, it is not asked; once that one has moved, or run out of attempts, it may be.
     from tamp_rearr.policy.agent import MAX_ATTEMPTS_PER_OBJECT, AgentMemory
 
-    agent, scene = agent_in(monkeypatch, BoxOverTheGoalSpot, GraspThenPush(), "PLACE", place_xy=(0.55, 0.10))
-    nxt = agent._nxt = scene.next_object()
-    segments = {s.index: s for s in nxt.current_segments}
-    keys = {0: "goal:0", 1: "goal:1"}
-    ask = lambda memory: agent._neighbour_in_the_way("goal:0", scene.target_goal.mask, 0.06, 0,  # noqa: E731
-                                                     segments, keys, memory, near=agent_module.ROOM_REACH)
+    agent, ask = _room_asker(monkeypatch, BoxOverTheGoalSpot)
     aside = lambda: AgentMemory(aside_for={"goal:1": ("goal:2", 1)}, attempts={"goal:2": 1})  # noqa: E731
     agent._moved = {"goal:2": 1}
     assert ask(aside()) is None  # still waits for goal:2

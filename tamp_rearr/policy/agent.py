@@ -122,7 +122,8 @@ BUFFER_CLEARANCE = 0.015  # m between a buffered object and anything else
 GOAL_HAND_ROOM = 0.03  # m between a buffered object and the goal image's objects, where a spot allows it
 # Room for the hand: after this many decisions in a row in which no grasp of an object could be
 # planned, its nearest neighbour in the way is moved to a buffer spot at least MAKE_ROOM_CLEAR
-# from it (and OTHER_SPOT_APART from where it stood), even a goal object at its goal; it comes back once the object has moved. In the way:
+# from it (and OTHER_SPOT_APART from where it stood), even a goal object at its goal; it comes
+# back once the object has moved. In the way:
 # standing tall enough to meet the hand's body (HAND_BODY_ABOVE_TCP above the grasp, at half the
 # object's height) with its outline within MAKE_ROOM_REACH of the object's, or, at any height,
 # within ROOM_REACH (the fingers need room on the object's sides). A peach 3 cm from a sugar box
@@ -591,10 +592,10 @@ class SelectiveRearrangementAgent:
         goal = _goal_index(key)
         goal_spots = self._other_goal_spots(goal, nxt)
         # Moved aside for room, an object goes MAKE_ROOM_CLEAR from the spot it makes room at and
-        # OTHER_SPOT_APART from where it was picked up (the TCP's discs): named by another's refused grasps (the hand's
-        # far end would meet it), a goal object already 15 cm from that one was set down 0.3 cm
-        # from where it was picked up, and no room was made (Table 3, 20 objects, unsequenced,
-        # episode 9 rebuilt at dda92ad).
+        # OTHER_SPOT_APART from where it was picked up (the TCP's discs): named by another's
+        # refused grasps (the hand's far end would meet it), a goal object already 15 cm from
+        # that one was set down 0.3 cm from where it was picked up, and no room was made (Table
+        # 3, 20 objects, unsequenced, episode 9 rebuilt at dda92ad).
         avoid = () if room_xy is None else ((*room_xy, MAKE_ROOM_CLEAR), (grasp.x, grasp.y, OTHER_SPOT_APART))
         avoid += tuple((x, y, OTHER_SPOT_APART) for x, y in memory.refused_spots.get(key, ()))
         for _ in range(MAX_PLANS_PER_DECISION):
